@@ -1,0 +1,1 @@
+"""CPD similarity (paper 3.2): to be filled."""

@@ -1,0 +1,92 @@
+"""Predict a part with every enabled method: the work behind `workbench predict` and the TUI's assess screen."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from . import cache
+from .errors import MethodError, WorkbenchError
+from .geometry import Geometry
+from .grid import GridParams
+from .methods import Prediction, TrainingSet
+from .plugins import get_manager
+
+_fitted: dict[tuple, dict] = {}
+
+
+def instantiate(names: list[str] | None = None) -> list:
+    registered = get_manager().methods()
+    if not names:
+        names = list(registered)
+    missing = [n for n in names if n not in registered]
+    if missing:
+        raise WorkbenchError(f"unknown method(s): {', '.join(missing)} (registered: {', '.join(registered)})")
+    return [registered[n]() for n in names]
+
+
+def default_training(gripper) -> TrainingSet:
+    from . import training
+
+    return training.training_set(gripper)
+
+
+def state_for(method, gripper, training_provider: Callable | None = None, progress=None) -> dict | None:
+    state = method.stored_state(gripper)
+    if state is not None or not method.needs_training:
+        return state
+    training = (training_provider or default_training)(gripper)
+    if not training:
+        raise MethodError(f"{method.name}: no training objects with measured C_combined for gripper "
+                          f"{gripper.name!r} (run `workbench dataset build paper-training`)")
+    key = (method.name, repr(sorted(method.get_params().items())), gripper.name, training.fingerprint())
+    if key not in _fitted:
+        _fitted[key] = method.fit(training, gripper, progress=progress)
+    return _fitted[key]
+
+
+def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=None, grids=None) -> Prediction:
+    """One method on one part; a failing method becomes that method's error, never the caller's crash."""
+    t0 = time.perf_counter()
+    try:
+        state = state_for(method, gripper, training_provider)
+        params = method.grid_params(gripper, state)
+        grids = {} if grids is None else grids
+        if params not in grids:
+            grids[params] = cache.grid_for(geom, params)
+        pred = method.predict(grids[params], gripper, state, dp_bar)
+    except Exception as exc:  # noqa: BLE001 - reported as this method's error
+        msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
+        pred = Prediction(method.name, None, gripper.dp_max_bar if dp_bar is None else dp_bar, None, None,
+                          error=msg)
+    pred.seconds = time.perf_counter() - t0
+    return pred
+
+
+def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider=None, progress=None,
+           grid_params: GridParams | None = None) -> dict:
+    """Every method's answer for a part, plus the permeability summary of its default grid."""
+    t0 = time.perf_counter()
+    methods = instantiate(methods) if methods is None or isinstance(methods[0], str) else methods
+    grids: dict = {}
+    base_params = grid_params or GridParams()
+    base = cache.grid_for(geom, base_params)
+    grids[base_params] = base
+    n_total, n_perm = base.count_in_disc(gripper.diameter_mm)
+    summary = {
+        "d_grid_mm": base.d_grid_mm,
+        "builder": base_params.builder,
+        "n_total": n_total,
+        "n_perm": n_perm,
+        "s_a_permeability": n_perm / n_total if n_total else 1.0,
+        "s_a_permeability_porous": base.s_a_permeability(gripper.porous_diameter_mm),
+    }
+    preds = {}
+    for i, m in enumerate(methods):
+        if progress:
+            progress(i, len(methods), f"method {m.name}")
+        preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, grids)
+    if progress:
+        progress(len(methods), len(methods), "done")
+    return {"file": geom.source, "gripper": gripper.name, "grid": summary, "predictions": preds,
+            "seconds": time.perf_counter() - t0}

@@ -1,0 +1,197 @@
+"""Height-grid builders, chosen by name (`GridParams.builder`) from a small registry filled through the
+`workbench_register_grid_builders` hook.
+
+Both builders see only what faces +z: a face whose normal points down or sideways (the bottom of a closed solid,
+the underside of an overhang, a vertical wall) is never sampled, and `raster` keeps only the topmost surface at each
+sample point, so neither a bottom face nor a hidden face inside an assembly pulls a cell's height down. A point
+cloud is taken as seen from above (a stereo camera's view) and gridded as it is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import GeometryError
+from .geometry import Geometry
+from .grid import GridParams, HeightGrid
+from .hookspecs import hookimpl
+
+UP_EPS = 1e-9  # |n_z| / |n| below this: a vertical face
+
+
+def _xy_bounds(geom: Geometry) -> list[float]:
+    v = geom.vertices
+    return [float(v[:, 0].min()), float(v[:, 1].min()), float(v[:, 0].max()), float(v[:, 1].max())]
+
+
+def _lattice(bounds, d):
+    """Index range of the lattice of cell centres k*d that covers the bounds."""
+    kx0, ky0 = math.floor(bounds[0] / d + 0.5), math.floor(bounds[1] / d + 0.5)
+    kx1, ky1 = math.floor(bounds[2] / d + 0.5), math.floor(bounds[3] / d + 0.5)
+    return kx0, ky0, kx1 - kx0 + 1, ky1 - ky0 + 1
+
+
+def _upward_faces(geom: Geometry) -> np.ndarray:
+    n = geom.face_normals()
+    norm = np.linalg.norm(n, axis=1)
+    return np.flatnonzero(n[:, 2] > UP_EPS * np.maximum(norm, 1e-300))
+
+
+def _quantile_sorted(values_sorted: np.ndarray, starts: np.ndarray, counts: np.ndarray, q: float) -> np.ndarray:
+    """Linear-interpolated quantile (numpy's default) of runs of an already sorted array."""
+    pos = starts + q * (counts - 1)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, starts + counts - 1)
+    frac = pos - lo
+    return values_sorted[lo] * (1 - frac) + values_sorted[hi] * frac
+
+
+def grid_points(points: np.ndarray, params: GridParams, bounds=None, meta: dict | None = None) -> HeightGrid:
+    """Steps II-III: each point to its nearest cell centre; per cell the count and the z_stat quantile of z."""
+    d = params.d_grid_mm
+    bounds = bounds or [float(points[:, 0].min()), float(points[:, 1].min()),
+                        float(points[:, 0].max()), float(points[:, 1].max())]
+    kx0, ky0, nx, ny = _lattice(bounds, d)
+    ix = np.clip(np.floor(points[:, 0] / d + 0.5).astype(np.int64) - kx0, 0, nx - 1)
+    iy = np.clip(np.floor(points[:, 1] / d + 0.5).astype(np.int64) - ky0, 0, ny - 1)
+    cell = iy * nx + ix
+    count = np.bincount(cell, minlength=nx * ny)
+    order = np.lexsort((points[:, 2], cell))
+    z_sorted = points[order, 2]
+    occupied = np.flatnonzero(count)
+    starts = np.concatenate([[0], np.cumsum(count)[:-1]])[occupied]
+    height = np.full(nx * ny, np.nan)
+    height[occupied] = _quantile_sorted(z_sorted, starts, count[occupied], params.z_stat)
+    height[count < params.min_count] = np.nan
+    m = {"xy_bounds_mm": bounds, "params": params.key()}
+    m.update(meta or {})
+    return HeightGrid(height.reshape(ny, nx), count.reshape(ny, nx).astype(np.int32), d,
+                      np.array([kx0 * d, ky0 * d], float), params.min_count, None, m)
+
+
+def sample_surface(geom: Geometry, n_points: int, sampler: str = "uniform", seed: int = 0) -> np.ndarray:
+    """Step I: points on the upward-facing surface, seeded and reproducible."""
+    faces = geom.faces[_upward_faces(geom)]
+    if len(faces) == 0:
+        raise GeometryError(geom.source, "no face of the mesh faces the gripper (+z)")
+    if sampler == "poisson":
+        import open3d as o3d  # slow import: only here
+
+        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(geom.vertices),
+                                         o3d.utility.Vector3iVector(faces.astype(np.int32)))
+        o3d.utility.random.seed(seed)
+        pcd = mesh.sample_points_poisson_disk(n_points)
+        return np.asarray(pcd.points)
+    if sampler != "uniform":
+        raise ValueError(f"unknown sampler {sampler!r}")
+    tri = geom.vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(faces), size=n_points, p=area / area.sum())
+    r1, r2 = rng.random(n_points), rng.random(n_points)
+    s = np.sqrt(r1)
+    a, b, c = tri[idx, 0], tri[idx, 1], tri[idx, 2]
+    return a * (1 - s)[:, None] + b * (s * (1 - r2))[:, None] + c * (s * r2)[:, None]
+
+
+def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGrid:
+    meta = {"builder": "sampled", "sampler": params.sampler, "n_points": params.n_points, "seed": params.seed}
+    if geom.is_mesh:
+        pts = sample_surface(geom, params.n_points, params.sampler, params.seed)
+    else:
+        pts, meta["sampler"] = geom.vertices, "points"
+    if progress:
+        progress(1, 1, "gridded samples")
+    return grid_points(pts, params, _xy_bounds(geom), meta)
+
+
+def build_raster(geom: Geometry, params: GridParams, progress=None, chunk_candidates: int = 4_000_000) -> HeightGrid:
+    """Rasterise the upward-facing triangles at s x s points per cell, keeping the topmost surface at each point
+    (a z-buffer); per cell the count of covered points and the z_stat quantile of their heights. Nothing is
+    interpolated between triangles, so a hole stays a hole."""
+    if not geom.is_mesh:
+        return build_sampled(geom, params, progress)
+    d, s = params.d_grid_mm, params.subsamples
+    h = d / s
+    bounds = _xy_bounds(geom)
+    kx0, ky0, nx, ny = _lattice(bounds, d)
+    mx_n, my_n = nx * s, ny * s
+    # sub-point m of the global sub-lattice sits at (m + 0.5) h - d/2; this grid's first one is m = kx0 * s
+    ox = kx0 * d - d / 2 + h / 2
+    oy = ky0 * d - d / 2 + h / 2
+    zbuf = np.full(mx_n * my_n, -np.inf)
+    faces = geom.faces[_upward_faces(geom)]
+    tri = geom.vertices[faces]
+    if len(tri) == 0:
+        raise GeometryError(geom.source, "no face of the mesh faces the gripper (+z)")
+    x0 = np.ceil((tri[:, :, 0].min(axis=1) - ox) / h - 1e-9).astype(np.int64)
+    x1 = np.floor((tri[:, :, 0].max(axis=1) - ox) / h + 1e-9).astype(np.int64)
+    y0 = np.ceil((tri[:, :, 1].min(axis=1) - oy) / h - 1e-9).astype(np.int64)
+    y1 = np.floor((tri[:, :, 1].max(axis=1) - oy) / h + 1e-9).astype(np.int64)
+    x0, y0 = np.maximum(x0, 0), np.maximum(y0, 0)
+    x1, y1 = np.minimum(x1, mx_n - 1), np.minimum(y1, my_n - 1)
+    wx, wy = np.maximum(x1 - x0 + 1, 0), np.maximum(y1 - y0 + 1, 0)
+    ncand = wx * wy
+    keep = np.flatnonzero(ncand > 0)
+    cum = np.cumsum(ncand[keep])
+    n_chunks = max(1, int(math.ceil(cum[-1] / chunk_candidates))) if len(cum) else 0
+    bounds_idx = np.searchsorted(cum, np.arange(1, n_chunks) * chunk_candidates)
+    for ci, sel in enumerate(np.split(keep, bounds_idx)):
+        if len(sel) == 0:
+            continue
+        nc = ncand[sel]
+        t = np.repeat(np.arange(len(sel)), nc)
+        local = np.arange(nc.sum()) - np.repeat(np.cumsum(nc) - nc, nc)
+        wxs = wx[sel][t]
+        mx = x0[sel][t] + local % wxs
+        my = y0[sel][t] + local // wxs
+        px, py = ox + mx * h, oy + my * h
+        T = tri[sel][t]
+        ax, ay, bx, by, cx, cy = T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1], T[:, 2, 0], T[:, 2, 1]
+        det = (by - cy) * (ax - cx) + (cx - bx) * (ay - cy)
+        l1 = ((by - cy) * (px - cx) + (cx - bx) * (py - cy)) / det
+        l2 = ((cy - ay) * (px - cx) + (ax - cx) * (py - cy)) / det
+        l3 = 1 - l1 - l2
+        eps = -1e-9
+        ok = (l1 >= eps) & (l2 >= eps) & (l3 >= eps)
+        z = l1 * T[:, 0, 2] + l2 * T[:, 1, 2] + l3 * T[:, 2, 2]
+        np.maximum.at(zbuf, (my * mx_n + mx)[ok], z[ok])
+        if progress:
+            progress(ci + 1, n_chunks, "rasterising triangles")
+    sub = zbuf.reshape(ny, s, nx, s).transpose(0, 2, 1, 3).reshape(ny * nx, s * s)
+    covered = np.isfinite(sub)
+    count = covered.sum(axis=1)
+    sub_sorted = np.sort(np.where(covered, sub, np.inf), axis=1)  # covered heights first, ascending
+    height = np.full(ny * nx, np.nan)
+    occ = np.flatnonzero(count)
+    flat = sub_sorted[occ].ravel()
+    starts = np.arange(len(occ)) * (s * s)
+    height[occ] = _quantile_sorted(flat, starts, count[occ], params.z_stat)
+    height[count < params.min_count] = np.nan
+    meta = {"builder": "raster", "subsamples": s, "xy_bounds_mm": bounds, "params": params.key()}
+    return HeightGrid(height.reshape(ny, nx), count.reshape(ny, nx).astype(np.int32), d,
+                      np.array([kx0 * d, ky0 * d], float), params.min_count, None, meta)
+
+
+@hookimpl
+def workbench_register_grid_builders(register):
+    register("sampled", build_sampled)
+    register("raster", build_raster)
+
+
+def build(geom: Geometry, params: GridParams | None = None, progress=None) -> HeightGrid:
+    """Build a grid with the builder named in the parameters."""
+    from .plugins import get_manager
+
+    params = params or GridParams()
+    builders = get_manager().grid_builders()
+    try:
+        builder = builders[params.builder]
+    except KeyError:
+        raise GeometryError(geom.source, f"unknown grid builder {params.builder!r} "
+                                         f"(registered: {', '.join(sorted(builders))})") from None
+    grid = builder(geom, params, progress)
+    grid.meta.setdefault("source_hash", geom.content_hash)
+    return grid

@@ -1,0 +1,74 @@
+"""The `workbench` command line. `workbench` alone starts the TUI; `workbench FILE` opens FILE in it.
+
+Each command group lives in its own module here (any module of this package with a `COMMANDS` list is loaded);
+plugins add theirs through the `workbench_register_commands` hook. Every WorkbenchError becomes one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import warnings
+
+import click
+
+from ..errors import WorkbenchError
+
+
+
+class WorkbenchGroup(click.Group):
+    def parse_args(self, ctx, args):
+        # `workbench part.stl` is `workbench tui part.stl`
+        if args and not args[0].startswith("-") and args[0] not in self.commands:
+            args = ["tui", *args]
+        return super().parse_args(ctx, args)
+
+
+@click.group(cls=WorkbenchGroup, invoke_without_command=True, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="grip-workbench")
+@click.pass_context
+def cli(ctx):
+    """Grip Workbench: predict how hard a vacuum-based granular gripper can pull on a part."""
+    if ctx.invoked_subcommand is None:
+        ctx.invoke(cli.commands["tui"])
+
+
+def _load_commands() -> None:
+    import pkgutil
+
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
+        mod = importlib.import_module(f"{__name__}.{info.name}")
+        for cmd in getattr(mod, "COMMANDS", ()):
+            cli.add_command(cmd)
+    from ..plugins import get_manager
+
+    get_manager().pm.hook.workbench_register_commands(cli=cli)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    click.echo(f"workbench: warning: {message}", err=True)
+
+
+def fail(message: str) -> None:
+    click.echo(f"workbench: error: {message}", err=True)
+    sys.exit(2)
+
+
+def main(argv=None) -> None:
+    warnings.showwarning = _show_warning
+    try:
+        _load_commands()
+        cli.main(args=argv, prog_name="workbench", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("workbench: interrupted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except WorkbenchError as exc:
+        fail(str(exc))
+    except KeyboardInterrupt:
+        click.echo("workbench: interrupted", err=True)
+        sys.exit(130)
+    except BrokenPipeError:
+        sys.exit(0)

@@ -1,0 +1,41 @@
+"""Options and output helpers shared by the CLI's commands."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+gripper_option = click.option("--gripper", "-g", "gripper_name", default="default", show_default=True,
+                              help="Gripper configuration name.")
+units_option = click.option("--units", type=click.Choice(["mm", "m", "in"]), default="mm", show_default=True,
+                            help="Units of the geometry file.")
+json_option = click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
+
+
+def echo_json(obj) -> None:
+    from ..methods import _jsonable
+
+    click.echo(json.dumps(_jsonable(obj), indent=2))
+
+
+def console():
+    from rich.console import Console
+
+    return Console()
+
+
+def fmt(value, spec=".3f", none="-") -> str:
+    if value is None:
+        return none
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    try:
+        return format(value, spec)
+    except (TypeError, ValueError):
+        return str(value)
+
+
+def is_tty() -> bool:
+    return sys.stderr.isatty()

@@ -1,0 +1,56 @@
+"""`workbench grid FILE`: the height grid as a picture in the terminal, or a PNG."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json, gripper_option, json_option, units_option
+
+
+@click.command()
+@click.argument("file", type=click.Path())
+@gripper_option
+@click.option("--png", "png", type=click.Path(dir_okay=False), help="Write the picture to a PNG file.")
+@click.option("--d-grid", "d_grid_mm", type=float, default=1.0, show_default=True, help="Cell size in mm.")
+@click.option("--z-stat", type=float, default=0.2, show_default=True, help="Height quantile per cell.")
+@click.option("--builder", type=click.Choice(["raster", "sampled"]), default="raster", show_default=True)
+@click.option("--sampler", type=click.Choice(["uniform", "poisson"]), default="uniform", show_default=True)
+@click.option("--cut/--no-cut", default=True, show_default=True, help="Cut to the gripper's diameter.")
+@units_option
+@json_option
+def grid(file, gripper_name, png, d_grid_mm, z_stat, builder, sampler, cut, units, as_json):
+    """Show the height grid of FILE as the gripper meets it."""
+    from .. import cache, geometry, gripper as gripper_mod, render
+    from ..grid import GridParams
+    from ..progress import rich_progress
+
+    g = gripper_mod.get(gripper_name)
+    geom = geometry.load(file, units)
+    params = GridParams(d_grid_mm=d_grid_mm, z_stat=z_stat, builder=builder, sampler=sampler)
+    with rich_progress("building grid", enabled=None if not as_json else False) as progress:
+        hg = cache.grid_for(geom, params, progress)
+    view = hg.cut(g.diameter_mm) if cut else hg
+    rgb = render.grid_rgb(view, circles=[(g.diameter_mm, render.CIRCLE_RGB), (g.porous_diameter_mm, render.POROUS_RGB)])
+    if png:
+        render.save_png(rgb, png)
+    if as_json:
+        echo_json({"file": file, "png": png, **hg.summary(g.diameter_mm, g.porous_diameter_mm)})
+        return
+    if not png:
+        from .common import console
+
+        con = console()
+        con.print(render.halfblock_text(rgb, max_width=min(con.width, 120), max_rows=max(10, con.height - 4)))
+        lg = render.legend(view)
+        from rich.text import Text
+
+        line = Text()
+        for label, c in lg:
+            line.append("██", style=f"rgb({c[0]},{c[1]},{c[2]})")
+            line.append(f" {label}  ")
+        con.print(line)
+    else:
+        click.echo(f"wrote {png}")
+
+
+COMMANDS = [grid]

@@ -1,0 +1,74 @@
+"""`workbench predict FILE...`: every method's answer for each part."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json, fmt, gripper_option, json_option, units_option
+
+
+@click.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path())
+@gripper_option
+@click.option("--method", "-m", "methods", multiple=True, help="Method to run (repeatable; default: all).")
+@click.option("--dp", "dp_bar", type=float, default=None, help="Pressure difference in bar (default: the gripper's maximum).")
+@units_option
+@json_option
+def predict(files, gripper_name, methods, dp_bar, units, as_json):
+    """Predict C_combined, force and graspability of each FILE with every method."""
+    from .. import assess, geometry, gripper as gripper_mod
+    from ..errors import WorkbenchError
+    from ..progress import rich_progress
+    from . import fail
+
+    g = gripper_mod.get(gripper_name)
+    if dp_bar is not None and not 0 < dp_bar <= g.dp_max_bar:
+        fail(f"--dp {dp_bar} is outside (0, {g.dp_max_bar}] bar for gripper {g.name!r}")
+    meths = assess.instantiate(list(methods) or None)
+    results, failed = [], 0
+    for path in files:
+        try:
+            with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
+                geom = geometry.load(path, units)
+                res = assess.assess(geom, g, meths, dp_bar, progress=progress)
+        except WorkbenchError as exc:
+            failed += 1
+            click.echo(f"workbench: error: {exc}", err=True)
+            results.append({"file": path, "error": str(exc)})
+            continue
+        res["predictions"] = {k: v.to_dict() for k, v in res["predictions"].items()}
+        for p in res["predictions"].values():
+            p.pop("method", None)
+        results.append(res)
+        if not as_json:
+            _print_table(res, g)
+    if as_json:
+        echo_json(results)
+    if failed:
+        raise SystemExit(2)
+
+
+def _print_table(res, g) -> None:
+    from rich.table import Table
+
+    from .common import console
+
+    s = res["grid"]
+    t = Table(title=f"{res['file']}  ·  gripper {g.name}  ·  {res['seconds']:.2f} s", title_justify="left")
+    for col in ("method", "C_combined", "force N", "Δp bar", "graspable", "details", "s"):
+        t.add_column(col, justify="right" if col not in ("method", "details") else "left")
+    for name, p in res["predictions"].items():
+        if p["error"]:
+            t.add_row(name, "-", "-", "-", "[red]error[/]", f"[red]{p['error']}[/]", fmt(p["seconds"], ".2f"))
+            continue
+        grasp = {True: "[green]yes[/]", False: "[red]no[/]", None: "-"}[p["graspable"]]
+        det = ", ".join(f"{k}={fmt(v)}" for k, v in p["details"].items() if isinstance(v, (int, float)))[:60]
+        t.add_row(name, fmt(p["c_combined"]), fmt(p["force_n"], ".1f"), fmt(p["dp_bar"], ".2f"), grasp, det,
+                  fmt(p["seconds"], ".2f"))
+    console().print(t)
+    console().print(f"permeable: {s['s_a_permeability']:.1%} of the {g.diameter_mm:g} mm disc, "
+                    f"{s['s_a_permeability_porous']:.1%} of the {g.porous_diameter_mm:g} mm porous area "
+                    f"({s['n_perm']}/{s['n_total']} cells of {s['d_grid_mm']:g} mm)")
+
+
+COMMANDS = [predict]

@@ -1,0 +1,18 @@
+"""`workbench tui [FILE]`: the terminal workbench."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.argument("file", required=False, type=click.Path())
+@click.option("--gripper", "-g", "gripper_name", default=None, help="Active gripper.")
+def tui(file, gripper_name):
+    """Start the terminal workbench (optionally assessing FILE)."""
+    from ..tui.app import WorkbenchApp
+
+    WorkbenchApp(file=file, gripper_name=gripper_name).run()
+
+
+COMMANDS = [tui]

@@ -1,0 +1,138 @@
+"""Gripper configurations: one TOML file per gripper/membrane. A new membrane is a new file, never a code change.
+
+Shipped grippers live in the package (`workbench/grippers/*.toml`); a gripper saved in the workspace
+(`$WORKBENCH_HOME/grippers/NAME.toml`) overrides a shipped one of the same name, which is how a calibration is
+stored without writing into the installed package.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from . import forces, workspace
+from .errors import ConfigError
+
+SHIPPED_DIR = Path(__file__).parent / "grippers"
+
+
+@dataclass
+class Gripper:
+    name: str
+    description: str = ""
+    diameter_mm: float = 150.0
+    porous_diameter_mm: float = 95.0
+    a_tmax_mm2: float | None = None  # pi D^2 / 4 unless given
+    dp_max_bar: float = 0.42
+    threshold_c: float = 0.15  # success threshold on C_combined (paper, 3.3)
+    membrane: str = ""
+    granulate: str = ""
+    filling: str = ""
+    methods: dict = field(default_factory=dict)  # method name -> calibrated parameters / learned state
+    path: str = ""
+
+    def __post_init__(self):
+        if self.a_tmax_mm2 is None:
+            self.a_tmax_mm2 = forces.disc_area_mm2(self.diameter_mm)
+        self.validate()
+
+    def validate(self) -> None:
+        problems = []
+        if not self.name or not all(ch.isalnum() or ch in "-_." for ch in self.name):
+            problems.append("name must be non-empty letters, digits, '-', '_' or '.'")
+        for key in ("diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar"):
+            val = getattr(self, key)
+            if not isinstance(val, (int, float)) or not math.isfinite(val) or val <= 0:
+                problems.append(f"{key} must be a positive number")
+        if not problems and self.porous_diameter_mm > self.diameter_mm:
+            problems.append("porous_diameter_mm cannot exceed diameter_mm")
+        if not isinstance(self.threshold_c, (int, float)) or not 0 <= self.threshold_c <= 1:
+            problems.append("threshold_c must be in [0, 1]")
+        if problems:
+            raise ConfigError(f"gripper {self.name!r}: " + "; ".join(problems))
+
+    def force_n(self, c_combined: float, dp_bar: float | None = None) -> float:
+        return forces.force_n(c_combined, self.dp_max_bar if dp_bar is None else dp_bar, self.a_tmax_mm2)
+
+    def calibration(self, method: str) -> dict | None:
+        return self.methods.get(method)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for f in fields(self):
+            if f.name in ("path",):
+                continue
+            val = getattr(self, f.name)
+            if val is None or val == "" and f.name not in ("description",):
+                continue
+            out[f.name] = val
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict, path: str = "") -> "Gripper":
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"{path or data.get('name')}: unknown gripper field(s): {', '.join(sorted(unknown))}")
+        if "name" not in data:
+            raise ConfigError(f"{path}: gripper has no name")
+        try:
+            return cls(**data, path=path)
+        except TypeError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+
+
+def load_file(path: str | Path) -> Gripper:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read gripper configuration: {exc}") from None
+    data.setdefault("name", path.stem)
+    return Gripper.from_dict(data, str(path))
+
+
+def user_dir() -> Path:
+    return workspace.subdir("grippers")
+
+
+def available() -> dict[str, Gripper]:
+    """Every gripper by name: shipped ones, overridden by the workspace's."""
+    found: dict[str, Gripper] = {}
+    for d in (SHIPPED_DIR, user_dir()):
+        for p in sorted(d.glob("*.toml")):
+            g = load_file(p)
+            found[g.name] = g
+    return found
+
+
+def get(name: str = "default") -> Gripper:
+    grippers = available()
+    try:
+        return grippers[name]
+    except KeyError:
+        raise ConfigError(f"unknown gripper {name!r} (available: {', '.join(sorted(grippers))})") from None
+
+
+def save(gripper: Gripper) -> Path:
+    """Write the gripper to the workspace atomically (a killed process never leaves half a file)."""
+    import tomli_w
+
+    gripper.validate()
+    path = user_dir() / f"{gripper.name}.toml"
+    tmp = path.with_suffix(".toml.tmp")
+    tmp.write_text(tomli_w.dumps(_clean(gripper.to_dict())))
+    tmp.replace(path)
+    gripper.path = str(path)
+    return path
+
+
+def _clean(obj):
+    """TOML has no null: drop None values, turn tuples into lists."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj

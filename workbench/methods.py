@@ -1,0 +1,138 @@
+"""What a prediction method is, and what it answers. Methods live in plugins; the core only knows this contract.
+
+Like a scikit-learn estimator: keyword hyperparameters in `__init__` (settings), `fit` learns and returns the
+learned state (kept apart from the settings, JSON/TOML-serialisable where the method wants it stored in the
+gripper's calibration), `predict` answers for one grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+from .grid import GridParams, HeightGrid
+
+
+@dataclass
+class Prediction:
+    method: str
+    c_combined: float | None  # None for a method that only classifies
+    dp_bar: float
+    force_n: float | None
+    graspable: bool | None
+    details: dict = field(default_factory=dict)
+    interval: list[float] | None = None  # [low, high] of C_combined
+    error: str | None = None
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return _jsonable(d)
+
+
+def _jsonable(obj):
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+@dataclass
+class TrainingObject:
+    """One object with a measured C_combined for a gripper; its grids come from the cache when they can."""
+
+    name: str
+    category: str
+    c_combined: float
+    geometry_hash: str
+    load_geometry: Callable
+    split: str = "training"
+
+    def grid(self, params: GridParams) -> HeightGrid:
+        from . import cache
+
+        grid = cache.cached_grid(self.geometry_hash, params)
+        if grid is None:
+            geom = self.load_geometry()
+            geom.content_hash = self.geometry_hash
+            grid = cache.grid_for(geom, params)
+        return grid
+
+
+class TrainingSet(list):
+    """A list of TrainingObject with a name; `without(name)` for leave-one-out."""
+
+    def __init__(self, items=(), name: str = ""):
+        super().__init__(items)
+        self.name = name
+
+    def without(self, name: str) -> "TrainingSet":
+        return TrainingSet([o for o in self if o.name != name], self.name)
+
+    @property
+    def names(self) -> list[str]:
+        return [o.name for o in self]
+
+    def fingerprint(self) -> str:
+        import hashlib
+
+        h = hashlib.sha256()
+        for o in sorted(self, key=lambda o: o.name):
+            h.update(f"{o.name}|{o.geometry_hash}|{o.c_combined!r};".encode())
+        return h.hexdigest()[:16]
+
+
+class Method:
+    """Base class for methods. Subclasses set `name`, `description` and implement `fit` and `predict`."""
+
+    name: str = ""
+    description: str = ""
+    needs_training: bool = False  # True: predict needs a state from fit (or the gripper's stored calibration)
+    stores_state: bool = False  # True: the fitted state is small and lives in the gripper's calibration table
+
+    def __init__(self, **params):
+        unknown = set(params) - set(self.default_params())
+        if unknown:
+            raise TypeError(f"{self.name}: unknown hyperparameter(s) {', '.join(sorted(unknown))}")
+        self.params = {**self.default_params(), **params}
+
+    @classmethod
+    def default_params(cls) -> dict:
+        return {}
+
+    def get_params(self) -> dict:
+        return dict(self.params)
+
+    def grid_params(self, gripper, state: dict | None) -> GridParams:
+        """The grid `predict` wants; the core builds (or loads) it before calling `predict`."""
+        return GridParams()
+
+    def stored_state(self, gripper) -> dict | None:
+        return gripper.calibration(self.name) if self.stores_state else None
+
+    def fit(self, training: TrainingSet, gripper, progress=None) -> dict:
+        return {}
+
+    def predict(self, grid: HeightGrid, gripper, state: dict | None, dp_bar: float | None = None) -> Prediction:
+        raise NotImplementedError
+
+    # helper for subclasses
+    def answer(self, c: float | None, gripper, dp_bar: float | None, details: dict | None = None,
+               graspable: bool | None = None, interval=None) -> Prediction:
+        dp = gripper.dp_max_bar if dp_bar is None else dp_bar
+        if c is not None:
+            c = float(min(max(c, 0.0), 1.0))  # C_combined lies in [0, 1] (paper, 2.2)
+        force = None if c is None else gripper.force_n(c, dp)
+        if graspable is None and c is not None:
+            graspable = c >= gripper.threshold_c
+        return Prediction(self.name, c, dp, force, graspable, details or {}, interval)

@@ -1,0 +1,88 @@
+"""The plugin manager: built-in and third-party plugins load alike, from the `workbench` entry-point group."""
+
+from __future__ import annotations
+
+import threading
+
+import pluggy
+
+from . import hookspecs
+from .errors import WorkbenchError
+
+# Core modules that implement hooks themselves (readers and grid builders are part of the core).
+CORE_PLUGINS = ("workbench.readers", "workbench.builders")
+
+_lock = threading.Lock()
+_manager: "Manager | None" = None
+
+
+class Manager:
+    def __init__(self, load_entrypoints: bool = True):
+        import importlib
+
+        self.pm = pluggy.PluginManager("workbench")
+        self.pm.add_hookspecs(hookspecs)
+        for name in CORE_PLUGINS:
+            self.pm.register(importlib.import_module(name), name=name)
+        if load_entrypoints:
+            self.pm.load_setuptools_entrypoints("workbench")
+        self.pm.check_pending()  # a misspelt hook name fails loudly
+        self._cache: dict[str, dict] = {}
+
+    def register(self, plugin, name: str | None = None) -> None:
+        self.pm.register(plugin, name=name)
+        self.pm.check_pending()
+        self._cache.clear()
+
+    def unregister(self, plugin) -> None:
+        self.pm.unregister(plugin)
+        self._cache.clear()
+
+    def _collect(self, hook: str, arity: int) -> dict:
+        if hook in self._cache:
+            return self._cache[hook]
+        found: dict = {}
+
+        def register(*args):
+            if arity == 1:
+                (obj,) = args
+                key = getattr(obj, "name", None)
+                if not key:
+                    raise WorkbenchError(f"{hook}: {obj!r} has no name")
+            else:
+                key, obj = args
+            found[key] = obj
+
+        getattr(self.pm.hook, hook)(register=register)
+        self._cache[hook] = found
+        return found
+
+    def methods(self) -> dict:
+        return self._collect("workbench_register_methods", 1)
+
+    def formats(self) -> dict:
+        return self._collect("workbench_register_formats", 2)
+
+    def shapes(self) -> dict:
+        return self._collect("workbench_register_shapes", 2)
+
+    def grid_builders(self) -> dict:
+        return self._collect("workbench_register_grid_builders", 2)
+
+    def plugin_names(self) -> list[str]:
+        return sorted(n for n, _ in self.pm.list_name_plugin())
+
+
+def get_manager() -> Manager:
+    global _manager
+    with _lock:
+        if _manager is None:
+            _manager = Manager()
+        return _manager
+
+
+def reset_manager(manager: Manager | None = None) -> None:
+    """For tests: drop the shared manager (or install a given one)."""
+    global _manager
+    with _lock:
+        _manager = manager
