@@ -89,11 +89,23 @@ def sample_surface(geom: Geometry, n_points: int, sampler: str = "uniform", seed
     tri = geom.vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     rng = np.random.default_rng(seed)
-    idx = rng.choice(len(faces), size=n_points, p=area / area.sum())
-    r1, r2 = rng.random(n_points), rng.random(n_points)
-    s = np.sqrt(r1)
+    # Stratified uniform sampling: plain i.i.d. points leave ~e^-density cells empty by chance (9 false holes in a
+    # 150 mm disc at 300,000 points), the mislabelling the paper warns of. Systematic sampling along the cumulative
+    # area gives each triangle its share of points to within one, and a randomly shifted R2 low-discrepancy
+    # sequence spreads them evenly inside it. Still uniform in expectation, seeded and reproducible.
+    cum = np.cumsum(area)
+    pos = (rng.random() + np.arange(n_points)) * (cum[-1] / n_points)
+    idx = np.minimum(np.searchsorted(cum, pos, side="right"), len(faces) - 1)
+    per_tri = np.bincount(idx, minlength=len(faces))
+    j = np.arange(n_points) - np.repeat(np.cumsum(per_tri) - per_tri, per_tri)
+    shift = rng.random((len(faces), 2))
+    g = 1.32471795724474602596  # plastic number: R2 sequence
+    u = np.mod(shift[idx, 0] + j / g, 1.0)
+    v = np.mod(shift[idx, 1] + j / g**2, 1.0)
+    flip = u + v > 1  # fold the unit square onto the triangle (area-preserving)
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     a, b, c = tri[idx, 0], tri[idx, 1], tri[idx, 2]
-    return a * (1 - s)[:, None] + b * (s * (1 - r2))[:, None] + c * (s * r2)[:, None]
+    return a + (b - a) * u[:, None] + (c - a) * v[:, None]
 
 
 def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGrid:
@@ -134,30 +146,36 @@ def build_raster(geom: Geometry, params: GridParams, progress=None, chunk_candid
     x1, y1 = np.minimum(x1, mx_n - 1), np.minimum(y1, my_n - 1)
     wx, wy = np.maximum(x1 - x0 + 1, 0), np.maximum(y1 - y0 + 1, 0)
     ncand = wx * wy
+    # per triangle: barycentric l1, l2 and the height as affine functions of (x, y), so that each candidate point
+    # gathers 9 scalars instead of its triangle's 3 x 3 vertices
+    ax, ay, bx, by, cx, cy = tri[:, 0, 0], tri[:, 0, 1], tri[:, 1, 0], tri[:, 1, 1], tri[:, 2, 0], tri[:, 2, 1]
+    det = (by - cy) * (ax - cx) + (cx - bx) * (ay - cy)
+    det = np.where(det == 0, np.inf, det)
+    a1, b1 = (by - cy) / det, (cx - bx) / det
+    a2, b2 = (cy - ay) / det, (ax - cx) / det
+    c1, c2 = -(a1 * cx + b1 * cy), -(a2 * cx + b2 * cy)
+    za, zb, zc = tri[:, 0, 2] - tri[:, 2, 2], tri[:, 1, 2] - tri[:, 2, 2], tri[:, 2, 2]
+    coef = np.stack([a1, b1, c1, a2, b2, c2, za, zb, zc])  # (9, n_tri): rows repeat contiguously
     keep = np.flatnonzero(ncand > 0)
     cum = np.cumsum(ncand[keep])
     n_chunks = max(1, int(math.ceil(cum[-1] / chunk_candidates))) if len(cum) else 0
     bounds_idx = np.searchsorted(cum, np.arange(1, n_chunks) * chunk_candidates)
+    eps = -1e-9  # inclusive edges: a point on an edge shared by two triangles is covered by both
     for ci, sel in enumerate(np.split(keep, bounds_idx)):
         if len(sel) == 0:
             continue
         nc = ncand[sel]
-        t = np.repeat(np.arange(len(sel)), nc)
         local = np.arange(nc.sum()) - np.repeat(np.cumsum(nc) - nc, nc)
-        wxs = wx[sel][t]
-        mx = x0[sel][t] + local % wxs
-        my = y0[sel][t] + local // wxs
+        wxs = np.repeat(wx[sel], nc)
+        mx = np.repeat(x0[sel], nc) + local % wxs
+        my = np.repeat(y0[sel], nc) + local // wxs
         px, py = ox + mx * h, oy + my * h
-        T = tri[sel][t]
-        ax, ay, bx, by, cx, cy = T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1], T[:, 2, 0], T[:, 2, 1]
-        det = (by - cy) * (ax - cx) + (cx - bx) * (ay - cy)
-        l1 = ((by - cy) * (px - cx) + (cx - bx) * (py - cy)) / det
-        l2 = ((cy - ay) * (px - cx) + (ax - cx) * (py - cy)) / det
-        l3 = 1 - l1 - l2
-        eps = -1e-9
-        ok = (l1 >= eps) & (l2 >= eps) & (l3 >= eps)
-        z = l1 * T[:, 0, 2] + l2 * T[:, 1, 2] + l3 * T[:, 2, 2]
-        np.maximum.at(zbuf, (my * mx_n + mx)[ok], z[ok])
+        k = np.repeat(coef[:, sel], nc, axis=1)
+        l1 = k[0] * px + k[1] * py + k[2]
+        l2 = k[3] * px + k[4] * py + k[5]
+        ok = (l1 >= eps) & (l2 >= eps) & (1 - l1 - l2 >= eps)
+        z = l1[ok] * k[6, ok] + l2[ok] * k[7, ok] + k[8, ok]
+        np.maximum.at(zbuf, (my * mx_n + mx)[ok], z)
         if progress:
             progress(ci + 1, n_chunks, "rasterising triangles")
     sub = zbuf.reshape(ny, s, nx, s).transpose(0, 2, 1, 3).reshape(ny * nx, s * s)

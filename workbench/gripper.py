@@ -98,22 +98,31 @@ def user_dir() -> Path:
     return workspace.subdir("grippers")
 
 
-def available() -> dict[str, Gripper]:
-    """Every gripper by name: shipped ones, overridden by the workspace's."""
+def available(errors: list | None = None) -> dict[str, Gripper]:
+    """Every gripper by name: shipped ones, overridden by the workspace's. A broken file is skipped (and its
+    ConfigError appended to `errors`), so one bad file does not take every other gripper down with it."""
     found: dict[str, Gripper] = {}
     for d in (SHIPPED_DIR, user_dir()):
         for p in sorted(d.glob("*.toml")):
-            g = load_file(p)
+            try:
+                g = load_file(p)
+            except ConfigError as exc:
+                if errors is not None:
+                    errors.append(exc)
+                continue
             found[g.name] = g
     return found
 
 
 def get(name: str = "default") -> Gripper:
-    grippers = available()
-    try:
+    errors: list = []
+    grippers = available(errors)
+    if name in grippers:
         return grippers[name]
-    except KeyError:
-        raise ConfigError(f"unknown gripper {name!r} (available: {', '.join(sorted(grippers))})") from None
+    for exc in errors:
+        if Path(str(exc).split(":")[0]).stem == name:
+            raise exc
+    raise ConfigError(f"unknown gripper {name!r} (available: {', '.join(sorted(grippers))})")
 
 
 def save(gripper: Gripper) -> Path:

@@ -1,0 +1,68 @@
+"""Gripper configurations and the force model (Eq. 1)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from workbench import forces, gripper
+from workbench.errors import ConfigError
+
+
+def test_default_gripper_is_the_papers():
+    g = gripper.get("default")
+    assert g.diameter_mm == 150 and g.porous_diameter_mm == 95
+    assert g.dp_max_bar == 0.42 and g.threshold_c == 0.15
+    assert g.a_tmax_mm2 == pytest.approx(math.pi * 150**2 / 4)
+
+
+def test_force_model_c_015_at_042_bar_is_111_3_n():
+    g = gripper.get("default")
+    assert g.force_n(0.15, 0.42) == pytest.approx(111.3, abs=0.05)  # paper 3.3
+    assert forces.force_n(1.0, 1.0, 100.0) == pytest.approx(10.0)  # 1 bar on 100 mm^2 is 10 N
+    assert forces.c_from_force(g.force_n(0.3, 0.2), 0.2, g.a_tmax_mm2) == pytest.approx(0.3)
+
+
+def test_min_dp_formula():
+    # dp = m g S / (C A_tmax): 5 kg, S = 2, C = 0.3 on the default gripper
+    a = math.pi * 150**2 / 4
+    dp = forces.min_dp_bar(5.0, 2.0, 0.3, a)
+    assert dp == pytest.approx(5 * 9.81 * 2 / (0.3 * 0.1 * a))
+    assert forces.min_dp_bar(5.0, 2.0, 0.0, a) == math.inf
+
+
+def test_new_membrane_is_a_new_file(fresh_home):
+    g = gripper.get("default")
+    stiff = gripper.Gripper.from_dict({**g.to_dict(), "name": "stiff", "membrane": "2 mm PU", "a_tmax_mm2": 15000.0})
+    path = gripper.save(stiff)
+    assert path.parent == fresh_home / "grippers"
+    back = gripper.get("stiff")
+    assert back.membrane == "2 mm PU" and back.a_tmax_mm2 == 15000.0
+    assert "stiff" in gripper.available() and "default" in gripper.available()
+
+
+def test_workspace_gripper_overrides_shipped(fresh_home):
+    g = gripper.get("default")
+    g.methods["dummy"] = {"a": 1.0}
+    gripper.save(g)
+    assert gripper.get("default").methods["dummy"] == {"a": 1.0}
+
+
+@pytest.mark.parametrize("bad", [{"diameter_mm": -1}, {"porous_diameter_mm": 200}, {"threshold_c": 2},
+                                 {"dp_max_bar": 0}, {"colour": "red"}, {"name": "a b"}])
+def test_invalid_gripper_rejected(bad):
+    data = {"name": "x", **bad}
+    with pytest.raises(ConfigError):
+        gripper.Gripper.from_dict(data)
+
+
+def test_broken_toml_is_a_config_error(fresh_home):
+    (fresh_home / "grippers").mkdir(exist_ok=True)
+    (fresh_home / "grippers" / "broken.toml").write_text("name = [")
+    errors = []
+    assert "default" in gripper.available(errors)  # one bad file does not hide the others
+    assert "broken.toml" in str(errors[0])
+    with pytest.raises(ConfigError) as exc:
+        gripper.get("broken")
+    assert "broken.toml" in str(exc.value)

@@ -1,0 +1,179 @@
+"""What every screen shares: the frame (top bar, body, footer), gripper choices, parsing and progress messages.
+
+Nothing here imports the heavy core modules at import time: the first screen must draw within 2 s of launch.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+from textual.app import ComposeResult
+from textual.message import Message
+from textual.screen import Screen
+from textual.widgets import Footer, Static
+
+# mode name -> (key, label): the order of the top bar and of the `1`..`5` bindings
+MODES = {
+    "assess": ("1", "Assess"),
+    "register": ("2", "Register"),
+    "compare": ("3", "Compare"),
+    "calibrate": ("4", "Calibrate"),
+    "data": ("5", "Data"),
+}
+
+
+def nav_markup(current: str, gripper_name: str) -> str:
+    parts = []
+    for mode, (key, label) in MODES.items():
+        text = f" {key} {label} "
+        if mode == current:
+            parts.append(f"[reverse]{text}[/]")
+        else:
+            parts.append(f"[@click=app.switch_mode('{mode}')]{text}[/]")
+    return "[b]Grip Workbench[/] " + "".join(parts) + f"  [dim]gripper[/] [b]{gripper_name}[/]"
+
+
+class TopBar(Static):
+    """One line: the title, the screens (current one reversed) and the active gripper."""
+
+    def __init__(self, mode: str):
+        super().__init__("", id="topbar", markup=True)
+        self.mode = mode
+
+    def refresh_bar(self) -> None:
+        self.update(nav_markup(self.mode, getattr(self.app, "gripper_name", "default")))
+
+    def on_mount(self) -> None:
+        self.refresh_bar()
+
+
+class WorkbenchScreen(Screen):
+    """A mode's screen: top bar, `compose_body`, footer with the bindings."""
+
+    MODE = ""
+
+    def compose(self) -> ComposeResult:
+        yield TopBar(self.MODE)
+        yield from self.compose_body()
+        yield Footer()
+
+    def compose_body(self) -> ComposeResult:
+        yield from ()
+
+    def on_screen_resume(self) -> None:
+        self.query_one(TopBar).refresh_bar()
+        self.active_gripper_changed()
+
+    def active_gripper_changed(self) -> None:
+        """Called when the screen comes back or the active gripper changes; screens refresh their choices."""
+
+
+# ----------------------------------------------------------------------------- grippers
+
+
+def gripper_options() -> tuple[list[tuple[str, str]], str | None]:
+    """(label, name) choices of every gripper, and a problem message if a configuration could not be read."""
+    from ..errors import WorkbenchError
+    from ..gripper import available
+
+    try:
+        grippers = available()
+    except WorkbenchError as exc:
+        return [("default", "default")], str(exc)
+    return [(name, name) for name in sorted(grippers)], None
+
+
+def refresh_gripper_select(select, app, follow_active: bool = True) -> None:
+    """Fill a gripper Select; keep its choice unless the active gripper changed (then follow it)."""
+    options, problem = gripper_options()
+    names = [v for _, v in options]
+    current = select.value if isinstance(select.value, str) else None
+    active = getattr(app, "gripper_name", "default")
+    last_active = getattr(select, "_last_active", None)
+    select.set_options(options)
+    if follow_active and (current is None or active != last_active):
+        current = active
+    if current not in names:
+        current = names[0] if names else None
+    if current is not None:
+        select.value = current
+    select._last_active = active
+    if problem:
+        app.notify(problem, severity="error", title="grippers")
+
+
+# ----------------------------------------------------------------------------- parsing and formatting
+
+
+def parse_float(text: str, what: str, low: float | None = None, high: float | None = None,
+                low_open: bool = True) -> float:
+    """A finite number from a text field, or ValueError with a message an operator can act on."""
+    try:
+        value = float(text.strip().replace(",", "."))
+    except ValueError:
+        raise ValueError(f"{what}: {text.strip()!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{what} must be finite")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{what} must be {'>' if low_open else '≥'} {low:g}")
+    if high is not None and value > high:
+        raise ValueError(f"{what} must be ≤ {high:g}")
+    return value
+
+
+def fmt(value, spec: str = ".3f", none: str = "–") -> str:
+    if value is None:
+        return none
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    try:
+        if isinstance(value, float) and not math.isfinite(value):
+            return none
+        return format(value, spec)
+    except (TypeError, ValueError):
+        return str(value)
+
+
+def pct(value) -> str:
+    return fmt(None if value is None else 100.0 * value, ".1f") + ("%" if value is not None else "")
+
+
+# ----------------------------------------------------------------------------- progress from workers
+
+
+class WorkProgress(Message):
+    """A worker's progress, posted to the screen that started it (`key` says which job)."""
+
+    def __init__(self, key: str, done: int, total: int, text: str):
+        super().__init__()
+        self.key, self.done, self.total, self.text = key, done, total, text
+
+
+def worker_progress(target, key: str, min_interval_s: float = 0.05) -> Callable[[int, int, str], None]:
+    """A core `progress(done, total, message)` callback for the current thread worker: it posts WorkProgress to
+    `target` (at most every `min_interval_s`, always the last step) and raises Cancelled once the worker is
+    cancelled, which is how the core's long jobs stop cleanly."""
+    from textual.worker import get_current_worker
+
+    from ..progress import Cancelled
+
+    worker = get_current_worker()
+    last = [0.0]
+
+    def progress(done: int, total: int, message: str = "") -> None:
+        if worker.is_cancelled:
+            raise Cancelled("cancelled")
+        now = time.monotonic()
+        if now - last[0] >= min_interval_s or (total and done >= total):
+            last[0] = now
+            target.post_message(WorkProgress(key, done, total, message))
+
+    return progress
+
+
+def error_text(exc: BaseException) -> str:
+    from ..errors import WorkbenchError
+
+    return str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
