@@ -90,3 +90,35 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         progress(len(methods), len(methods), "done")
     return {"file": geom.source, "gripper": gripper.name, "grid": summary, "predictions": preds,
             "seconds": time.perf_counter() - t0}
+
+
+def predict_path(job: dict) -> dict:
+    """A picklable unit of batch work: read one file and assess it. Errors come back in the result (`error`)."""
+    import warnings
+
+    from . import geometry
+    from . import gripper as gripper_mod
+
+    path = job["file"]
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            geom = geometry.load(path, job.get("units", "mm"))
+        g = gripper_mod.get(job.get("gripper", "default"))
+        res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"))
+    except WorkbenchError as exc:
+        return {"file": path, "error": str(exc)}
+    res["predictions"] = {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
+                          for k, v in res["predictions"].items()}
+    res["file"] = path
+    if caught:
+        res["warnings"] = [str(w.message) for w in caught]
+    return res
+
+
+def list_parts(directory) -> list[str]:
+    """The geometry files in a folder (by the registered extensions), sorted by name."""
+    from pathlib import Path
+
+    exts = set(get_manager().formats())
+    return sorted(str(p) for p in Path(directory).iterdir() if p.is_file() and p.suffix.lower().lstrip(".") in exts)

@@ -70,7 +70,7 @@ class Prepared:
     diameters_mm: np.ndarray
     bin_index: np.ndarray  # per region cell: first diameter index whose disc holds it
     total_by_diameter: np.ndarray  # n_total per diameter (Eq. 3's denominator)
-    d_grid_mm: float
+    grid: HeightGrid  # the cut grid the arrays above belong to
 
 
 def prepare(grid: HeightGrid, diameters: np.ndarray, region_diameter_mm: float | None = None) -> Prepared:
@@ -87,7 +87,7 @@ def prepare(grid: HeightGrid, diameters: np.ndarray, region_diameter_mm: float |
     h = np.where(g.permeable, np.nan, g.height_mm)
     bin_index = np.searchsorted(diameters / 2 + EPS_MM, r[region], side="left")
     total = np.cumsum(np.bincount(bin_index, minlength=len(diameters) + 1)[: len(diameters)])
-    return Prepared(h, rough, region, r, diameters, bin_index, total, d)
+    return Prepared(h, rough, region, r, diameters, bin_index, total, g)
 
 
 def segments(prep: Prepared, z_grasp_mm: float, connectivity: int = 8):
@@ -136,17 +136,20 @@ def s_a_extended_table(prep: Prepared, z_grasp_mm, z_comb_mm, connectivity: int 
 
 
 def contact_mask(grid: HeightGrid, z_grasp_mm: float, z_comb_mm: float, diameter_mm: float,
-                 connectivity: int = 8, combine: str = "top", region_diameter_mm: float | None = None):
-    """The contact cells of a grid (for pictures and `details`): (cut grid, contact mask, S_a_extended)."""
-    prep = prepare(grid, np.array([diameter_mm]), region_diameter_mm)
-    graspable = prep.region & np.isfinite(prep.height_mm) & (prep.roughness_mm <= z_grasp_mm)
-    labels, n = ndimage.label(graspable, structure=_STRUCTURE[connectivity])
-    mask = np.zeros(labels.shape, bool)
-    if n:
-        maxima = np.asarray(ndimage.maximum(prep.height_mm, labels, index=np.arange(1, n + 1)), float)
-        keep = np.concatenate([[False], contact_segments(maxima, z_comb_mm, combine)])
-        mask = keep[labels]
-    in_disc = prep.region & (prep.radius_mm <= diameter_mm / 2 + EPS_MM)
-    mask &= in_disc
+                 connectivity: int = 8, combine: str = "top", region_diameter_mm: float | None = None) -> dict:
+    """The contact cells of one grid at one diameter, for pictures and checks: the cut grid it refers to, masks of
+    the contact and the graspable cells inside the disc, n_contact, n_total and S_a_extended."""
+    prep = prepare(grid, np.array([diameter_mm], float), region_diameter_mm)
+    labels, maxima = segments(prep, z_grasp_mm, connectivity)
+    keep = np.concatenate([[False], contact_segments(maxima, z_comb_mm, combine)])
+    in_disc = np.zeros(prep.region.shape, bool)
+    in_disc[prep.region] = prep.bin_index == 0
+    contact = np.zeros(prep.region.shape, bool)
+    contact[prep.region] = keep[labels] & (prep.bin_index == 0)
+    graspable = np.zeros(prep.region.shape, bool)
+    graspable[prep.region] = (labels > 0) & (prep.bin_index == 0)
     n_total = int(in_disc.sum())
-    return mask, graspable & in_disc, (mask.sum() / n_total if n_total else 0.0), n_total
+    n_contact = int(contact.sum())
+    return {"grid": prep.grid, "contact": contact, "graspable": graspable, "inside": in_disc,
+            "n_contact": n_contact, "n_total": n_total,
+            "s_a_extended": n_contact / n_total if n_total else 0.0}

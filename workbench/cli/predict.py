@@ -14,8 +14,17 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--dp", "dp_bar", type=float, default=None, help="Pressure difference in bar (default: the gripper's maximum).")
 @units_option
 @json_option
-def predict(files, gripper_name, methods, dp_bar, units, as_json):
-    """Predict C_combined, force and graspability of each FILE with every method."""
+@click.option("--jobs", "-j", type=int, default=None, help="Worker processes for a batch (default: all cores).")
+@click.option("--executor", type=click.Choice(["local", "serial", "dask"]), default=None,
+              help="Where batch work runs: local processes (default), serially, or a Dask LocalCluster.")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="Run a batch on an existing Dask cluster.")
+def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler):
+    """Predict C_combined, force and graspability of each FILE with every method.
+
+    A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
+    (a bad file is reported in its line as `error`; the exit status is 2 if any failed)."""
+    from pathlib import Path
+
     from .. import assess, geometry, gripper as gripper_mod
     from ..errors import WorkbenchError
     from ..progress import rich_progress
@@ -25,6 +34,9 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json):
     if dp_bar is not None and not 0 < dp_bar <= g.dp_max_bar:
         fail(f"--dp {dp_bar} is outside (0, {g.dp_max_bar}] bar for gripper {g.name!r}")
     meths = assess.instantiate(list(methods) or None)
+    if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
+        _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler)
+        return
     results, failed = [], 0
     for path in files:
         try:
@@ -44,6 +56,45 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json):
             _print_table(res, g)
     if as_json:
         echo_json(results)
+    if failed:
+        raise SystemExit(2)
+
+
+def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler) -> None:
+    import json
+    import sys
+    from pathlib import Path
+
+    from .. import assess
+    from ..executor import TaskError, get_executor
+    from ..methods import _jsonable
+    from ..progress import rich_progress
+
+    parts = []
+    for p in paths:
+        parts.extend(assess.list_parts(p) if Path(p).is_dir() else [p])
+    # fit every method once here, so that workers find the training grids and states cached on disk
+    jobs_list = [{"file": p, "gripper": g.name, "methods": methods, "dp_bar": dp_bar, "units": units} for p in parts]
+    failed = 0
+    rows = []
+    with get_executor(executor, jobs, scheduler) as ex, rich_progress("predicting", enabled=None) as progress:
+        for done, (i, res) in enumerate(ex.map_unordered(assess.predict_path, jobs_list), 1):
+            if isinstance(res, TaskError):
+                res = {"file": parts[i], "error": res.error}
+            if "error" in res:
+                failed += 1
+                if not as_json:
+                    click.echo(f"workbench: error: {res['error']}", err=True)
+            if as_json:
+                sys.stdout.write(json.dumps(_jsonable(res)) + "\n")
+                sys.stdout.flush()
+            else:
+                rows.append(res)
+            progress(done, len(parts), Path(parts[i]).name)
+    if not as_json:
+        for res in sorted(rows, key=lambda r: r["file"]):
+            if "error" not in res:
+                _print_table(res, g)
     if failed:
         raise SystemExit(2)
 

@@ -1,22 +1,93 @@
-"""The terminal workbench application."""
+"""The terminal workbench: one screen per task (a Textual mode each), switched with 1-5, help on `?`.
+
+Screens are imported when first shown, and the core's heavy modules only inside workers, so the first screen
+draws quickly even over a slow SSH link.
+"""
 
 from __future__ import annotations
 
-from textual.app import App, ComposeResult
+from typing import Iterable
+
+from textual.app import App, SystemCommand
 from textual.binding import Binding
-from textual.widgets import Footer, Header, Static
+from textual.screen import Screen
+
+from .common import MODES as NAV
+
+
+def _screen(module: str, cls: str):
+    def make() -> Screen:
+        import importlib
+
+        return getattr(importlib.import_module(f"workbench.tui.{module}"), cls)()
+
+    return make
 
 
 class WorkbenchApp(App):
     TITLE = "Grip Workbench"
-    BINDINGS = [Binding("q", "quit", "Quit", id="quit"), Binding("ctrl+q", "quit", "Quit", show=False, id="quit2")]
+    CSS_PATH = "app.tcss"
+    MODES = {
+        "assess": _screen("assess", "AssessScreen"),
+        "register": _screen("register", "RegisterScreen"),
+        "compare": _screen("compare", "CompareScreen"),
+        "calibrate": _screen("calibrate", "CalibrateScreen"),
+        "data": _screen("datasets", "DataScreen"),
+    }
+    BINDINGS = [
+        Binding("q", "quit", "Quit", id="app.quit"),
+        Binding("ctrl+q", "quit", "Quit", show=False, priority=True, id="app.quit-ctrl"),
+        Binding("question_mark,f1", "help", "Help", id="app.help"),
+        *[Binding(key, f"switch_mode('{mode}')", label, show=False, id=f"app.mode-{mode}")
+          for mode, (key, label) in NAV.items()],
+    ]
 
     def __init__(self, file: str | None = None, gripper_name: str | None = None):
         super().__init__()
         self.file = file
         self.gripper_name = gripper_name or "default"
+        self.assessed_path: str | None = None  # the part last loaded on the assess screen
 
-    def compose(self) -> ComposeResult:
-        yield Header()
-        yield Static(f"Gripper: {self.gripper_name}\nPart: {self.file or '(none)'}", id="welcome")
-        yield Footer()
+    def on_mount(self) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import get
+
+        try:
+            get(self.gripper_name)
+        except WorkbenchError as exc:
+            self.notify(f"{exc}; using 'default'", severity="error", timeout=8)
+            self.gripper_name = "default"
+        self.switch_mode("assess")
+
+    # ------------------------------------------------------------------ actions
+    def action_help(self) -> None:
+        from .help import HelpScreen
+
+        if not isinstance(self.screen, HelpScreen):
+            self.push_screen(HelpScreen())
+
+    def set_active_gripper(self, name: str) -> None:
+        self.gripper_name = name
+        self.notify(f"active gripper: {name}", timeout=3)
+        from .common import WorkbenchScreen
+
+        if isinstance(self.screen, WorkbenchScreen):  # the other screens refresh when they come back
+            self.screen.on_screen_resume()
+
+    def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
+        yield from super().get_system_commands(screen)
+        for mode, (key, label) in NAV.items():
+            yield SystemCommand(f"Go to {label}", f"Switch to the {label} screen (key {key})",
+                                lambda mode=mode: self.switch_mode(mode))
+        yield SystemCommand("Help", "Every key binding of every screen (?)", self.action_help)
+        yield SystemCommand("Open a part", "Browse for a part file and assess it (ctrl+o)", self._open_part)
+        yield SystemCommand("Build the paper's training dataset", "Datasets screen: build paper-training",
+                            self._build_paper)
+
+    def _open_part(self) -> None:
+        self.switch_mode("assess")
+        self.call_after_refresh(lambda: self.screen.action_browse())
+
+    def _build_paper(self) -> None:
+        self.switch_mode("data")
+        self.call_after_refresh(lambda: self.screen.action_build())

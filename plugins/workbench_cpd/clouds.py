@@ -1,0 +1,153 @@
+"""Point clouds for CPD (paper 3.2): a height grid cut to the gripper disc, centred in x-y, minimum height at 0.
+
+A `Cloud` holds the points at the scoring resolution (the grid's own, 1 mm by default) and voxel-downsampled copies
+at the coarse and refine resolutions, plus its rotational symmetry about z (in rotation steps). Clouds of training
+objects are cached on disk under `cache/cpd/clouds`, keyed by the geometry hash, the grid parameters, the disc
+diameter and the cloud settings, so a fit after the first one only reads small npz files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+CLOUD_VERSION = 1  # bump when the way a cloud is made changes: old cache files are then ignored
+JITTER_MM = 1e-6  # rustcpd's k-d tree (kiddo) panics when > 32 points share one coordinate, as every lattice does
+
+
+@dataclass
+class Cloud:
+    key: str  # identity of the geometry (its content hash, or a hash of the grid for hand-made grids)
+    points_mm: np.ndarray  # (N, 3) at the scoring resolution
+    coarse_mm: np.ndarray  # (N5, 3) voxel-downsampled to the coarse resolution
+    refine_mm: np.ndarray  # (N3, 3) voxel-downsampled to the refine resolution
+    symmetry: int  # smallest number of rotation steps that maps the cloud onto itself (n_rotations: none)
+    _trees: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def tree(self, which: str = "points"):
+        """k-d tree of one of the point sets, built once."""
+        if which not in self._trees:
+            from scipy.spatial import cKDTree
+
+            self._trees[which] = cKDTree(getattr(self, f"{which}_mm"))
+        return self._trees[which]
+
+
+def voxel_downsample(points_mm: np.ndarray, d_mm: float) -> np.ndarray:
+    """Mean point of each d x d column in x-y (a height field has one surface per column): open3d's voxel
+    downsampling in 2-D. Columns are centred on multiples of d, so the disc centre is a column centre."""
+    if len(points_mm) == 0:
+        return points_mm.copy()
+    ij = np.floor(points_mm[:, :2] / d_mm + 0.5).astype(np.int64)
+    _, inv, counts = np.unique(ij, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    out = np.zeros((len(counts), 3))
+    for c in range(3):
+        out[:, c] = np.bincount(inv, weights=points_mm[:, c], minlength=len(counts)) / counts
+    return out
+
+
+def jittered(points_mm: np.ndarray, seed: int = 0) -> np.ndarray:
+    """The points moved by at most JITTER_MM (deterministic): breaks the ties of a lattice for rustcpd."""
+    rng = np.random.default_rng(seed)
+    return points_mm + rng.uniform(-JITTER_MM, JITTER_MM, points_mm.shape)
+
+
+def rotation_z(angle_deg: float) -> np.ndarray:
+    """Row-vector rotation matrix about z (points @ R)."""
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def disc_points(grid, diameter_mm: float) -> np.ndarray:
+    """Paper 3.2: cut to the gripper diameter, centred in x-y, minimum height moved to 0; the surface cells."""
+    return grid.cut(diameter_mm).normalised().to_points()
+
+
+def grid_key(grid) -> str:
+    """Identity of a grid's geometry: the content hash the core put in its meta, else a hash of the grid itself."""
+    if grid.meta.get("source_hash"):
+        return str(grid.meta["source_hash"])
+    h = hashlib.sha256()
+    for a in (grid.height_mm, grid.count, np.asarray(grid.origin_mm, float)):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr(grid.d_grid_mm).encode())
+    return "grid-" + h.hexdigest()[:32]
+
+
+def symmetry_steps(points_mm: np.ndarray, d_grid_mm: float, n_rotations: int, tol_mm: float) -> int:
+    """Smallest divisor s of n_rotations such that turning the cloud by s steps of 360/n_rotations maps it onto
+    itself: the height field, looked up in its own x-y lattice, moves by less than tol_mm RMS and no surface point
+    lands on an empty cell. A plate or a cone gives 1, an edge or a cylinder n_rotations/2, most parts n_rotations."""
+    if len(points_mm) < 3:
+        return n_rotations
+    xy, z = points_mm[:, :2], points_mm[:, 2]
+    lo = np.floor(xy.min(axis=0) / d_grid_mm + 0.5).astype(int)
+    ij = np.floor(xy / d_grid_mm + 0.5).astype(int) - lo
+    shape = ij.max(axis=0) + 1
+    height = np.full(shape, np.nan)
+    height[ij[:, 0], ij[:, 1]] = z
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    inner = r <= r.max() - 1.5 * d_grid_mm  # points whose turned position stays inside the disc
+    for s in sorted(d for d in range(1, n_rotations) if n_rotations % d == 0):
+        turned = xy[inner] @ rotation_z(360.0 * s / n_rotations)[:2, :2]
+        tij = np.floor(turned / d_grid_mm + 0.5).astype(int) - lo
+        ok = np.all((tij >= 0) & (tij < shape), axis=1)
+        if not ok.all():
+            continue
+        zt = height[tij[:, 0], tij[:, 1]]
+        if np.isnan(zt).mean() > 0.002:
+            continue
+        dz = zt - z[inner]
+        if math.sqrt(np.nanmean(dz**2)) < tol_mm:
+            return s
+    return n_rotations
+
+
+@dataclass(frozen=True)
+class CloudParams:
+    diameter_mm: float
+    coarse_mm: float = 5.0
+    refine_mm: float = 3.0
+    n_rotations: int = 12
+    symmetry_tol_mm: float = 0.5
+
+    def key(self) -> dict:
+        return {"v": CLOUD_VERSION, "diameter_mm": self.diameter_mm, "coarse_mm": self.coarse_mm,
+                "refine_mm": self.refine_mm, "n_rotations": self.n_rotations, "symmetry_tol_mm": self.symmetry_tol_mm}
+
+
+def make_cloud(grid, p: CloudParams, key: str | None = None) -> Cloud:
+    pts = disc_points(grid, p.diameter_mm)
+    return Cloud(key or grid_key(grid), pts, voxel_downsample(pts, p.coarse_mm), voxel_downsample(pts, p.refine_mm),
+                 symmetry_steps(pts, grid.d_grid_mm, p.n_rotations, p.symmetry_tol_mm))
+
+
+def cloud_path(key: str, grid_params_key: str, p: CloudParams) -> Path:
+    from workbench import workspace
+
+    h = hashlib.sha256(json.dumps([key, grid_params_key, p.key()], sort_keys=True).encode()).hexdigest()[:24]
+    return workspace.subdir("cache/cpd/clouds") / f"{h}.npz"
+
+
+def cached_cloud(obj, grid_params, p: CloudParams) -> Cloud:
+    """The cloud of a TrainingObject, from the disk cache when it has been made before."""
+    path = cloud_path(obj.geometry_hash, grid_params.key(), p)
+    if path.exists():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return Cloud(obj.geometry_hash, z["points"], z["coarse"], z["refine"], int(z["symmetry"]))
+        except Exception:  # a damaged cache file is rebuilt, never trusted
+            path.unlink(missing_ok=True)
+    cloud = make_cloud(obj.grid(grid_params), p, key=obj.geometry_hash)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, points=cloud.points_mm, coarse=cloud.coarse_mm, refine=cloud.refine_mm,
+             symmetry=np.array(cloud.symmetry))
+    tmp.replace(path)  # atomic: a killed process never leaves half a cache file
+    return cloud

@@ -1,0 +1,147 @@
+"""Rigid CPD of one cloud onto another over z-rotations, and the residual that the similarity is made from.
+
+The answer for a pair is the symmetric nearest-neighbour RMS distance (mm) between the two clouds at the scoring
+resolution after the best rigid registration found over the z-rotations of the source. Two searches give it:
+
+* `register_reference`: the slow reference — CPD at `reference_mm` (2 mm) from every one of the n rotations.
+* `register_pair`: coarse-to-fine — rank the rotations by a registration-free distance (centroids matched) at the
+  coarse resolution, skip rotations that the clouds' symmetry makes equivalent, run CPD at the coarse resolution
+  (5 mm) from the best few, refine the best of those with CPD at 3 mm (started from the coarse pose and sigma^2),
+  score on the full-resolution clouds.
+
+Scale is fixed to 1 (rustcpd `scale=False`): all clouds are cut to the same disc, and a part's size and curvature
+are what the gripper feels — a 100 mm cylinder scaled up is a 150 mm cylinder, which grips differently.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .clouds import Cloud, jittered, rotation_z, voxel_downsample
+
+
+@dataclass(frozen=True)
+class CPDParams:
+    n_rotations: int = 12  # query rotations about z (paper 3.2)
+    coarse_rotations: int = 3  # rotations registered at the coarse resolution (fast search)
+    outlier_weight: float = 0.0  # CPD w (pycpd's default)
+    max_iterations: int = 100
+    tolerance: float = 1e-3  # rustcpd's relative tolerance
+    reference_mm: float = 2.0  # resolution of the slow reference
+
+    def key(self) -> dict:
+        return {"n_rotations": self.n_rotations, "coarse_rotations": self.coarse_rotations,
+                "outlier_weight": self.outlier_weight, "max_iterations": self.max_iterations,
+                "tolerance": self.tolerance, "scale": False}
+
+
+@dataclass
+class PairResult:
+    rms_mm: float  # symmetric nearest-neighbour RMS after registration, at the scoring resolution
+    rotation_deg: float  # the start rotation of the source that gave it
+    matrix: np.ndarray  # source points @ matrix + translation = registered source
+    translation: np.ndarray
+    registrations: int  # CPD runs spent
+    seconds: float = 0.0
+
+
+def nn_rms(a_mm: np.ndarray, b_mm: np.ndarray, b_tree=None) -> float:
+    """Symmetric nearest-neighbour RMS distance between two clouds: sqrt of the mean of both directions' mean
+    squared distance, so a part missing a region and a part with an extra one are penalised alike."""
+    from scipy.spatial import cKDTree
+
+    if len(a_mm) == 0 or len(b_mm) == 0:
+        return math.inf
+    b_tree = b_tree or cKDTree(b_mm)
+    d_ab = b_tree.query(a_mm)[0]
+    d_ba = cKDTree(a_mm).query(b_mm)[0]
+    return math.sqrt(0.5 * (np.mean(d_ab**2) + np.mean(d_ba**2)))
+
+
+def rigid_cpd(target_mm: np.ndarray, source_mm: np.ndarray, p: CPDParams, sigma2: float | None = None,
+              parallel: bool = False):
+    """Rigid CPD with the scale fixed to 1: (R, t, sigma2, iterations) with source @ R + t ~ target."""
+    import rustcpd
+
+    res = rustcpd.register_rigid(jittered(target_mm), jittered(source_mm, 1), scale=False, sigma2=sigma2,
+                                 max_iterations=p.max_iterations, tolerance=p.tolerance,
+                                 outlier_weight=p.outlier_weight, parallel=parallel)
+    return np.asarray(res.rotation), np.asarray(res.translation), float(res.sigma2), int(res.iterations)
+
+
+def start_angles(src: Cloud, tgt: Cloud, n: int) -> list[float]:
+    """The rotations that are distinct: turning either cloud by its symmetry gives the same registration."""
+    g = math.gcd(math.gcd(src.symmetry, tgt.symmetry), n)
+    return [360.0 * i / n for i in range(g)]
+
+
+def cheap_distances(src: Cloud, tgt: Cloud, angles: list[float]) -> np.ndarray:
+    """Registration-free distance per start rotation: coarse clouds with their centroids matched (where CPD's
+    first, wide-sigma^2 step puts them)."""
+    out = np.empty(len(angles))
+    shift = tgt.coarse_mm.mean(axis=0) - src.coarse_mm.mean(axis=0) if len(src.coarse_mm) else 0.0
+    tree = tgt.tree("coarse") if len(tgt.coarse_mm) else None
+    for i, a in enumerate(angles):
+        q = src.coarse_mm @ rotation_z(a) + shift  # the centroid is on the z axis up to the part's asymmetry
+        out[i] = nn_rms(q, tgt.coarse_mm, tree) if tree is not None else math.inf
+    return out
+
+
+def _compose(m1, t1, m2, t2):
+    """(x @ m1 + t1) @ m2 + t2 = x @ (m1 m2) + (t1 m2 + t2)."""
+    return m1 @ m2, t1 @ m2 + t2
+
+
+def _empty(n_reg=0) -> PairResult:
+    return PairResult(math.inf, 0.0, np.eye(3), np.zeros(3), n_reg)
+
+
+def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
+    """Coarse-to-fine search (module docstring)."""
+    t0 = time.perf_counter()
+    if min(len(src.coarse_mm), len(tgt.coarse_mm)) < 3:
+        return _empty()
+    angles = start_angles(src, tgt, p.n_rotations)
+    cheap = cheap_distances(src, tgt, angles)
+    tried = []
+    for i in np.argsort(cheap, kind="stable")[: p.coarse_rotations]:
+        rz = rotation_z(angles[i])
+        r, t, s2, _ = rigid_cpd(tgt.coarse_mm, src.coarse_mm @ rz, p)
+        m, t = _compose(rz, np.zeros(3), r, t)
+        tried.append((nn_rms(src.refine_mm @ m + t, tgt.refine_mm, tgt.tree("refine")), angles[i], m, t, s2))
+    _, angle, m, t, s2 = min(tried, key=lambda x: x[0])
+    # refine the best coarse pose at the finer resolution, from the coarse pose and variance
+    r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4))
+    m2, tt2 = _compose(m, t, r2, t2)
+    rms_coarse = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
+    rms_fine = nn_rms(src.points_mm @ m2 + tt2, tgt.points_mm, tgt.tree())
+    if rms_fine <= rms_coarse:
+        m, t, rms = m2, tt2, rms_fine
+    else:  # refinement can only be kept when it helps: the search looks for the best pose
+        rms = rms_coarse
+    return PairResult(rms, angle, m, t, len(tried) + 1, time.perf_counter() - t0)
+
+
+def register_reference(src: Cloud, tgt: Cloud, p: CPDParams, parallel: bool = True) -> PairResult:
+    """The slow reference: CPD at p.reference_mm from every start rotation, scored like the fast search."""
+    t0 = time.perf_counter()
+    a = voxel_downsample(src.points_mm, p.reference_mm)
+    b = voxel_downsample(tgt.points_mm, p.reference_mm)
+    if min(len(a), len(b)) < 3:
+        return _empty()
+    best = None
+    for i in range(p.n_rotations):
+        angle = 360.0 * i / p.n_rotations
+        rz = rotation_z(angle)
+        r, t, _, _ = rigid_cpd(b, a @ rz, p, parallel=parallel)
+        m, t = _compose(rz, np.zeros(3), r, t)
+        rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
+        if best is None or rms < best.rms_mm:
+            best = PairResult(rms, angle, m, t, 0)
+    best.registrations = p.n_rotations
+    best.seconds = time.perf_counter() - t0
+    return best

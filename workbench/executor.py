@@ -1,0 +1,170 @@
+"""One interface for the embarrassingly parallel work (calibration tables, leave-one-out, similarity matrices,
+batch prediction): local worker processes by default, or Dask distributed.
+
+    ex = get_executor()                          # local processes, all cores
+    ex = get_executor("dask")                    # a LocalCluster on this machine
+    ex = get_executor(scheduler="tcp://host:8786")   # an existing Dask cluster
+    for i, result in ex.map_unordered(fn, items): ...
+    results = ex.map(fn, items, progress)        # in order
+
+`fn` must be a picklable top-level function; items are sent to workers as they are. A task that raises is
+returned as a `TaskError` in its place, so one bad item never stops the others.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Callable, Iterable, Iterator
+
+
+@dataclass
+class TaskError:
+    item: object
+    error: str
+
+
+def _safe(fn, item):
+    try:
+        return fn(item)
+    except Exception as exc:  # noqa: BLE001 - reported in the item's place
+        return TaskError(item, f"{type(exc).__name__}: {exc}" if not str(exc).startswith(str(item)) else str(exc))
+
+
+class _Call:
+    """Picklable `_safe(fn, item)`."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, item):
+        return _safe(self.fn, item)
+
+
+class Executor:
+    name = "base"
+    workers = 1
+
+    def map_unordered(self, fn: Callable, items: Iterable) -> Iterator[tuple[int, object]]:
+        raise NotImplementedError
+
+    def map(self, fn: Callable, items: Iterable, progress=None) -> list:
+        items = list(items)
+        out = [None] * len(items)
+        for done, (i, res) in enumerate(self.map_unordered(fn, items), 1):
+            out[i] = res
+            if progress:
+                progress(done, len(items), "")
+        return out
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class SerialExecutor(Executor):
+    name = "serial"
+
+    def map_unordered(self, fn, items):
+        for i, item in enumerate(items):
+            yield i, _safe(fn, item)
+
+
+class LocalExecutor(Executor):
+    """Worker processes on this machine (spawned, so no state leaks from the parent)."""
+
+    name = "local"
+
+    def __init__(self, jobs: int | None = None):
+        self.workers = max(1, jobs or os.cpu_count() or 1)
+        self._pool = None
+
+    def _get_pool(self):
+        if self._pool is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+        return self._pool
+
+    def map_unordered(self, fn, items):
+        from concurrent.futures import as_completed
+
+        items = list(items)
+        if self.workers == 1 or len(items) <= 1:
+            yield from SerialExecutor().map_unordered(fn, items)
+            return
+        pool = self._get_pool()
+        futures = {pool.submit(_Call(fn), item): i for i, item in enumerate(items)}
+        try:
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskExecutor(Executor):
+    """Dask distributed: an existing scheduler (`tcp://HOST:PORT`) or a LocalCluster started here."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:  # pragma: no cover - dask is a dependency
+            from .errors import WorkbenchError
+
+            raise WorkbenchError("Dask distributed is not installed (pip install 'dask[distributed]')") from exc
+        self._cluster = None
+        if scheduler:
+            self.client = Client(scheduler, timeout="20s")
+        else:
+            n = max(1, workers or os.cpu_count() or 1)
+            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                         host="127.0.0.1", dashboard_address=None)
+            self.client = Client(self._cluster)
+        self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
+
+    def map_unordered(self, fn, items):
+        from distributed import as_completed
+
+        items = list(items)
+        futures = self.client.map(_Call(fn), items, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for fut in as_completed(futures):
+                yield index[fut.key], fut.result()
+        finally:
+            self.client.cancel(futures)
+
+    def close(self):
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def get_executor(kind: str | None = None, jobs: int | None = None, scheduler: str | None = None) -> Executor:
+    """`local` (default; `jobs` workers, all cores by default), `serial`, or `dask` (`scheduler` given: that one)."""
+    if scheduler:
+        return DaskExecutor(scheduler=scheduler)
+    kind = kind or "local"
+    if kind == "dask":
+        return DaskExecutor(workers=jobs)
+    if kind == "serial" or jobs == 1:
+        return SerialExecutor()
+    if kind == "local":
+        return LocalExecutor(jobs)
+    from .errors import WorkbenchError
+
+    raise WorkbenchError(f"unknown executor {kind!r} (local, serial, dask)")

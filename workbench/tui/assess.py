@@ -1,0 +1,369 @@
+"""Assess: pick a part, a gripper and Δp; every registered method runs in its own worker and fills its row.
+
+The grids a run builds are shared between the methods of the run (one lock per grid parameters, so two methods
+wanting the same grid build it once) and kept while the part stays the same, so a new Δp or gripper answers from
+memory and a part seen before answers from the on-disk grid cache.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+from rich.text import Text
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.widgets import Button, DataTable, Input, Label, Select, SelectionList, Static
+from textual.widgets.selection_list import Selection
+
+from .common import WorkbenchScreen, error_text, fmt, parse_float, pct, refresh_gripper_select
+from .picture import BASE_LAYERS, GridPicture, Legend, display_grid, method_masks, picture
+
+COLUMNS = [("method", "method"), ("c", "C"), ("force", "F N"), ("grasp", "grasp"), ("s_d", "S_perm D"),
+           ("s_p", "S_perm P"), ("secs", "time")]
+PENDING = Text("pending", style="italic dim")
+
+
+class GridStore:
+    """The grids of one geometry, built at most once per parameters even when several workers ask at once."""
+
+    def __init__(self, geom):
+        self.geom = geom
+        self._grids: dict = {}
+        self._locks: dict = {}
+        self._guard = threading.Lock()
+
+    def get(self, params):
+        from .. import cache
+
+        with self._guard:
+            lock = self._locks.setdefault(params, threading.Lock())
+        with lock:
+            if params not in self._grids:
+                self._grids[params] = cache.grid_for(self.geom, params)
+            return self._grids[params]
+
+
+class PartLoaded(Message):
+    def __init__(self, run: int, store: GridStore, methods: list, gripper, dp_bar: float):
+        super().__init__()
+        self.run, self.store, self.methods, self.gripper, self.dp_bar = run, store, methods, gripper, dp_bar
+
+
+class PartFailed(Message):
+    def __init__(self, run: int, problem: str):
+        super().__init__()
+        self.run, self.problem = run, problem
+
+
+class MethodDone(Message):
+    def __init__(self, run: int, name: str, prediction, grid):
+        super().__init__()
+        self.run, self.name, self.prediction, self.grid = run, name, prediction, grid
+
+
+class AssessScreen(WorkbenchScreen):
+    MODE = "assess"
+    CSS_PATH = "assess.tcss"
+    BINDINGS = [
+        Binding("ctrl+o", "browse", "Open file", id="assess.open"),
+        Binding("f5", "run", "Assess", id="assess.run"),
+        Binding("ctrl+r", "run", "Assess", show=False, id="assess.run2"),
+        Binding("z", "zoom", "Zoom picture", id="assess.zoom"),
+        Binding("ctrl+n", "register", "Register results", id="assess.register"),
+    ]
+
+    def __init__(self):
+        super().__init__()
+        self._run = 0
+        self._store: GridStore | None = None
+        self._store_key = None
+        self._gripper = None
+        self._predictions: dict = {}
+        self._grids: dict = {}
+        self._order: list[str] = []
+        self._layers = {key: True for key, _ in BASE_LAYERS}
+        self._shown_method: str | None = None
+
+    # ------------------------------------------------------------------ layout
+    def compose_body(self) -> ComposeResult:
+        with Horizontal(classes="row"):
+            yield Label("Part ", classes="label")
+            yield Input(placeholder="path to a mesh or point cloud, Enter to assess (ctrl+o: browse)", id="path",
+                        compact=True)
+            yield Button("Browse", id="browse", compact=True)
+        with Horizontal(classes="row"):
+            yield Label("Gripper ", classes="label")
+            yield Select([], id="gripper", allow_blank=False, compact=True)
+            yield Label(" Δp ", classes="label")
+            yield Input(id="dp", compact=True, classes="number")
+            yield Label(" bar  units ", classes="label")
+            yield Select([("mm", "mm"), ("m", "m"), ("in", "in")], value="mm", id="units", allow_blank=False,
+                         compact=True)
+            yield Button("Assess", id="run", variant="primary", compact=True)
+        table = DataTable(id="methods", cursor_type="row", zebra_stripes=True)
+        for key, label in COLUMNS:
+            table.add_column(label, key=key)
+        yield table
+        yield Static("Open a part to assess it with every method.", id="detail")
+        with Horizontal(id="view"):
+            yield GridPicture(id="picture")
+            with Vertical(id="side"):
+                yield SelectionList[str](*[Selection(label, key, True) for key, label in BASE_LAYERS], id="layers")
+                yield Legend(id="legend")
+
+    def on_mount(self) -> None:
+        self.active_gripper_changed()
+        self.query_one("#path", Input).focus()
+        file = getattr(self.app, "file", None)
+        if file:
+            self.query_one("#path", Input).value = str(file)
+            self.action_run()
+
+    def active_gripper_changed(self) -> None:
+        select = self.query_one("#gripper", Select)
+        refresh_gripper_select(select, self.app)
+        self._fill_dp(force=False)
+
+    def _fill_dp(self, force: bool) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import get
+
+        dp = self.query_one("#dp", Input)
+        name = self.query_one("#gripper", Select).value
+        if not isinstance(name, str):
+            return
+        try:
+            g = get(name)
+        except WorkbenchError:
+            return
+        if force or not dp.value.strip():
+            dp.value = f"{g.dp_max_bar:g}"
+
+    @on(Select.Changed, "#gripper")
+    def _gripper_changed(self, event: Select.Changed) -> None:
+        self._fill_dp(force=True)
+
+    # ------------------------------------------------------------------ actions
+    def action_browse(self) -> None:
+        from ..plugins import get_manager
+        from .dialogs import FileBrowser
+
+        def chosen(path: str | None) -> None:
+            if path:
+                self.query_one("#path", Input).value = path
+                self.action_run()
+
+        self.app.push_screen(FileBrowser(os.getcwd(), get_manager().formats()), chosen)
+
+    @on(Button.Pressed, "#browse")
+    def _browse_pressed(self) -> None:
+        self.action_browse()
+
+    @on(Button.Pressed, "#run")
+    def _run_pressed(self) -> None:
+        self.action_run()
+
+    @on(Input.Submitted)
+    def _submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        self.action_run()
+
+    def action_zoom(self) -> None:
+        self.toggle_class("-zoom")
+
+    def action_register(self) -> None:
+        self.app.switch_mode("register")
+
+    def action_run(self) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import get
+
+        path = self.query_one("#path", Input).value.strip()
+        if not path:
+            self._problem("Type a part's path or press ctrl+o to browse.")
+            return
+        name = self.query_one("#gripper", Select).value
+        try:
+            g = get(name)
+            dp_bar = parse_float(self.query_one("#dp", Input).value, "Δp", 0.0, g.dp_max_bar)
+        except (WorkbenchError, ValueError) as exc:
+            self._problem(str(exc))
+            return
+        units = self.query_one("#units", Select).value
+        self._run += 1
+        self.workers.cancel_group(self, "assess")
+        self._gripper = g
+        self.query_one("#detail", Static).update(Text(f"loading {path} …", style="dim"))
+        self._load(self._run, path, units, g, dp_bar)
+
+    def _problem(self, message: str) -> None:
+        self.query_one("#detail", Static).update(Text(message, style="bold red"))
+        self.notify(message, severity="error", timeout=6)
+
+    # ------------------------------------------------------------------ workers
+    @work(thread=True, group="assess", exit_on_error=False)
+    def _load(self, run: int, path: str, units: str, g, dp_bar: float) -> None:
+        from .. import assess, geometry
+
+        try:
+            p = Path(path).expanduser()
+            st = p.stat() if p.exists() else None
+            key = (str(p.resolve()), units, st.st_mtime_ns if st else None, st.st_size if st else None)
+            if self._store is not None and key == self._store_key:
+                store = self._store
+            else:
+                store = GridStore(geometry.load(p, units))
+            methods = assess.instantiate()
+        except Exception as exc:  # noqa: BLE001 - a bad file is a message, never a crash
+            self.post_message(PartFailed(run, error_text(exc)))
+            return
+        self._store, self._store_key = store, key
+        self.post_message(PartLoaded(run, store, methods, g, dp_bar))
+
+    @work(thread=True, group="assess", exit_on_error=False)
+    def _predict(self, run: int, method, store: GridStore, g, dp_bar: float) -> None:
+        from textual.worker import get_current_worker
+
+        from .. import assess
+        from ..methods import Prediction
+
+        worker = get_current_worker()
+        grid = None
+        try:
+            state = assess.state_for(method, g)
+            params = method.grid_params(g, state)
+            grid = store.get(params)
+            pred = assess.predict_one(method, store.geom, g, dp_bar, grids={params: grid})
+        except Exception as exc:  # noqa: BLE001 - reported as this method's error, like predict_one does
+            pred = Prediction(method.name, None, dp_bar, None, None, error=error_text(exc))
+        if not worker.is_cancelled:
+            self.post_message(MethodDone(run, method.name, pred, grid))
+
+    # ------------------------------------------------------------------ results
+    def on_part_failed(self, message: PartFailed) -> None:
+        if message.run == self._run:
+            self._problem(message.problem)
+
+    def on_part_loaded(self, message: PartLoaded) -> None:
+        if message.run != self._run:
+            return
+        self.app.assessed_path = message.store.geom.source
+        table = self.query_one("#methods", DataTable)
+        table.clear()
+        self._predictions, self._grids = {}, {}
+        self._order = [m.name for m in message.methods]
+        for m in message.methods:
+            table.add_row(m.name, PENDING, "", "", "", "", "", key=m.name)
+        geom = message.store.geom
+        self.query_one("#detail", Static).update(
+            Text(f"{Path(geom.source).name}: {len(geom.vertices)} {'vertices' if geom.is_mesh else 'points'}, "
+                 f"{geom.extent_mm[0]:.0f}×{geom.extent_mm[1]:.0f}×{geom.extent_mm[2]:.0f} mm · "
+                 f"{len(message.methods)} methods running", style="dim"))
+        if not message.methods:
+            self.query_one("#detail", Static).update("No methods are registered.")
+        for m in message.methods:
+            self._predict(message.run, m, message.store, message.gripper, message.dp_bar)
+
+    def on_method_done(self, message: MethodDone) -> None:
+        if message.run != self._run:
+            return
+        p, g = message.prediction, self._gripper
+        self._predictions[message.name] = p
+        self._grids[message.name] = message.grid
+        table = self.query_one("#methods", DataTable)
+        s_d, s_p = self._permeability(p, message.grid, g)
+        if p.error:
+            grasp = Text("error", style="bold red")
+        elif p.graspable is None:
+            grasp = Text("–")
+        else:
+            grasp = Text("yes", style="bold green") if p.graspable else Text("no", style="bold red")
+        c = fmt(p.c_combined)
+        values = {"c": c, "force": fmt(p.force_n, ".1f"), "grasp": grasp, "s_d": pct(s_d), "s_p": pct(s_p),
+                  "secs": f"{p.seconds:.2f}s"}
+        for key, value in values.items():
+            table.update_cell(message.name, key, value)
+        highlighted = self._highlighted()
+        if highlighted is None or highlighted == message.name or self._shown_method is None:
+            self._show(highlighted or message.name)
+        if len(self._predictions) == len(self._order):
+            n_ok = sum(1 for q in self._predictions.values() if not q.error)
+            self.notify(f"{n_ok}/{len(self._order)} methods answered", timeout=3)
+
+    @staticmethod
+    def _permeability(p, grid, g):
+        """S_a_permeability at the gripper and porous diameters: the method's own figures when it gives them, else
+        those of the grid it predicted on."""
+        d = p.details or {}
+        s_d, s_p = d.get("s_a_permeability"), d.get("s_a_permeability_porous")
+        if grid is not None:
+            if not isinstance(s_d, (int, float)):
+                s_d = grid.s_a_permeability(g.diameter_mm)  # Eq. 2 at the gripper diameter
+            if not isinstance(s_p, (int, float)):
+                s_p = grid.s_a_permeability(g.porous_diameter_mm)  # Eq. 2 at the porous-area diameter
+        return (s_d if isinstance(s_d, (int, float)) else None, s_p if isinstance(s_p, (int, float)) else None)
+
+    def _highlighted(self) -> str | None:
+        table = self.query_one("#methods", DataTable)
+        if not table.row_count:
+            return None
+        try:
+            return self._order[table.cursor_row]
+        except IndexError:
+            return None
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        if event.row_key is not None and event.row_key.value in self._predictions:
+            self._show(event.row_key.value)
+
+    @on(SelectionList.SelectedChanged, "#layers")
+    def _layers_changed(self, event: SelectionList.SelectedChanged) -> None:
+        chosen = set(event.selection_list.selected)
+        for i in range(event.selection_list.option_count):
+            key = event.selection_list.get_option_at_index(i).value
+            self._layers[key] = key in chosen
+        if self._shown_method:
+            self._draw(self._shown_method)
+
+    # ------------------------------------------------------------------ the picture of one method's grid
+    def _show(self, name: str) -> None:
+        import numpy as np
+
+        p = self._predictions.get(name)
+        if p is None:
+            return
+        detail = self.query_one("#detail", Static)
+        if p.error:
+            detail.update(Text(f"{name}: {p.error}", style="red"))
+        else:
+            scalars = [f"{k}={fmt(v, '.3g')}" for k, v in (p.details or {}).items()
+                       if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)]
+            interval = f"C∈[{p.interval[0]:.3f}, {p.interval[1]:.3f}] " if p.interval else ""
+            detail.update(Text(f"{name}: {interval}Δp={p.dp_bar:g} bar " + " ".join(scalars)))
+        self._shown_method = name
+        grid = self._grids.get(name)
+        if grid is None:
+            return
+        shown = display_grid(grid, self._gripper)
+        masks = method_masks(p.details, grid, self._gripper, shown)
+        self._shown = (shown, masks)
+        layers = self.query_one("#layers", SelectionList)
+        wanted = BASE_LAYERS + [(k, f"{k.replace('_', ' ').capitalize()} cells") for k in masks]
+        current = [layers.get_option_at_index(i).value for i in range(layers.option_count)]
+        if current != [k for k, _ in wanted]:
+            layers.clear_options()
+            layers.add_options([Selection(label, key, self._layers.setdefault(key, True)) for key, label in wanted])
+        self._draw(name)
+
+    def _draw(self, name: str) -> None:
+        if not hasattr(self, "_shown"):
+            return
+        shown, masks = self._shown
+        rgb, items = picture(shown, self._gripper, dict(self._layers), masks)
+        self.query_one("#picture", GridPicture).show(rgb)
+        self.query_one("#legend", Legend).show(items)
