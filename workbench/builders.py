@@ -26,8 +26,16 @@ def _xy_bounds(geom: Geometry) -> list[float]:
     return [float(v[:, 0].min()), float(v[:, 1].min()), float(v[:, 0].max()), float(v[:, 1].max())]
 
 
-def _lattice(bounds, d):
+MAX_CELLS = 25_000_000  # 5 m x 5 m at 1 mm: beyond this a part is almost surely in the wrong units
+
+
+def _lattice(bounds, d, source=""):
     """Index range of the lattice of cell centres k*d that covers the bounds."""
+    nx_f = (bounds[2] - bounds[0]) / d + 2
+    ny_f = (bounds[3] - bounds[1]) / d + 2
+    if nx_f * ny_f > MAX_CELLS:
+        raise GeometryError(source, f"part is {bounds[2] - bounds[0]:.4g} x {bounds[3] - bounds[1]:.4g} mm: too large "
+                                    f"for a {d:g} mm grid (is it in other units? use --units)")
     kx0, ky0 = math.floor(bounds[0] / d + 0.5), math.floor(bounds[1] / d + 0.5)
     kx1, ky1 = math.floor(bounds[2] / d + 0.5), math.floor(bounds[3] / d + 0.5)
     return kx0, ky0, kx1 - kx0 + 1, ky1 - ky0 + 1
@@ -53,7 +61,7 @@ def grid_points(points: np.ndarray, params: GridParams, bounds=None, meta: dict 
     d = params.d_grid_mm
     bounds = bounds or [float(points[:, 0].min()), float(points[:, 1].min()),
                         float(points[:, 0].max()), float(points[:, 1].max())]
-    kx0, ky0, nx, ny = _lattice(bounds, d)
+    kx0, ky0, nx, ny = _lattice(bounds, d, (meta or {}).get("source", ""))
     ix = np.clip(np.floor(points[:, 0] / d + 0.5).astype(np.int64) - kx0, 0, nx - 1)
     iy = np.clip(np.floor(points[:, 1] / d + 0.5).astype(np.int64) - ky0, 0, ny - 1)
     cell = iy * nx + ix
@@ -109,7 +117,9 @@ def sample_surface(geom: Geometry, n_points: int, sampler: str = "uniform", seed
 
 
 def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGrid:
-    meta = {"builder": "sampled", "sampler": params.sampler, "n_points": params.n_points, "seed": params.seed}
+    meta = {"builder": "sampled", "sampler": params.sampler, "n_points": params.n_points, "seed": params.seed,
+            "source": geom.source}
+    _lattice(_xy_bounds(geom), params.d_grid_mm, geom.source)  # refuse absurd sizes before sampling
     if geom.is_mesh:
         pts = sample_surface(geom, params.n_points, params.sampler, params.seed)
     else:
@@ -128,7 +138,7 @@ def build_raster(geom: Geometry, params: GridParams, progress=None, chunk_candid
     d, s = params.d_grid_mm, params.subsamples
     h = d / s
     bounds = _xy_bounds(geom)
-    kx0, ky0, nx, ny = _lattice(bounds, d)
+    kx0, ky0, nx, ny = _lattice(bounds, d, geom.source)
     mx_n, my_n = nx * s, ny * s
     # sub-point m of the global sub-lattice sits at (m + 0.5) h - d/2; this grid's first one is m = kx0 * s
     ox = kx0 * d - d / 2 + h / 2

@@ -46,13 +46,26 @@ def _to_geometry(obj, path: Path, mesh_only: bool) -> Geometry:
 
 def read_mesh(path: Path) -> Geometry:
     ext = path.suffix.lower().lstrip(".")
-    if ext == "stl":
-        _check_stl(path)
+    if ext == "stl" and _check_stl(path) == "binary":
+        return _read_binary_stl(path)
     return _to_geometry(_trimesh_load(path, ext), path, mesh_only=True)
 
 
-def _check_stl(path: Path) -> None:
-    """trimesh accepts some random bytes as a binary STL; check the header's triangle count first."""
+_STL_RECORD = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def _read_binary_stl(path: Path) -> Geometry:
+    """Straight into numpy, unmerged (3 vertices per face): the builders need no shared vertices, and this
+    reads 5 million triangles in a second where a general loader takes many."""
+    rec = np.fromfile(path, dtype=_STL_RECORD, offset=84)
+    v = rec["v"].reshape(-1, 3).astype(np.float64)
+    del rec
+    faces = np.arange(len(v), dtype=np.int64).reshape(-1, 3)
+    return Geometry(vertices=v, faces=faces)
+
+
+def _check_stl(path: Path) -> str:
+    """'ascii' or 'binary'; trimesh accepts some random bytes as a binary STL, so check the triangle count."""
     size = path.stat().st_size
     with open(path, "rb") as fh:
         head = fh.read(84)
@@ -60,7 +73,7 @@ def _check_stl(path: Path) -> None:
         with open(path, "rb") as fh:
             text = fh.read(4096)
         if b"facet" in text or b"endsolid" in text:
-            return
+            return "ascii"
     if size < 84:
         raise GeometryError(path, "not an STL file (too short for a binary STL, no ASCII 'solid' header)")
     n = int(np.frombuffer(head[80:84], dtype="<u4")[0])
@@ -68,6 +81,7 @@ def _check_stl(path: Path) -> None:
         raise GeometryError(path, f"not a valid STL file (header says {n} triangles, size is {size} bytes)")
     if n == 0:
         raise GeometryError(path, "mesh has no faces")
+    return "binary"
 
 
 def read_ply(path: Path) -> Geometry:

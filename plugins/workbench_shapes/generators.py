@@ -115,24 +115,25 @@ def corrugated(period_mm: float = 30.0, height_mm: float | None = None, profile:
 
 @_pedestal
 def beads(diameter_mm: float = 10.0, spacing: float = 0.0, width_mm: float = 200.0, thickness_mm: float = 10.0,
-          subdivisions: int = 3):
+          chord_mm: float = 1.0):
     """Hemispherical beads on a square plate, on a square lattice of pitch diameter * (1 + spacing), one bead over
-    the centre; only whole beads that fit on the plate."""
+    the centre; only whole beads that fit on the plate. Facets of about chord_mm along the equator."""
     pitch = diameter_mm * (1 + spacing)
     r = diameter_mm / 2
     n = int(math.floor((width_mm / 2 - r) / pitch + 1e-9))
     k = np.arange(-n, n + 1) * pitch
-    plate_mesh = M.box(width_mm, width_mm, 0.0, thickness_mm)
-    import trimesh
-
-    unit = trimesh.creation.icosphere(subdivisions=subdivisions, radius=r)
+    sections = 8 * max(4, int(math.ceil(math.pi * diameter_mm / chord_mm / 8)))
+    phi = np.linspace(0.0, np.pi / 2, sections // 4 + 1)
+    rr, zz = r * np.sin(phi), r * np.cos(phi)
+    rr[0], rr[-1], zz[-1] = 0.0, r, 0.0
+    # one hemisphere on a 1 mm foot sunk into the plate, so the union never meets a coplanar face
+    unit = M.revolved_solid(rr, thickness_mm + zz, z_bottom_mm=thickness_mm - 1.0, sections=sections)
     gx, gy = np.meshgrid(k, k)
-    centres = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, thickness_mm)])
-    # all beads as one mesh of disjoint (or touching) spheres, then one union with the plate
+    centres = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    # all beads as one mesh of disjoint (or touching) solids, then one union with the plate
     v = (unit.vertices[None, :, :] + centres[:, None, :]).reshape(-1, 3)
     f = (unit.faces[None, :, :] + (np.arange(len(centres)) * len(unit.vertices))[:, None, None]).reshape(-1, 3)
-    spheres = M._mesh(v, f)
-    return M.union([plate_mesh, spheres])
+    return M.union([M.box(width_mm, width_mm, 0.0, thickness_mm), M._mesh(v, f)])
 
 
 @_pedestal

@@ -20,7 +20,7 @@ from textual.message import Message
 from textual.widgets import Button, DataTable, Input, Label, Select, SelectionList, Static
 from textual.widgets.selection_list import Selection
 
-from .common import WorkbenchScreen, error_text, fmt, parse_float, pct, refresh_gripper_select
+from .common import WorkbenchScreen, error_text, fmt, gripper_select, parse_float, pct, refresh_gripper_select
 from .picture import BASE_LAYERS, GridPicture, Legend, display_grid, method_masks, picture
 
 COLUMNS = [("method", "method"), ("c", "C"), ("force", "F N"), ("grasp", "grasp"), ("s_d", "S_perm D"),
@@ -98,7 +98,7 @@ class AssessScreen(WorkbenchScreen):
             yield Button("Browse", id="browse", compact=True)
         with Horizontal(classes="row"):
             yield Label("Gripper ", classes="label")
-            yield Select([], id="gripper", allow_blank=False, compact=True)
+            yield gripper_select(self.app)
             yield Label(" Δp ", classes="label")
             yield Input(id="dp", compact=True, classes="number")
             yield Label(" bar  units ", classes="label")
@@ -123,6 +123,7 @@ class AssessScreen(WorkbenchScreen):
         if file:
             self.query_one("#path", Input).value = str(file)
             self.action_run()
+            self.query_one("#methods", DataTable).focus()
 
     def active_gripper_changed(self) -> None:
         select = self.query_one("#gripper", Select)
@@ -200,6 +201,8 @@ class AssessScreen(WorkbenchScreen):
         self._gripper = g
         self.query_one("#detail", Static).update(Text(f"loading {path} …", style="dim"))
         self._load(self._run, path, units, g, dp_bar)
+        if isinstance(self.focused, Input):
+            self.query_one("#methods", DataTable).focus()
 
     def _problem(self, message: str) -> None:
         self.query_one("#detail", Static).update(Text(message, style="bold red"))

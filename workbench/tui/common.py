@@ -32,7 +32,7 @@ def nav_markup(current: str, gripper_name: str) -> str:
             parts.append(f"[reverse]{text}[/]")
         else:
             parts.append(f"[@click=app.switch_mode('{mode}')]{text}[/]")
-    return "[b]Grip Workbench[/] " + "".join(parts) + f"  [dim]gripper[/] [b]{gripper_name}[/]"
+    return "".join(parts) + f" [dim]│ gripper[/] [b]{gripper_name}[/]"
 
 
 class TopBar(Static):
@@ -83,6 +83,19 @@ def gripper_options() -> tuple[list[tuple[str, str]], str | None]:
     except WorkbenchError as exc:
         return [("default", "default")], str(exc)
     return [(name, name) for name in sorted(grippers)], None
+
+
+def gripper_select(app, id: str = "gripper"):
+    """A compact Select of the grippers, on the active one."""
+    from textual.widgets import Select
+
+    options, _ = gripper_options()
+    names = [v for _, v in options]
+    active = getattr(app, "gripper_name", "default")
+    select = Select(options, id=id, allow_blank=False, compact=True,
+                    value=active if active in names else names[0])
+    select._last_active = active
+    return select
 
 
 def refresh_gripper_select(select, app, follow_active: bool = True) -> None:

@@ -1,0 +1,190 @@
+"""Similarities between clouds: the score, the on-disk pair cache, ranking a query against a pool, the matrix.
+
+A pair's result is a pure function of the two geometries and the settings, so it is cached on disk
+(`cache/cpd/pairs.sqlite`) under the settings' key and the two geometry keys in canonical order (the smaller key
+is the cloud that is turned and registered). The similarity is therefore symmetric, and a matrix over n objects
+needs n (n - 1) / 2 registrations; adding an object to a dataset computes only its own row (paper 4.2).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sqlite3
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from .clouds import Cloud, CloudParams
+from .registration import CPDParams, PairResult, cheap_distances, register_pair
+
+SCHEME = "coarse-to-fine-v1"  # bump when register_pair changes its answers
+
+
+def similarity(rms_mm, length_mm: float):
+    """Similarity from the registration residual: exp(-rms / length). 1 for identical clouds (rms = 0), falls
+    towards 0 as the registered shapes move apart; weights s_i / sum(s) then depend only on the differences of
+    the residuals (a softmax over -rms / length), not on how far the whole pool is from the query."""
+    return np.exp(-np.asarray(rms_mm, float) / length_mm)
+
+
+def settings_key(grid_key: str, cloud: CloudParams, cpd: CPDParams) -> str:
+    blob = json.dumps({"grid": grid_key, "cloud": cloud.key(), "cpd": cpd.key(), "scheme": SCHEME}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+class PairCache:
+    """Pair results in SQLite (safe for several processes); one connection per thread."""
+
+    def __init__(self, path=None):
+        if path is None:
+            from workbench import workspace
+
+            path = workspace.subdir("cache/cpd") / "pairs.sqlite"
+        self.path = str(path)
+        self._local = threading.local()
+        with self._conn() as con:
+            con.execute("CREATE TABLE IF NOT EXISTS pairs (settings TEXT, a TEXT, b TEXT, rms_mm REAL, "
+                        "rotation_deg REAL, registrations INTEGER, seconds REAL, PRIMARY KEY (settings, a, b))")
+
+    def _conn(self) -> sqlite3.Connection:
+        con = getattr(self._local, "con", None)
+        if con is None:
+            con = sqlite3.connect(self.path, timeout=60)
+            self._local.con = con
+        return con
+
+    def get(self, settings: str, pairs: list[tuple[str, str]]) -> dict:
+        out = {}
+        con = self._conn()
+        for a, b in set(pairs):
+            row = con.execute("SELECT rms_mm, rotation_deg FROM pairs WHERE settings=? AND a=? AND b=?",
+                              (settings, a, b)).fetchone()
+            if row is not None:
+                out[(a, b)] = (math.inf if row[0] is None else row[0], row[1])
+        return out
+
+    def put(self, settings: str, a: str, b: str, r: PairResult) -> None:
+        rms = None if not math.isfinite(r.rms_mm) else r.rms_mm
+        with self._conn() as con:
+            con.execute("INSERT OR REPLACE INTO pairs VALUES (?,?,?,?,?,?,?)",
+                        (settings, a, b, rms, r.rotation_deg, r.registrations, r.seconds))
+
+    def count(self, settings: str | None = None) -> int:
+        q, args = ("SELECT COUNT(*) FROM pairs", ()) if settings is None else \
+            ("SELECT COUNT(*) FROM pairs WHERE settings=?", (settings,))
+        return self._conn().execute(q, args).fetchone()[0]
+
+
+@dataclass
+class PairScore:
+    rms_mm: float
+    rotation_deg: float  # start rotation of the canonical source (the cloud with the smaller key)
+    cached: bool
+
+
+class Engine:
+    """Computes and caches pair residuals for one set of settings."""
+
+    def __init__(self, grid_key: str, cloud: CloudParams, cpd: CPDParams, workers: int = 2,
+                 cache: PairCache | None = None):
+        self.cloud_params, self.cpd_params = cloud, cpd
+        self.settings = settings_key(grid_key, cloud, cpd)
+        self.cache = cache or PairCache()
+        self.workers = max(1, int(workers))
+        self.computed = 0  # registrations of pairs run by this engine (the cache test counts them)
+
+    @staticmethod
+    def canonical(x: Cloud, y: Cloud) -> tuple[Cloud, Cloud]:
+        return (x, y) if x.key <= y.key else (y, x)
+
+    def scores(self, query: Cloud, pool: list[Cloud], progress=None) -> list[PairScore]:
+        """Residual of the query against every cloud of the pool: from the cache, else registered (in parallel)."""
+        pairs = [self.canonical(query, c) for c in pool]
+        keys = [(a.key, b.key) for a, b in pairs]
+        known = self.cache.get(self.settings, [k for k in keys if k[0] != k[1]])
+        out: list[PairScore | None] = [None] * len(pool)
+        todo: dict[tuple, list[int]] = {}
+        for i, k in enumerate(keys):
+            if k[0] == k[1]:
+                out[i] = PairScore(0.0, 0.0, True)  # the same geometry: identical clouds
+            elif k in known:
+                out[i] = PairScore(*known[k], True)
+            else:
+                todo.setdefault(k, []).append(i)
+        if todo:
+            jobs = [(k, pairs[idx[0]]) for k, idx in todo.items()]
+            done = 0
+
+            def run(job):
+                k, (a, b) = job
+                r = register_pair(a, b, self.cpd_params)
+                self.cache.put(self.settings, k[0], k[1], r)
+                return k, r
+
+            with ThreadPoolExecutor(self.workers) as ex:
+                for k, r in ex.map(run, jobs):
+                    self.computed += 1
+                    for i in todo[k]:
+                        out[i] = PairScore(r.rms_mm, r.rotation_deg, False)
+                    done += 1
+                    if progress:
+                        progress(done, len(jobs), "registering")
+        return out
+
+    def shortlist(self, query: Cloud, pool: list[Cloud], n: int) -> list[int]:
+        """Indices of the n pool clouds closest to the query by the registration-free distance (best start
+        rotation, centroids matched): the cheap first ranking, so only likely neighbours are registered."""
+        if n >= len(pool):
+            return list(range(len(pool)))
+        d = np.empty(len(pool))
+        for i, c in enumerate(pool):
+            if c.key == query.key:
+                d[i] = -1.0
+                continue
+            a, b = self.canonical(query, c)
+            g = math.gcd(math.gcd(a.symmetry, b.symmetry), self.cpd_params.n_rotations)
+            angles = [360.0 * j / self.cpd_params.n_rotations for j in range(g)]
+            d[i] = cheap_distances(a, b, angles).min()
+        return sorted(np.argsort(d, kind="stable")[:n].tolist())
+
+    def matrix(self, clouds: list[Cloud], progress=None) -> tuple[np.ndarray, dict]:
+        """Symmetric matrix of residuals (mm); only pairs missing from the cache are registered."""
+        n = len(clouds)
+        rms = np.zeros((n, n))
+        before = self.computed
+        t0 = time.perf_counter()
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+        # one batch, so the thread pool keeps both cores busy across rows
+        keys = {}
+        for i, j in pairs:
+            a, b = self.canonical(clouds[i], clouds[j])
+            keys[(i, j)] = (a, b)
+        uniq = {}
+        for (i, j), (a, b) in keys.items():
+            uniq.setdefault((a.key, b.key), (a, b))
+        known = self.cache.get(self.settings, [k for k in uniq if k[0] != k[1]])
+        jobs = [(k, ab) for k, ab in uniq.items() if k[0] != k[1] and k not in known]
+        results = {k: v[0] for k, v in known.items()}
+        if jobs:
+            def run(job):
+                k, (a, b) = job
+                r = register_pair(a, b, self.cpd_params)
+                self.cache.put(self.settings, k[0], k[1], r)
+                return k, r
+
+            with ThreadPoolExecutor(self.workers) as ex:
+                for done, (k, r) in enumerate(ex.map(run, jobs), 1):
+                    self.computed += 1
+                    results[k] = r.rms_mm
+                    if progress:
+                        progress(done, len(jobs), "registering pairs")
+        for (i, j), (a, b) in keys.items():
+            rms[i, j] = rms[j, i] = 0.0 if a.key == b.key else results[(a.key, b.key)]
+        stats = {"pairs": len(pairs), "computed": self.computed - before, "cached": len(pairs) - (self.computed - before),
+                 "seconds": time.perf_counter() - t0}
+        return rms, stats

@@ -1,0 +1,106 @@
+"""Experimental results: C_combined from raw pull-off attempts (paper, section 2.2, Eq. 1 and Figure 5)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import forces
+from .errors import WorkbenchError
+
+
+@dataclass(frozen=True)
+class FitResult:
+    c_combined: float
+    r2: float | None  # None when it is undefined (fewer than 2 attempts, or all forces equal)
+    se: float | None  # standard error of the slope; None for a single attempt
+    n_attempts: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def fit_c_combined(dp_bar, force_n, a_tmax_mm2: float) -> FitResult:
+    """Least-squares slope of F over dp * A_tmax through the origin.
+
+    Eq. 1: F = C_combined * dp * A_tmax, with dp in bar turned into N/mm^2 (1 bar = 0.1 N/mm^2). R^2 is the
+    uncentred one of a regression through the origin, 1 - SS_res / sum(F^2), as the model has no intercept; the
+    standard error is sqrt(SS_res / (n - 1) / sum(x^2)).
+    """
+    dp = np.asarray(dp_bar, dtype=float).ravel()
+    f = np.asarray(force_n, dtype=float).ravel()
+    if dp.shape != f.shape:
+        raise WorkbenchError(f"fit: {len(dp)} pressure differences but {len(f)} forces")
+    if len(dp) == 0:
+        raise WorkbenchError("fit: no attempts")
+    if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(f))):
+        raise WorkbenchError("fit: pressure differences and forces must be finite numbers")
+    if np.any(dp <= 0):
+        raise WorkbenchError("fit: every pressure difference must be above 0 bar")
+    if not a_tmax_mm2 > 0:
+        raise WorkbenchError("fit: A_tmax must be positive")
+    x = dp * forces.N_PER_MM2_PER_BAR * a_tmax_mm2  # dp * A_tmax in N
+    sxx = float(x @ x)
+    c = float(x @ f) / sxx
+    n = len(x)
+    ss_res = float(np.sum((f - c * x) ** 2))
+    ss_tot = float(f @ f)
+    r2 = 1.0 - ss_res / ss_tot if n >= 2 and ss_tot > 0 else None
+    se = math.sqrt(ss_res / (n - 1) / sxx) if n >= 2 else None
+    return FitResult(c, r2, se, n)
+
+
+# -- CSV files of results ------------------------------------------------------------------------------------
+# One header line, then one row per attempt or per directly known value. Columns (case-insensitive; order free):
+#   object      object name (optional when the command names the object)
+#   gripper     gripper name (optional; default: the command's --gripper, else "default")
+#   dp_bar      pressure difference in bar (alias: dp)       } a raw attempt
+#   force_n     maximum pull-off force in N (alias: force)   }
+#   c_combined  a directly known C_combined (alias: c)       - instead of dp_bar/force_n
+#   operator    who measured (optional; default: --operator or the login name)
+# Blank lines and lines starting with '#' are skipped. Row numbers in messages are the file's line numbers.
+
+CSV_ALIASES = {"dp": "dp_bar", "force": "force_n", "c": "c_combined", "name": "object"}
+CSV_COLUMNS = ("object", "gripper", "dp_bar", "force_n", "c_combined", "operator")
+
+
+def read_results_csv(path) -> list[dict]:
+    """Rows of a results CSV as dicts with a `line` number; values are kept as text for the caller to check."""
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorkbenchError(f"{path}: cannot read: {exc}") from None
+    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise WorkbenchError(f"{path}: no header line")
+    header_line, header = lines[0]
+    reader = csv.reader([header])
+    cols = [CSV_ALIASES.get(c.strip().lower(), c.strip().lower()) for c in next(reader)]
+    unknown = [c for c in cols if c not in CSV_COLUMNS]
+    if unknown:
+        raise WorkbenchError(f"{path}: line {header_line}: unknown column(s) {', '.join(unknown)} "
+                             f"(known: {', '.join(CSV_COLUMNS)})")
+    if not ({"dp_bar", "force_n"} <= set(cols) or "c_combined" in cols):
+        raise WorkbenchError(f"{path}: needs columns dp_bar and force_n, or c_combined")
+    out = []
+    for number, ln in lines[1:]:
+        values = next(csv.reader([ln]))
+        if len(values) > len(cols):
+            raise WorkbenchError(f"{path}: row {number}: {len(values)} values for {len(cols)} columns")
+        row = {c: (values[i].strip() if i < len(values) else "") for i, c in enumerate(cols)}
+        row["line"] = number
+        out.append(row)
+    return out
+
+
+def parse_number(text: str, what: str, where: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        raise WorkbenchError(f"{where}: {what} {text!r} is not a number") from None

@@ -1,0 +1,540 @@
+"""The workspace's embedded SQLite store: datasets, objects (geometry files kept under their content hash),
+raw pull-off attempts and C_combined per (object, gripper).
+
+Every write is one transaction (`BEGIN IMMEDIATE ... COMMIT`) in WAL mode with `synchronous=FULL`, so a process
+killed in the middle of a write leaves the database as it was before that write, and nothing committed earlier is
+lost. Geometry files are written (atomically, by rename) before the row that refers to them; a file left over by
+a killed process is harmless and is reused by the next write of the same content.
+
+C_combined of an (object, gripper) pair: the Eq. 1 fit of its raw attempts when it has any, else a directly
+registered value (as the paper's Appendix A gives them). Deleting every attempt falls back to the direct value.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import getpass
+import json
+import math
+import os
+import shutil
+import sqlite3
+import tempfile
+import threading
+from datetime import datetime, timezone
+from pathlib import Path
+
+from . import workspace
+from .errors import WorkbenchError
+from .methods import TrainingObject, TrainingSet
+from .results import FitResult, fit_c_combined
+
+SPLITS = ("training", "validation", "unlabelled")
+DB_NAME = "workbench.db"
+PAPER_DATASET = "paper-training"
+
+# Ordered migrations: (version, SQL). Never edit a released one; append a new one.
+MIGRATIONS: list[tuple[int, str]] = [
+    (1, """
+    CREATE TABLE datasets (
+        id          INTEGER PRIMARY KEY,
+        name        TEXT NOT NULL UNIQUE,
+        description TEXT NOT NULL DEFAULT '',
+        created     TEXT NOT NULL
+    );
+    CREATE TABLE objects (
+        id            INTEGER PRIMARY KEY,
+        dataset_id    INTEGER NOT NULL REFERENCES datasets(id) ON DELETE CASCADE,
+        name          TEXT NOT NULL,
+        category      TEXT NOT NULL DEFAULT '',
+        split         TEXT NOT NULL DEFAULT 'training' CHECK (split IN ('training', 'validation', 'unlabelled')),
+        geometry_hash TEXT NOT NULL,
+        geometry_file TEXT NOT NULL,   -- relative to the store's directory
+        notes         TEXT NOT NULL DEFAULT '',
+        recipe        TEXT,            -- JSON: the generator and parameters that built it, if generated
+        created       TEXT NOT NULL,
+        UNIQUE (dataset_id, name)
+    );
+    CREATE TABLE results (
+        object_id     INTEGER NOT NULL REFERENCES objects(id) ON DELETE CASCADE,
+        gripper       TEXT NOT NULL,
+        c_direct      REAL,            -- a directly registered C_combined
+        direct_source TEXT,
+        c_fit         REAL,            -- Eq. 1 fit of the attempts
+        r2            REAL,
+        se            REAL,
+        n_attempts    INTEGER NOT NULL DEFAULT 0,
+        updated       TEXT NOT NULL,
+        PRIMARY KEY (object_id, gripper)
+    );
+    CREATE TABLE attempts (
+        id        INTEGER PRIMARY KEY,
+        object_id INTEGER NOT NULL REFERENCES objects(id) ON DELETE CASCADE,
+        gripper   TEXT NOT NULL,
+        dp_bar    REAL NOT NULL CHECK (dp_bar > 0),
+        force_n   REAL NOT NULL CHECK (force_n >= 0),
+        timestamp TEXT NOT NULL,
+        operator  TEXT NOT NULL DEFAULT ''
+    );
+    CREATE INDEX attempts_pair ON attempts (object_id, gripper);
+    """),
+]
+
+SCHEMA_VERSION = MIGRATIONS[-1][0]
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def default_operator() -> str:
+    try:
+        return getpass.getuser()
+    except Exception:  # noqa: BLE001 - no login name (containers): still record something
+        return os.environ.get("USER") or "unknown"
+
+
+def _gripper(g):
+    from . import gripper as gripper_mod
+
+    if isinstance(g, gripper_mod.Gripper):
+        return g
+    return gripper_mod.get(str(g))
+
+
+def _gripper_name(g) -> str:
+    return g if isinstance(g, str) else g.name
+
+
+class Store:
+    """The SQLite store. Use as a context manager, or call `close()`."""
+
+    def __init__(self, path: str | Path | None = None):
+        self.path = Path(path) if path is not None else workspace.home() / DB_NAME
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.root = self.path.parent
+        self._lock = threading.RLock()
+        self.conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
+        self.conn.row_factory = sqlite3.Row
+        self.conn.execute("PRAGMA journal_mode=WAL")
+        self.conn.execute("PRAGMA synchronous=FULL")
+        self.conn.execute("PRAGMA foreign_keys=ON")
+        self.conn.execute("PRAGMA busy_timeout=30000")
+        self._migrate()
+
+    # -- plumbing ------------------------------------------------------------------------------------------
+    def __enter__(self) -> "Store":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        with self._lock:
+            if self.conn is not None:
+                self.conn.close()
+                self.conn = None
+
+    @contextlib.contextmanager
+    def transaction(self):
+        """One write transaction; everything in it is committed together or not at all."""
+        with self._lock:
+            self.conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield self.conn
+            except BaseException:
+                self.conn.execute("ROLLBACK")
+                raise
+            self.conn.execute("COMMIT")
+
+    def _q(self, sql: str, args=()) -> list[sqlite3.Row]:
+        with self._lock:
+            return self.conn.execute(sql, args).fetchall()
+
+    def schema_version(self) -> int:
+        row = self._q("SELECT MAX(version) AS v FROM schema_version")[0]
+        return int(row["v"] or 0)
+
+    def _migrate(self) -> None:
+        with self.transaction() as c:
+            c.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER PRIMARY KEY, applied TEXT NOT NULL)")
+            current = c.execute("SELECT COALESCE(MAX(version), 0) FROM schema_version").fetchone()[0]
+            if current > SCHEMA_VERSION:
+                raise WorkbenchError(f"{self.path}: database schema {current} is newer than this workbench "
+                                     f"understands ({SCHEMA_VERSION}); upgrade the workbench")
+            for version, sql in MIGRATIONS:
+                if version > current:
+                    for stmt in (s.strip() for s in sql.split(";")):
+                        if stmt:
+                            c.execute(stmt)
+                    c.execute("INSERT INTO schema_version (version, applied) VALUES (?, ?)", (version, _now()))
+
+    # -- datasets ------------------------------------------------------------------------------------------
+    def add_dataset(self, name: str, description: str = "") -> dict:
+        name = (name or "").strip()
+        if not name:
+            raise WorkbenchError("a dataset needs a name")
+        with self.transaction() as c:
+            row = c.execute("SELECT id FROM datasets WHERE name = ?", (name,)).fetchone()
+            if row is None:
+                c.execute("INSERT INTO datasets (name, description, created) VALUES (?, ?, ?)",
+                          (name, description, _now()))
+            elif description:
+                c.execute("UPDATE datasets SET description = ? WHERE id = ?", (description, row["id"]))
+        return self.get_dataset(name)
+
+    def get_dataset(self, name: str) -> dict:
+        rows = self._q("SELECT * FROM datasets WHERE name = ?", (name,))
+        if not rows:
+            known = [d["name"] for d in self.list_datasets()]
+            raise WorkbenchError(f"unknown dataset {name!r} (known: {', '.join(known) or 'none'}; the shipped "
+                                 f"one is built with `workbench dataset build {PAPER_DATASET}`)")
+        return dict(rows[0])
+
+    def list_datasets(self) -> list[dict]:
+        rows = self._q("""SELECT d.*, COUNT(o.id) AS n_objects FROM datasets d LEFT JOIN objects o
+                          ON o.dataset_id = d.id GROUP BY d.id ORDER BY d.name""")
+        return [dict(r) for r in rows]
+
+    def delete_dataset(self, name: str) -> int:
+        ds = self.get_dataset(name)
+        with self.transaction() as c:
+            n = c.execute("SELECT COUNT(*) FROM objects WHERE dataset_id = ?", (ds["id"],)).fetchone()[0]
+            c.execute("DELETE FROM datasets WHERE id = ?", (ds["id"],))
+        return n
+
+    # -- objects -------------------------------------------------------------------------------------------
+    def _store_geometry(self, src: Path, move: bool = False) -> tuple[str, str]:
+        """Copy (or move) a geometry file into the workspace under its content hash; (hash, relative path)."""
+        from .geometry import file_hash
+
+        h = file_hash(src)
+        ext = src.suffix.lower()
+        rel = Path("geometry") / h[:2] / f"{h}{ext}"
+        dest = self.root / rel
+        if not dest.exists():
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=".tmp-", suffix=ext)
+            os.close(fd)
+            try:
+                if move:
+                    shutil.move(str(src), tmp)
+                else:
+                    shutil.copyfile(src, tmp)
+                with open(tmp, "rb") as fh:
+                    os.fsync(fh.fileno())
+                os.replace(tmp, dest)
+            finally:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+        elif move:
+            Path(src).unlink(missing_ok=True)
+        return h, rel.as_posix()
+
+    def add_object(self, dataset: str, name: str, geometry_path: str | Path, category: str = "",
+                   split: str = "training", notes: str = "", replace: bool = False, validate: bool = True,
+                   recipe: dict | None = None, _move: bool = False) -> dict:
+        """Register an object with a copy of its geometry file. An existing object of that name in the dataset
+        is an error unless `replace` (which keeps its results) or the geometry is the same file content."""
+        name = (name or "").strip()
+        if not name:
+            raise WorkbenchError("an object needs a name")
+        if split not in SPLITS:
+            raise WorkbenchError(f"split must be one of {', '.join(SPLITS)}, not {split!r}")
+        src = Path(geometry_path)
+        if validate:
+            from . import geometry
+
+            geometry.load(src)  # GeometryError names the file and the problem
+        elif not src.is_file():
+            raise WorkbenchError(f"{src}: file does not exist")
+        ds = self.get_dataset(dataset)
+        h, rel = self._store_geometry(src, move=_move)
+        recipe_json = json.dumps(recipe, sort_keys=True) if recipe is not None else None
+        with self.transaction() as c:
+            row = c.execute("SELECT id, geometry_hash FROM objects WHERE dataset_id = ? AND name = ?",
+                            (ds["id"], name)).fetchone()
+            if row is None:
+                c.execute("""INSERT INTO objects (dataset_id, name, category, split, geometry_hash, geometry_file,
+                             notes, recipe, created) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                          (ds["id"], name, category, split, h, rel, notes, recipe_json, _now()))
+            elif row["geometry_hash"] != h and not replace:
+                raise WorkbenchError(f"dataset {dataset!r} already has an object {name!r} with another geometry "
+                                     "(replace it explicitly, or choose another name)")
+            else:
+                c.execute("""UPDATE objects SET category = ?, split = ?, geometry_hash = ?, geometry_file = ?,
+                             notes = ?, recipe = ? WHERE id = ?""",
+                          (category, split, h, rel, notes, recipe_json, row["id"]))
+        return self.get_object(name, dataset)
+
+    def _object_rows(self, name: str | None = None, dataset: str | None = None) -> list[sqlite3.Row]:
+        sql = """SELECT o.*, d.name AS dataset FROM objects o JOIN datasets d ON d.id = o.dataset_id"""
+        cond, args = [], []
+        if name is not None:
+            cond.append("o.name = ?")
+            args.append(name)
+        if dataset is not None:
+            cond.append("d.name = ?")
+            args.append(dataset)
+        if cond:
+            sql += " WHERE " + " AND ".join(cond)
+        return self._q(sql + " ORDER BY d.name, o.id", args)
+
+    def _object_dict(self, row) -> dict:
+        d = dict(row)
+        d["geometry"] = str(self.root / d["geometry_file"])
+        d["recipe"] = json.loads(d["recipe"]) if d.get("recipe") else None
+        return d
+
+    def get_object(self, name: str, dataset: str | None = None) -> dict:
+        if dataset is not None:
+            self.get_dataset(dataset)
+        rows = self._object_rows(name, dataset)
+        if not rows:
+            import difflib
+
+            names = sorted({r["name"] for r in self._object_rows(None, dataset)})
+            near = difflib.get_close_matches(name, names, n=3)
+            where = f" in dataset {dataset!r}" if dataset else ""
+            hint = f" (did you mean {', '.join(repr(n) for n in near)}?)" if near else ""
+            raise WorkbenchError(f"unknown object {name!r}{where}{hint}")
+        if len(rows) > 1:
+            raise WorkbenchError(f"object {name!r} is in several datasets "
+                                 f"({', '.join(r['dataset'] for r in rows)}): name the dataset")
+        return self._object_dict(rows[0])
+
+    def list_objects(self, dataset: str | None = None) -> list[dict]:
+        if dataset is not None:
+            self.get_dataset(dataset)
+        return [self._object_dict(r) for r in self._object_rows(None, dataset)]
+
+    def geometry_path(self, object_name: str, dataset: str | None = None) -> Path:
+        return Path(self.get_object(object_name, dataset)["geometry"])
+
+    def delete_object(self, object_name: str, dataset: str | None = None) -> None:
+        obj = self.get_object(object_name, dataset)
+        with self.transaction() as c:
+            c.execute("DELETE FROM objects WHERE id = ?", (obj["id"],))
+
+    # -- results -------------------------------------------------------------------------------------------
+    def _check_attempt(self, label, row, g) -> tuple[float, float]:
+        try:
+            dp, force = (float(v) for v in row)
+        except (TypeError, ValueError):
+            raise WorkbenchError(f"row {label}: expected a pressure difference in bar and a force in N, "
+                                 f"got {tuple(row)!r}") from None
+        if not math.isfinite(dp) or dp <= 0 or dp > g.dp_max_bar:
+            raise WorkbenchError(f"row {label}: Δp = {dp:g} bar is outside (0, {g.dp_max_bar:g}] bar, "
+                                 f"the range of gripper {g.name!r}")
+        if not math.isfinite(force) or force < 0:
+            raise WorkbenchError(f"row {label}: force = {force:g} N must be a number >= 0")
+        return dp, force
+
+    def add_attempts(self, object_name: str, gripper_name, attempts, operator: str | None = None,
+                     dataset: str | None = None, row_numbers: list | None = None) -> FitResult:
+        """Register raw attempts [(dp_bar, force_n), ...] and refit C_combined. Every row is checked first; a bad
+        one raises a WorkbenchError naming its row number (1-based, or `row_numbers[i]`) and nothing is stored."""
+        rows = list(attempts)
+        labels = list(row_numbers) if row_numbers is not None else list(range(1, len(rows) + 1))
+        entries = [{"object": object_name, "gripper": gripper_name, "dp_bar": r[0] if len(r) > 0 else None,
+                    "force_n": r[1] if len(r) > 1 else None, "operator": operator, "line": lab, "_raw": r}
+                   for lab, r in zip(labels, rows)]
+        if not rows:
+            raise WorkbenchError("no attempts given")
+        fits = self.add_entries(entries, dataset=dataset)
+        return next(iter(fits.values()))
+
+    def add_entries(self, entries: list[dict], dataset: str | None = None, gripper_default="default",
+                    operator: str | None = None) -> dict:
+        """Register many rows at once, all or nothing: each a dict with `object`, `gripper`, and either
+        `dp_bar` + `force_n` (an attempt) or `c_combined` (a direct value), optional `operator` and `line` (its
+        row number for messages). Returns {(object, gripper): FitResult or the direct value}."""
+        objs: dict = {}
+        grips: dict = {}
+        attempts: list = []
+        directs: list = []
+        for i, e in enumerate(entries, start=1):
+            label = e.get("line", i)
+            oname = e.get("object")
+            if not oname:
+                raise WorkbenchError(f"row {label}: no object named")
+            try:
+                if oname not in objs:
+                    objs[oname] = self.get_object(oname, dataset)
+                gname = e.get("gripper") or gripper_default
+                gkey = _gripper_name(gname)
+                if gkey not in grips:
+                    grips[gkey] = _gripper(gname)
+            except WorkbenchError as exc:
+                raise WorkbenchError(f"row {label}: {exc}") from None
+            obj, g = objs[oname], grips[gkey]
+            c = e.get("c_combined")
+            if c not in (None, "") and e.get("dp_bar") in (None, "") and e.get("force_n") in (None, ""):
+                try:
+                    c = float(c)
+                except (TypeError, ValueError):
+                    raise WorkbenchError(f"row {label}: C_combined {c!r} is not a number") from None
+                if not math.isfinite(c) or not 0 <= c <= 1:
+                    raise WorkbenchError(f"row {label}: C_combined = {c:g} must lie in [0, 1]")
+                directs.append((obj["id"], g.name, c, e.get("source") or "direct"))
+                continue
+            raw = e.get("_raw", (e.get("dp_bar"), e.get("force_n")))
+            dp, force = self._check_attempt(label, raw, g)
+            op = e.get("operator") or operator or default_operator()
+            attempts.append((obj["id"], g, dp, force, op))
+        now = _now()
+        out = {}
+        names = {o["id"]: o["name"] for o in objs.values()}
+        with self.transaction() as c:
+            c.executemany("""INSERT INTO attempts (object_id, gripper, dp_bar, force_n, timestamp, operator)
+                             VALUES (?, ?, ?, ?, ?, ?)""", [(oid, g.name, dp, f, now, op)
+                                                            for oid, g, dp, f, op in attempts])
+            for oid, gname, cval, source in directs:
+                c.execute("""INSERT INTO results (object_id, gripper, c_direct, direct_source, updated)
+                             VALUES (?, ?, ?, ?, ?)
+                             ON CONFLICT (object_id, gripper) DO UPDATE SET c_direct = excluded.c_direct,
+                             direct_source = excluded.direct_source, updated = excluded.updated""",
+                          (oid, gname, cval, source, now))
+                out[(names[oid], gname)] = cval
+            for oid, g in {(a[0], a[1].name): (a[0], a[1]) for a in attempts}.values():
+                out[(names[oid], g.name)] = self._refit(c, oid, g)
+        return out
+
+    def _refit(self, c, object_id: int, g) -> FitResult | None:
+        """Recompute the fit of a pair from all its attempts, inside the caller's transaction."""
+        rows = c.execute("SELECT dp_bar, force_n FROM attempts WHERE object_id = ? AND gripper = ?",
+                         (object_id, g.name)).fetchall()
+        now = _now()
+        if not rows:
+            c.execute("""UPDATE results SET c_fit = NULL, r2 = NULL, se = NULL, n_attempts = 0, updated = ?
+                         WHERE object_id = ? AND gripper = ?""", (now, object_id, g.name))
+            c.execute("DELETE FROM results WHERE object_id = ? AND gripper = ? AND c_direct IS NULL",
+                      (object_id, g.name))
+            return None
+        fit = fit_c_combined([r[0] for r in rows], [r[1] for r in rows], g.a_tmax_mm2)
+        c.execute("""INSERT INTO results (object_id, gripper, c_fit, r2, se, n_attempts, updated)
+                     VALUES (?, ?, ?, ?, ?, ?, ?)
+                     ON CONFLICT (object_id, gripper) DO UPDATE SET c_fit = excluded.c_fit, r2 = excluded.r2,
+                     se = excluded.se, n_attempts = excluded.n_attempts, updated = excluded.updated""",
+                  (object_id, g.name, fit.c_combined, fit.r2, fit.se, fit.n_attempts, now))
+        return fit
+
+    def set_c_combined(self, object_name: str, gripper_name, c: float, source: str = "paper",
+                       dataset: str | None = None) -> dict:
+        """Register a directly known C_combined (used while the pair has no attempts)."""
+        obj = self.get_object(object_name, dataset)
+        g = _gripper(gripper_name)
+        try:
+            c = float(c)
+        except (TypeError, ValueError):
+            raise WorkbenchError(f"C_combined must be a number, not {c!r}") from None
+        if not math.isfinite(c) or not 0 <= c <= 1:
+            raise WorkbenchError(f"C_combined = {c:g} must lie in [0, 1] (paper, section 2.2)")
+        with self.transaction() as conn:
+            conn.execute("""INSERT INTO results (object_id, gripper, c_direct, direct_source, updated)
+                            VALUES (?, ?, ?, ?, ?)
+                            ON CONFLICT (object_id, gripper) DO UPDATE SET c_direct = excluded.c_direct,
+                            direct_source = excluded.direct_source, updated = excluded.updated""",
+                         (obj["id"], g.name, c, source or "direct", _now()))
+        return self.results(object=obj["name"], gripper=g.name, dataset=obj["dataset"])[0]
+
+    def results(self, object: str | None = None, gripper=None, dataset: str | None = None) -> list[dict]:
+        """One row per (object, gripper) with a C_combined."""
+        sql = """SELECT o.name AS object, r.gripper, d.name AS dataset, o.category, o.split, o.geometry_hash, o.geometry_file,
+                        r.c_direct, r.direct_source, r.c_fit, r.r2, r.se, r.n_attempts, r.updated
+                 FROM results r JOIN objects o ON o.id = r.object_id JOIN datasets d ON d.id = o.dataset_id"""
+        cond, args = [], []
+        for col, val in (("o.name", object), ("r.gripper", None if gripper is None else _gripper_name(gripper)),
+                         ("d.name", dataset)):
+            if val is not None:
+                cond.append(f"{col} = ?")
+                args.append(val)
+        if cond:
+            sql += " WHERE " + " AND ".join(cond)
+        out = []
+        for r in self._q(sql + " ORDER BY d.name, o.id, r.gripper", args):
+            d = dict(r)
+            if d["n_attempts"]:
+                d["c_combined"], d["source"] = d["c_fit"], "attempts"
+            else:
+                d["c_combined"], d["source"] = d["c_direct"], d["direct_source"] or "direct"
+                d["r2"] = d["se"] = None
+            out.append(d)
+        return out
+
+    def attempts(self, object_name: str, gripper_name=None, dataset: str | None = None) -> list[dict]:
+        obj = self.get_object(object_name, dataset)
+        sql = "SELECT id, gripper, dp_bar, force_n, timestamp, operator FROM attempts WHERE object_id = ?"
+        args: list = [obj["id"]]
+        if gripper_name is not None:
+            sql += " AND gripper = ?"
+            args.append(_gripper_name(gripper_name))
+        rows = [dict(r) for r in self._q(sql + " ORDER BY id", args)]
+        for r in rows:
+            r["object"], r["dataset"] = obj["name"], obj["dataset"]
+        return rows
+
+    def all_attempts(self, dataset: str | None = None) -> list[dict]:
+        sql = """SELECT a.id, o.name AS object, d.name AS dataset, a.gripper, a.dp_bar, a.force_n, a.timestamp,
+                        a.operator FROM attempts a JOIN objects o ON o.id = a.object_id
+                 JOIN datasets d ON d.id = o.dataset_id"""
+        args = []
+        if dataset is not None:
+            sql += " WHERE d.name = ?"
+            args.append(dataset)
+        return [dict(r) for r in self._q(sql + " ORDER BY a.id", args)]
+
+    def delete_attempt(self, attempt_id: int) -> None:
+        rows = self._q("SELECT object_id, gripper FROM attempts WHERE id = ?", (int(attempt_id),))
+        if not rows:
+            raise WorkbenchError(f"no attempt with id {attempt_id}")
+        oid, gname = rows[0]["object_id"], rows[0]["gripper"]
+        _gripper(gname)  # its A_tmax refits the rest; an unknown gripper fails before anything changes
+        with self.transaction() as c:
+            c.execute("DELETE FROM attempts WHERE id = ?", (int(attempt_id),))
+            self._refit(c, oid, _gripper(gname))
+
+    def delete_results(self, object_name: str, gripper_name, dataset: str | None = None) -> int:
+        """Delete every attempt and the C_combined of a pair; returns the number of attempts deleted."""
+        obj = self.get_object(object_name, dataset)
+        gname = _gripper_name(gripper_name)
+        with self.transaction() as c:
+            n = c.execute("DELETE FROM attempts WHERE object_id = ? AND gripper = ?", (obj["id"], gname)).rowcount
+            k = c.execute("DELETE FROM results WHERE object_id = ? AND gripper = ?", (obj["id"], gname)).rowcount
+        if not n and not k:
+            raise WorkbenchError(f"object {obj['name']!r} has no results for gripper {gname!r}")
+        return n
+
+    # -- training sets -------------------------------------------------------------------------------------
+    def training_objects(self, gripper, dataset: str | None = None, split: str = "training") -> TrainingSet:
+        from . import geometry
+
+        gname = _gripper_name(gripper)
+        items = []
+        for r in self.results(gripper=gname, dataset=dataset):
+            if r["split"] != split or r["c_combined"] is None:
+                continue
+            path = self.root / r["geometry_file"]
+            items.append(TrainingObject(r["object"], r["category"], float(r["c_combined"]), r["geometry_hash"],
+                                        (lambda p=path: geometry.load(p)), split))
+        return TrainingSet(items, dataset or "all")
+
+
+def open_store(path: str | Path | None = None) -> Store:
+    return Store(path)
+
+
+def training_set(gripper, dataset: str | None = None, progress=None) -> TrainingSet:
+    """Objects of split 'training' with a C_combined for the gripper. A workspace without any dataset gets the
+    shipped paper-training dataset built first (with a progress bar on a terminal)."""
+    with Store() as st:
+        if not st.list_datasets():
+            from . import datasets
+            from .progress import rich_progress
+
+            if progress is not None:
+                datasets.build_dataset(PAPER_DATASET, store=st, progress=progress)
+            else:
+                with rich_progress(f"building the shipped {PAPER_DATASET} dataset (first use)") as bar:
+                    datasets.build_dataset(PAPER_DATASET, store=st, progress=bar)
+        return st.training_objects(gripper, dataset)

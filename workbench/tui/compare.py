@@ -1,0 +1,319 @@
+"""Compare: every method's honest predictions per object of a dataset (leave-one-out; validation objects from the
+training fit), RMSE per category, false positives and negatives highlighted, a predicted-vs-measured scatter.
+
+The numbers come from `workbench.validate.validate`, run in a worker with progress and cancel.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+from rich.text import Text
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal
+from textual.message import Message
+from textual.widgets import Button, Checkbox, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
+
+from .common import WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, \
+    worker_progress
+
+OUTCOME_STYLE = {"FP": "bold white on red", "FN": "bold black on yellow"}
+ALL_DATASETS = "__all__"
+
+
+class CompareDone(Message):
+    def __init__(self, result: dict | None, problem: str | None = None, cancelled: bool = False):
+        super().__init__()
+        self.result, self.problem, self.cancelled = result, problem, cancelled
+
+
+def object_rows(result: dict) -> tuple[list[str], list[dict]]:
+    """(method names, one row per object): measured C, category, split and every method's predicted C and outcome."""
+    methods = list(result["methods"])
+    rows: dict[str, dict] = {}
+    for name, res in result["methods"].items():
+        for r in res.get("per_object", []):
+            row = rows.setdefault(r["name"], {"object": r["name"], "category": r["category"], "split": r["split"],
+                                               "measured_c": r["measured_c"],
+                                               "measured_force_n": r["measured_force_n"]})
+            row[name] = {"c": r["predicted_c"], "graspable": r["predicted_graspable"], "outcome": r["outcome"],
+                         "error": r["error"], "force_n": r["predicted_force_n"]}
+    return methods, list(rows.values())
+
+
+def rmse_rows(result: dict) -> tuple[list[str], list[list]]:
+    """(columns, rows) of the RMSE table: one row per method, in N, leave-one-out and per category."""
+    cats = sorted({c for res in result["methods"].values() for c in res.get("loo", {}).get("rmse_by_category_n", {})})
+    columns = ["method", "LOO", *cats, "valid.", "in-sample", "FP", "FN"]
+    rows = []
+    for name, res in result["methods"].items():
+        by_cat = res.get("loo", {}).get("rmse_by_category_n", {})
+        rows.append([name, res.get("loo_rmse_n"), *[by_cat.get(c) for c in cats], res.get("validation_rmse_n"),
+                     res.get("rmse_n"), res.get("false_positives"), res.get("false_negatives")])
+    return columns, rows
+
+
+class CompareScreen(WorkbenchScreen):
+    MODE = "compare"
+    CSS_PATH = "compare.tcss"
+    BINDINGS = [
+        Binding("f5", "run", "Run", id="compare.run"),
+        Binding("escape", "cancel", "Cancel", id="compare.cancel"),
+        Binding("s", "sort", "Sort by column", id="compare.sort"),
+        Binding("ctrl+e", "export", "Export CSV", id="compare.export"),
+    ]
+
+    def __init__(self):
+        super().__init__()
+        self.result: dict | None = None
+        self._sort_reverse = False
+        self._methods: list[str] = []
+        self._rows: list[dict] = []
+
+    def compose_body(self) -> ComposeResult:
+        with Horizontal(classes="row"):
+            yield Label("Dataset ", classes="label")
+            yield Select([("all training objects", ALL_DATASETS)], value=ALL_DATASETS, id="dataset",
+                         allow_blank=False, compact=True)
+            yield Label(" Gripper ", classes="label")
+            yield gripper_select(self.app)
+            yield Checkbox("fast", id="fast", compact=True)
+            yield Button("Run", id="run", variant="primary", compact=True)
+            yield Button("Cancel", id="cancel", compact=True, disabled=True)
+        with Horizontal(classes="row"):
+            yield ProgressBar(id="progress", show_eta=False)
+            yield Static("", id="status", classes="status")
+        with TabbedContent(id="tabs"):
+            with TabPane("Objects", id="tab-objects"):
+                yield DataTable(id="objects", cursor_type="column", zebra_stripes=True)
+            with TabPane("RMSE", id="tab-rmse"):
+                yield DataTable(id="rmse", cursor_type="row", zebra_stripes=True)
+                yield Static("", id="rmse-note")
+            with TabPane("Scatter", id="tab-scatter"):
+                yield Static("run a comparison first", id="scatter-empty")
+
+    def on_mount(self) -> None:
+        self._fill_datasets()
+
+    def active_gripper_changed(self) -> None:
+        refresh_gripper_select(self.query_one("#gripper", Select), self.app)
+        self._fill_datasets()
+
+    def _fill_datasets(self) -> None:
+        from .data_access import dataset_names
+
+        select = self.query_one("#dataset", Select)
+        current = select.value
+        names, problem = dataset_names()
+        options = [("all training objects", ALL_DATASETS)] + [(n, n) for n in names]
+        select.set_options(options)
+        select.value = current if current in [v for _, v in options] else ALL_DATASETS
+        if problem:
+            self.query_one("#status", Static).update(Text(problem, style="red"))
+
+    # ------------------------------------------------------------------ run and cancel
+    @on(Button.Pressed, "#run")
+    def action_run(self) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import get
+
+        if any(w.group == "compare" and not w.is_finished for w in self.workers):
+            self.notify("a comparison is already running (Escape cancels it)", severity="warning")
+            return
+        try:
+            g = get(self.query_one("#gripper", Select).value)
+        except WorkbenchError as exc:
+            self.notify(str(exc), severity="error")
+            return
+        dataset = self.query_one("#dataset", Select).value
+        dataset = None if dataset == ALL_DATASETS else dataset
+        self.query_one("#run", Button).disabled = True
+        self.query_one("#cancel", Button).disabled = False
+        self.query_one("#progress", ProgressBar).update(total=None, progress=0)
+        self.query_one("#status", Static).update("fitting and leaving out one object at a time …")
+        self._compare(g, dataset, self.query_one("#fast", Checkbox).value)
+
+    @on(Button.Pressed, "#cancel")
+    def action_cancel(self) -> None:
+        for w in self.workers:
+            if w.group == "compare" and not w.is_finished:
+                w.cancel()
+                self.query_one("#status", Static).update("cancelling after the current step …")
+
+    @work(thread=True, group="compare", exit_on_error=False)
+    def _compare(self, g, dataset, fast: bool) -> None:
+        from ..progress import Cancelled
+        from ..validate import validate
+
+        try:
+            result = validate(g, dataset, fast=fast, progress=worker_progress(self, "compare"))
+        except Cancelled:
+            self.post_message(CompareDone(None, cancelled=True))
+        except Exception as exc:  # noqa: BLE001 - shown on the screen
+            self.post_message(CompareDone(None, error_text(exc)))
+        else:
+            self.post_message(CompareDone(result))
+
+    def on_work_progress(self, message: WorkProgress) -> None:
+        if message.key != "compare":
+            return
+        self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=message.done)
+        self.query_one("#status", Static).update(message.text[:60])
+
+    def on_compare_done(self, message: CompareDone) -> None:
+        self.query_one("#run", Button).disabled = False
+        self.query_one("#cancel", Button).disabled = True
+        status = self.query_one("#status", Static)
+        if message.cancelled:
+            status.update(Text("cancelled", style="yellow"))
+            self.query_one("#progress", ProgressBar).update(total=100, progress=0)
+            return
+        if message.problem:
+            status.update(Text(message.problem, style="red"))
+            self.notify(message.problem, severity="error", timeout=8)
+            return
+        self.result = message.result
+        r = message.result
+        status.update(f"{r['n_training']} training, {r['n_validation']} validation objects · {r['seconds']:.1f} s")
+        self._show(r)
+
+    # ------------------------------------------------------------------ tables and plot
+    def _show(self, result: dict) -> None:
+        self._methods, self._rows = object_rows(result)
+        self._fill_objects()
+        table = self.query_one("#rmse", DataTable)
+        table.clear(columns=True)
+        columns, rows = rmse_rows(result)
+        for c in columns:
+            table.add_column(c if c in ("method", "FP", "FN") else f"{c} N", key=c)
+        best = min((r[1] for r in rows if r[1] is not None), default=None)
+        for row in rows:
+            cells = [row[0]]
+            for col, value in zip(columns[1:], row[1:]):
+                if col in ("FP", "FN"):
+                    cells.append(Text(fmt(value, "d"), style=OUTCOME_STYLE[col] if value else ""))
+                else:
+                    style = "bold green" if col == "LOO" and value is not None and value == best else ""
+                    cells.append(Text(fmt(value, ".1f"), style=style))
+            table.add_row(*cells, key=row[0])
+        errors = [f"{n}: {res['error']}" for n, res in result["methods"].items() if res.get("error")]
+        note = "RMSE of the force at Δp_max in N; LOO = each object predicted by a fit without it."
+        self.query_one("#rmse-note", Static).update(Text(note + ("\n" + "\n".join(errors) if errors else ""),
+                                                         style="dim"))
+        self._plot(result)
+
+    def _fill_objects(self) -> None:
+        table = self.query_one("#objects", DataTable)
+        table.clear(columns=True)
+        for key, label in [("object", "object"), ("category", "category"), ("split", "split"),
+                           ("measured_c", "meas. C")] + [(m, m) for m in self._methods]:
+            table.add_column(label, key=key)
+        for row in self._rows:
+            cells = [row["object"], row["category"], row["split"], fmt(row["measured_c"])]
+            for m in self._methods:
+                p = row.get(m)
+                if p is None:
+                    cells.append(Text("–"))
+                elif p["error"]:
+                    cells.append(Text("error", style="red"))
+                else:
+                    label = fmt(p["c"]) if p["c"] is not None else ("ok" if p["graspable"] else "no")
+                    if p["outcome"] in OUTCOME_STYLE:
+                        label += f" {p['outcome']}"
+                    cells.append(Text(label, style=OUTCOME_STYLE.get(p["outcome"], "")))
+            table.add_row(*cells, key=row["object"])
+
+    def _plot(self, result: dict) -> None:
+        from textual_plotext import PlotextPlot
+
+        pane = self.query_one("#tab-scatter", TabPane)
+        for child in list(pane.children):
+            child.remove()
+        plot = PlotextPlot(id="scatter")
+        pane.mount(plot)
+        plt = plot.plt
+        plt.title("predicted vs measured C_combined (LOO)")
+        top = 0.0
+        for name in self._methods:
+            pts = [(r["measured_c"], r[name]["c"]) for r in self._rows
+                   if name in r and r[name]["c"] is not None]
+            if pts:
+                xs, ys = zip(*pts)
+                top = max(top, *xs, *ys)
+                plt.scatter(list(xs), list(ys), label=name)
+        top = max(top * 1.05, 0.05)
+        plt.plot([0, top], [0, top], label="y = x", color="gray")  # the bisecting line: a perfect prediction
+        thr = result.get("threshold_c")
+        if thr is not None:
+            plt.vline(thr, "red")
+            plt.hline(thr, "red")
+        plt.xlabel("measured")
+        plt.ylabel("predicted")
+        plt.xlim(0, top)
+        plt.ylim(0, top)
+
+    def action_sort(self) -> None:
+        """Sort the objects by the column under the cursor (again: the other way round)."""
+        if not self._rows:
+            return
+        table = self.query_one("#objects", DataTable)
+        key = ([("object"), "category", "split", "measured_c"] + self._methods)[table.cursor_column]
+
+        def value(row):
+            v = row.get(key)
+            if isinstance(v, dict):
+                v = v["c"]
+            if v is None or (isinstance(v, float) and math.isnan(v)):
+                return (1, 0.0, "")
+            return (0, v, "") if isinstance(v, (int, float)) else (0, 0.0, str(v))
+
+        self._rows.sort(key=value, reverse=self._sort_reverse)
+        self._sort_reverse = not self._sort_reverse
+        column = table.cursor_column
+        self._fill_objects()
+        table.move_cursor(column=column)
+
+    def on_data_table_header_selected(self, event: DataTable.HeaderSelected) -> None:
+        if event.data_table.id == "objects":
+            event.data_table.move_cursor(column=event.column_index)
+            self.action_sort()
+
+    def action_export(self) -> None:
+        from .dialogs import PathDialog
+
+        if not self._rows:
+            self.notify("nothing to export yet: run a comparison first", severity="warning")
+            return
+
+        def chosen(path: str | None) -> None:
+            if not path:
+                return
+            try:
+                n = self.export_csv(path)
+            except OSError as exc:
+                self.notify(f"cannot write {path}: {exc}", severity="error")
+                return
+            self.notify(f"wrote {n} rows to {path}")
+
+        self.app.push_screen(PathDialog("Export the comparison as CSV", "compare.csv"), chosen)
+
+    def export_csv(self, path: str) -> int:
+        """One row per object and method: measured and predicted C and force, outcome, error."""
+        n = 0
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["object", "category", "split", "method", "measured_c", "predicted_c", "measured_force_n",
+                        "predicted_force_n", "predicted_graspable", "outcome", "error"])
+            for row in self._rows:
+                for m in self._methods:
+                    p = row.get(m)
+                    if p is None:
+                        continue
+                    w.writerow([row["object"], row["category"], row["split"], m, row["measured_c"], p["c"],
+                                row["measured_force_n"], p["force_n"], p["graspable"], p["outcome"],
+                                p["error"] or ""])
+                    n += 1
+        return n

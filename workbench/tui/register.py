@@ -1,0 +1,451 @@
+"""Register results: pull-off attempts (Δp, F) of an object with a gripper. New attempts are typed in (or loaded
+from a CSV) next to the saved history; the C_combined fit over both updates with every change (Eq. 1 through the
+origin, with R²), with a plot of F over Δp and the fitted line. Save writes the new attempts in one transaction;
+deleting a saved attempt asks first."""
+
+from __future__ import annotations
+
+import csv
+import getpass
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.text import Text
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.widgets import Button, DataTable, Input, Label, Select, Static
+
+from .common import WorkbenchScreen, error_text, fmt, gripper_select, parse_float, refresh_gripper_select
+from .data_access import field, opened
+
+
+@dataclass
+class Attempt:
+    dp_bar: float
+    force_n: float
+    saved_id: int | None = None  # the store's id of a saved attempt; None for a new one
+    timestamp: str = ""
+    operator: str = ""
+
+
+def read_attempts_csv(path: str | Path) -> list[tuple[float, float]]:
+    """(dp_bar, force_n) rows of a CSV: columns named dp_bar and force_n, or the first two columns; a header row is
+    skipped. A bad row raises ValueError naming its line."""
+    path = Path(path).expanduser()
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read: {exc}") from None
+    sample = text[:2048]
+    try:
+        dialect = csv.Sniffer().sniff(sample, delimiters=",;\t")
+    except csv.Error:
+        dialect = csv.excel
+    rows = list(csv.reader(text.splitlines(), dialect))
+    out: list[tuple[float, float]] = []
+    i_dp, i_f = 0, 1
+    for lineno, row in enumerate(rows, 1):
+        cells = [c.strip() for c in row]
+        if not any(cells) or cells[0].startswith("#"):
+            continue
+        if lineno == 1 or not out and not _numeric(cells[0]):
+            names = [c.lower() for c in cells]
+            if not _numeric(cells[0]):  # a header
+                i_dp = next((k for k, n in enumerate(names) if n.startswith(("dp", "δp", "delta"))), 0)
+                i_f = next((k for k, n in enumerate(names) if n.startswith(("force", "f_", "f "))
+                            or n == "f"), 1)
+                continue
+        if len(cells) <= max(i_dp, i_f):
+            raise ValueError(f"{path}:{lineno}: expected a pressure difference and a force")
+        try:
+            dp = parse_float(cells[i_dp], f"line {lineno}: Δp", 0.0)
+            force = parse_float(cells[i_f], f"line {lineno}: force", 0.0, low_open=False)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        out.append((dp, force))
+    if not out:
+        raise ValueError(f"{path}: no attempts found")
+    return out
+
+
+def _numeric(text: str) -> bool:
+    try:
+        float(text.replace(",", "."))
+        return True
+    except ValueError:
+        return False
+
+
+class RegisterScreen(WorkbenchScreen):
+    MODE = "register"
+    CSS_PATH = "register.tcss"
+    BINDINGS = [
+        Binding("ctrl+s", "save", "Save", id="register.save"),
+        Binding("ctrl+l", "load_csv", "Load CSV", id="register.csv"),
+        Binding("ctrl+n", "add_part", "Add part as object", id="register.add-part"),
+        Binding("delete,x", "delete", "Delete attempt", id="register.delete"),
+        Binding("e", "edit", "Edit attempt", id="register.edit"),
+    ]
+
+    def __init__(self):
+        super().__init__()
+        self.attempts: list[Attempt] = []
+        self._fit = None
+
+    def compose_body(self) -> ComposeResult:
+        with Horizontal(classes="row"):
+            yield Label("Object ", classes="label")
+            yield Select([], id="object", compact=True, prompt="(no objects: ctrl+n adds the assessed part)")
+            yield Label(" Gripper ", classes="label")
+            yield gripper_select(self.app)
+        with Horizontal(classes="row"):
+            yield Label("Δp ", classes="label")
+            yield Input(id="dp", compact=True, classes="number", placeholder="bar")
+            yield Label(" bar  F ", classes="label")
+            yield Input(id="force", compact=True, classes="number", placeholder="N")
+            yield Label(" N ", classes="label")
+            yield Button("Add", id="add", compact=True)
+            yield Label(" operator ", classes="label")
+            yield Input(_user(), id="operator", compact=True)
+        with Horizontal(id="body"):
+            with Vertical(id="left"):
+                table = DataTable(id="attempts", cursor_type="row", zebra_stripes=True)
+                for key, label in [("n", "#"), ("dp", "Δp bar"), ("f", "F N"), ("state", "saved"),
+                                   ("who", "by")]:
+                    table.add_column(label, key=key)
+                yield table
+            yield Vertical(id="plot-box")
+        with Horizontal(classes="row"):
+            yield Static("", id="fit", classes="status")
+            yield Button("Save", id="save", variant="primary", compact=True)
+
+    def on_mount(self) -> None:
+        from textual_plotext import PlotextPlot
+
+        self.query_one("#plot-box", Vertical).mount(PlotextPlot(id="plot"))
+        self._fill_objects()
+        self.query_one("#dp", Input).focus()
+
+    def active_gripper_changed(self) -> None:
+        refresh_gripper_select(self.query_one("#gripper", Select), self.app)
+        self._fill_objects()
+
+    # ------------------------------------------------------------------ objects and history
+    def _fill_objects(self, select_name: tuple[str, str] | None = None) -> None:
+        from ..errors import WorkbenchError
+
+        select = self.query_one("#object", Select)
+        current = select_name or (select.value if isinstance(select.value, tuple) else None)
+        try:
+            with opened() as s:
+                options = []
+                for d in s.list_datasets():
+                    dname = field(d, "name")
+                    for o in s.list_objects(dname):
+                        name = field(o, "name")
+                        options.append((f"{dname}/{name}", (dname, name)))
+        except (ImportError, WorkbenchError, OSError) as exc:
+            self.notify(f"results store: {error_text(exc)}", severity="error")
+            options = []
+        select.set_options(options)
+        if current in [v for _, v in options]:
+            select.value = current
+        self._load_history()
+
+    def _selection(self) -> tuple[tuple[str, str] | None, str | None]:
+        """((dataset, object), gripper) chosen, each None when nothing is."""
+        obj = self.query_one("#object", Select).value
+        grip = self.query_one("#gripper", Select).value
+        return (obj if isinstance(obj, tuple) else None, grip if isinstance(grip, str) else None)
+
+    @on(Select.Changed, "#object")
+    @on(Select.Changed, "#gripper")
+    def _selection_changed(self) -> None:
+        self._load_history()
+
+    def _load_history(self) -> None:
+        """Saved attempts of the object with the gripper, kept ahead of the unsaved ones."""
+        from ..errors import WorkbenchError
+
+        new = [a for a in self.attempts if a.saved_id is None]
+        saved: list[Attempt] = []
+        obj, grip = self._selection()
+        if obj and grip:
+            try:
+                with opened() as s:
+                    for r in s.attempts(obj[1], grip, dataset=obj[0]):
+                        saved.append(Attempt(float(field(r, "dp_bar")), float(field(r, "force_n")),
+                                             int(field(r, "id")), str(field(r, "timestamp", "") or ""),
+                                             str(field(r, "operator", "") or "")))
+            except (ImportError, WorkbenchError, OSError) as exc:
+                self.notify(f"results store: {error_text(exc)}", severity="error")
+        self.attempts = saved + new
+        self._refresh()
+
+    # ------------------------------------------------------------------ editing
+    @on(Button.Pressed, "#add")
+    def _add_pressed(self) -> None:
+        self._add_from_inputs()
+
+    @on(Input.Submitted, "#dp")
+    def _dp_submitted(self) -> None:
+        self.query_one("#force", Input).focus()
+
+    @on(Input.Submitted, "#force")
+    def _force_submitted(self) -> None:
+        if self._add_from_inputs():
+            self.query_one("#dp", Input).focus()
+
+    def _add_from_inputs(self) -> bool:
+        dp_in, f_in = self.query_one("#dp", Input), self.query_one("#force", Input)
+        try:
+            attempt = self._parse(dp_in.value, f_in.value)
+        except ValueError as exc:
+            self.notify(str(exc), severity="error")
+            return False
+        self.attempts.append(attempt)
+        f_in.value = ""
+        self._refresh()
+        return True
+
+    def _parse(self, dp_text: str, f_text: str) -> Attempt:
+        from ..gripper import get
+
+        grip = self._selection()[1]
+        high = None
+        if grip:
+            try:
+                high = get(grip).dp_max_bar
+            except Exception:  # noqa: BLE001 - an unreadable gripper is reported elsewhere
+                high = None
+        dp = parse_float(dp_text, "Δp", 0.0, high)
+        force = parse_float(f_text, "force", 0.0, low_open=False)
+        return Attempt(dp, force)
+
+    def _cursor_attempt(self) -> int | None:
+        table = self.query_one("#attempts", DataTable)
+        if not table.row_count or not 0 <= table.cursor_row < len(self.attempts):
+            return None
+        return table.cursor_row
+
+    def action_edit(self) -> None:
+        from .dialogs import FormDialog
+
+        i = self._cursor_attempt()
+        if i is None:
+            return
+        a = self.attempts[i]
+        if a.saved_id is not None:
+            self.notify("saved attempts are not edited: delete it and add the corrected one", severity="warning")
+            return
+
+        def check(values: dict) -> str | None:
+            try:
+                self._parse(values["dp"], values["force"])
+            except ValueError as exc:
+                return str(exc)
+            return None
+
+        def done(values: dict | None) -> None:
+            if values:
+                self.attempts[i] = self._parse(values["dp"], values["force"])
+                self._refresh()
+
+        self.app.push_screen(FormDialog("Edit attempt", [("dp", "Δp / bar", f"{a.dp_bar:g}"),
+                                                         ("force", "force / N", f"{a.force_n:g}")], check), done)
+
+    def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
+        self.action_edit()
+
+    def action_delete(self) -> None:
+        from .dialogs import ConfirmDialog
+
+        i = self._cursor_attempt()
+        if i is None:
+            return
+        a = self.attempts[i]
+        if a.saved_id is None:
+            del self.attempts[i]
+            self._refresh()
+            return
+
+        def answer(yes: bool | None) -> None:
+            if yes:
+                self._delete_saved(a)
+
+        self.app.push_screen(ConfirmDialog(f"Delete the saved attempt Δp = {a.dp_bar:g} bar, F = {a.force_n:g} N "
+                                           f"({a.timestamp or 'no time'}) from the database?", "Delete", "Keep"),
+                             answer)
+
+    def _delete_saved(self, a: Attempt) -> None:
+        from ..errors import WorkbenchError
+
+        try:
+            with opened() as s:
+                s.delete_attempt(a.saved_id)  # the store refits C_combined from the rest
+        except (WorkbenchError, OSError) as exc:
+            self.notify(error_text(exc), severity="error")
+            return
+        self.notify("attempt deleted")
+        self._load_history()
+
+    # ------------------------------------------------------------------ CSV and new objects
+    def action_load_csv(self) -> None:
+        from .dialogs import PathDialog
+
+        def chosen(path: str | None) -> None:
+            if not path:
+                return
+            try:
+                rows = read_attempts_csv(path)
+            except ValueError as exc:
+                self.notify(str(exc), severity="error", timeout=8)
+                return
+            self.attempts.extend(Attempt(dp, f) for dp, f in rows)
+            self.notify(f"{len(rows)} attempts loaded from {path} (not saved yet)")
+            self._refresh()
+
+        self.app.push_screen(PathDialog("Load attempts from a CSV (columns dp_bar, force_n)", "",
+                                        "attempts.csv"), chosen)
+
+    def action_add_part(self) -> None:
+        from .dialogs import FormDialog
+
+        path = getattr(self.app, "assessed_path", None)
+        if not path:
+            self.notify("assess a part first (screen 1): it can then be added as an object", severity="warning")
+            return
+        stem = Path(path).stem
+
+        def check(values: dict) -> str | None:
+            if not values["name"].strip():
+                return "the object needs a name"
+            if not values["dataset"].strip():
+                return "the object needs a dataset"
+            if values["split"].strip() not in ("training", "validation", "unlabelled"):
+                return "split is training, validation or unlabelled"
+            return None
+
+        def done(values: dict | None) -> None:
+            if values:
+                self._add_object(path, {k: v.strip() for k, v in values.items()})
+
+        self.app.push_screen(FormDialog(f"Add {Path(path).name} as an object", [
+            ("name", "name", stem), ("dataset", "dataset", "lab"), ("category", "category", "lab"),
+            ("split", "split (training/validation/unlabelled)", "validation"), ("notes", "notes", "")], check, "Add"), done)
+
+    def _add_object(self, path: str, v: dict) -> None:
+        from ..errors import WorkbenchError
+
+        try:
+            with opened() as s:
+                s.add_dataset(v["dataset"])  # a no-op for an existing dataset
+                s.add_object(v["dataset"], v["name"], str(Path(path).resolve()), v["category"], v["split"],
+                             v["notes"])
+        except (WorkbenchError, OSError) as exc:
+            self.notify(error_text(exc), severity="error", timeout=8)
+            return
+        self.notify(f"object {v['name']} added to {v['dataset']}")
+        self._fill_objects(select_name=(v["dataset"], v["name"]))
+
+    # ------------------------------------------------------------------ save
+    @on(Button.Pressed, "#save")
+    def action_save(self) -> None:
+        new = [a for a in self.attempts if a.saved_id is None]
+        obj, grip = self._selection()
+        if not obj or not grip:
+            self.notify("choose an object and a gripper first", severity="error")
+            return
+        if not new:
+            self.notify("no new attempts to save", severity="warning")
+            return
+        operator = self.query_one("#operator", Input).value.strip() or _user()
+        self._save(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
+
+    @work(thread=True, group="register", exclusive=True, exit_on_error=False)
+    def _save(self, obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
+        try:
+            with opened() as s:
+                # one transaction: all rows or none; the store refits C_combined over every attempt
+                s.add_attempts(obj[1], grip, rows, operator, dataset=obj[0])
+        except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
+            self.app.call_from_thread(self.notify, error_text(exc), severity="error", timeout=10)
+            return
+        self.app.call_from_thread(self._saved, len(rows), obj, grip)
+
+    def _saved(self, n: int, obj: tuple[str, str], grip: str) -> None:
+        self.attempts = [a for a in self.attempts if a.saved_id is not None]
+        self.notify(f"{n} attempts of {obj[1]} with {grip} saved")
+        self._load_history()
+
+    # ------------------------------------------------------------------ table, fit and plot
+    def _refresh(self) -> None:
+        table = self.query_one("#attempts", DataTable)
+        row = table.cursor_row
+        table.clear()
+        for k, a in enumerate(self.attempts, 1):
+            state = Text("yes", style="green") if a.saved_id is not None else Text("new", style="bold yellow")
+            table.add_row(str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator)
+        if self.attempts:
+            table.move_cursor(row=min(max(row, 0), len(self.attempts) - 1))
+        self._update_fit()
+
+    def _update_fit(self) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import get
+        from ..results import fit_c_combined
+
+        label = self.query_one("#fit", Static)
+        grip = self._selection()[1]
+        self._fit = None
+        n_new = sum(a.saved_id is None for a in self.attempts)
+        g = None
+        if not self.attempts:
+            label.update(Text("no attempts: type Δp and F (Enter adds), or load a CSV with ctrl+l", style="dim"))
+        else:
+            try:
+                g = get(grip)
+                self._fit = fit_c_combined([a.dp_bar for a in self.attempts], [a.force_n for a in self.attempts],
+                                           g.a_tmax_mm2)
+            except WorkbenchError as exc:
+                label.update(Text(str(exc), style="red"))
+            else:
+                f = self._fit
+                label.update(Text.assemble(("C_combined ", "dim"), (f"{f.c_combined:.4f}", "bold"),
+                                           ("  R² ", "dim"), fmt(f.r2, ".3f"), ("  SE ", "dim"), fmt(f.se, ".4f"),
+                                           ("  n ", "dim"), f"{f.n_attempts} ({n_new} new)"))
+        self._plot(g)
+
+    def _plot(self, g) -> None:
+        from textual_plotext import PlotextPlot
+
+        try:
+            plot = self.query_one("#plot", PlotextPlot)
+        except Exception:  # noqa: BLE001 - not mounted yet
+            return
+        plt = plot.plt
+        plt.clear_data()
+        plt.title("F over Δp")
+        plt.xlabel("Δp / bar")
+        plt.ylabel("F / N")
+        saved = [a for a in self.attempts if a.saved_id is not None]
+        new = [a for a in self.attempts if a.saved_id is None]
+        if saved:
+            plt.scatter([a.dp_bar for a in saved], [a.force_n for a in saved], label="saved", color="cyan")
+        if new:
+            plt.scatter([a.dp_bar for a in new], [a.force_n for a in new], label="new", color="yellow")
+        if self._fit is not None and g is not None:
+            top = max([a.dp_bar for a in self.attempts] + [g.dp_max_bar])
+            # Eq. 1: F = C_combined * dp * A_tmax
+            plt.plot([0.0, top], [0.0, g.force_n(self._fit.c_combined, top)], label="fit", color="red")
+            plt.xlim(0.0, top * 1.05)
+        plot.refresh()
+
+
+def _user() -> str:
+    try:
+        return getpass.getuser()
+    except Exception:  # noqa: BLE001 - no user name in some containers
+        return ""

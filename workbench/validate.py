@@ -1,0 +1,174 @@
+"""Honest accuracy of every registered method: leave-one-out on a training set, and train-on-training /
+predict-validation when validation objects carry measured values (paper 3.3).
+
+Generic over methods: each is instantiated through `assess.instantiate`, fitted with `method.fit` on the objects
+it may see, and asked for the held-out object's grid built with `method.grid_params`. Nothing is special-cased by
+method name; a method that only classifies (`c_combined` None) is scored on false positives and negatives only.
+A method may offer `fast_params()` (a classmethod returning hyperparameters) for `--fast`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from . import assess
+from .errors import MethodError, WorkbenchError
+from .methods import TrainingSet
+
+
+def _instantiate(names, fast: bool) -> list:
+    methods = assess.instantiate(list(names) if names else None)
+    if fast:
+        methods = [type(m)(**m.fast_params()) if hasattr(m, "fast_params") else m for m in methods]
+    return methods
+
+
+def split_objects(objects) -> tuple[TrainingSet, TrainingSet]:
+    """(training, validation) objects with a measured C_combined."""
+    name = getattr(objects, "name", "")
+    measured = [o for o in objects if o.c_combined is not None and math.isfinite(o.c_combined)]
+    train = TrainingSet([o for o in measured if getattr(o, "split", "training") == "training"], name)
+    val = TrainingSet([o for o in measured if getattr(o, "split", "training") == "validation"], name)
+    return train, val
+
+
+def _predict(method, obj, gripper, state) -> tuple[float | None, bool | None, str | None]:
+    try:
+        grid = obj.grid(method.grid_params(gripper, state))
+        pred = method.predict(grid, gripper, state)
+        return pred.c_combined, pred.graspable, None
+    except Exception as exc:  # noqa: BLE001 - one object's failure is that row's error, not the run's
+        msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
+        return None, None, msg
+
+
+def _row(obj, gripper, mode, c_pred, grasp_pred, error, c_in_sample=None) -> dict:
+    threshold = gripper.threshold_c
+    measured_grasp = obj.c_combined >= threshold
+    f_meas = gripper.force_n(obj.c_combined)
+    f_pred = None if c_pred is None else gripper.force_n(c_pred)
+    if grasp_pred is None:
+        outcome = None
+    elif grasp_pred and not measured_grasp:
+        outcome = "FP"  # predicted >= threshold, measured below: the costly error (3.3)
+    elif not grasp_pred and measured_grasp:
+        outcome = "FN"
+    else:
+        outcome = "TP" if grasp_pred else "TN"
+    return {"name": obj.name, "category": obj.category, "split": getattr(obj, "split", "training"), "mode": mode,
+            "measured_c": float(obj.c_combined), "predicted_c": c_pred, "in_sample_c": c_in_sample,
+            "measured_force_n": f_meas, "predicted_force_n": f_pred,
+            "error_n": None if f_pred is None else f_pred - f_meas,
+            "measured_graspable": bool(measured_grasp), "predicted_graspable": grasp_pred, "outcome": outcome,
+            "error": error}
+
+
+def _rmse(rows) -> float | None:
+    errs = [r["error_n"] for r in rows if r["error_n"] is not None]
+    if not errs or len(errs) < len(rows):
+        return None  # a method that only classifies, or failed on some object: no honest RMSE
+    return math.sqrt(sum(e * e for e in errs) / len(errs))
+
+
+def summarise(rows) -> dict:
+    cats = sorted({r["category"] for r in rows})
+    return {
+        "rmse_n": _rmse(rows),
+        "rmse_by_category_n": {c: _rmse([r for r in rows if r["category"] == c]) for c in cats},
+        "false_positives": sum(r["outcome"] == "FP" for r in rows),
+        "false_negatives": sum(r["outcome"] == "FN" for r in rows),
+        "false_positive_objects": [r["name"] for r in rows if r["outcome"] == "FP"],
+        "false_negative_objects": [r["name"] for r in rows if r["outcome"] == "FN"],
+        "errors": sum(r["error"] is not None for r in rows),
+        "n": len(rows),
+    }
+
+
+def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progress=None, step=(0, 1)) -> dict:
+    """One method: in-sample fit, leave-one-out over `train`, and `val` predicted from a fit on `train`."""
+    t0 = time.perf_counter()
+    done, total = step
+
+    def tick(msg):
+        nonlocal done
+        done += 1
+        if progress:
+            progress(done, total, f"{method.name}: {msg}")
+
+    def inner(d, t, msg=""):  # a fit's own progress, shown within the current step
+        if progress:
+            progress(done, total, f"{method.name}: {msg} {d}/{t}")
+
+    full_state = method.fit(train, gripper, progress=inner)
+    in_sample = {o.name: _predict(method, o, gripper, full_state) for o in train}
+    tick("in-sample fit")
+    loo_rows = []
+    for obj in train:
+        rest = train.without(obj.name)
+        if len(rest) == 0:
+            raise MethodError(f"{method.name}: leave-one-out needs at least two training objects")
+        state = method.fit(rest, gripper, progress=inner)  # the whole fit again, never seeing `obj`
+        c, g, err = _predict(method, obj, gripper, state)
+        loo_rows.append(_row(obj, gripper, "loo", c, g, err, in_sample[obj.name][0]))
+        tick(f"leave-one-out {obj.name}")
+    in_rows = [_row(o, gripper, "in_sample", *in_sample[o.name]) for o in train]
+    out = {
+        "description": method.description,
+        "params": method.get_params(),
+        "rmse_n": _rmse(in_rows),
+        "loo_rmse_n": None,
+        "false_positives": 0,
+        "false_negatives": 0,
+        "per_object": loo_rows,
+    }
+    loo = summarise(loo_rows)
+    out.update(loo_rmse_n=loo["rmse_n"], false_positives=loo["false_positives"],
+               false_negatives=loo["false_negatives"], loo=loo)
+    out["in_sample"] = summarise(in_rows)
+    if val:
+        val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state)) for o in val]
+        tick("validation objects")
+        out["validation"] = summarise(val_rows)
+        out["validation_rmse_n"] = out["validation"]["rmse_n"]
+        out["per_object"] = loo_rows + val_rows
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def validate(gripper, dataset: str | None = None, methods=None, fast: bool = False, progress=None,
+             objects=None) -> dict:
+    """Every method side by side (or those named). `objects` overrides the store's training set (tests)."""
+    if objects is None:
+        from . import training
+
+        objects = training.training_set(gripper, dataset)
+    train, val = split_objects(objects)
+    if not train:
+        raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"
+                             + (f" in dataset {dataset!r}" if dataset else "")
+                             + " (run `workbench dataset build paper-training`)")
+    meths = _instantiate(methods, fast)
+    per_method = 1 + len(train) + (1 if val else 0)
+    total = per_method * len(meths)
+    results = {}
+    t0 = time.perf_counter()
+    for k, m in enumerate(meths):
+        try:
+            results[m.name] = validate_method(m, gripper, train, val, progress, (k * per_method, total))
+        except (KeyboardInterrupt, GeneratorExit):
+            raise
+        except Exception as exc:
+            from .progress import Cancelled
+
+            if isinstance(exc, Cancelled):
+                raise
+            msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
+            results[m.name] = {"error": msg, "rmse_n": None, "loo_rmse_n": None, "false_positives": None,
+                               "false_negatives": None, "per_object": []}
+    if progress:
+        progress(total, total, "done")
+    return {"gripper": gripper.name, "dataset": dataset or getattr(objects, "name", ""), "fast": fast,
+            "threshold_c": gripper.threshold_c, "newtons_per_c": gripper.force_n(1.0),
+            "n_training": len(train), "n_validation": len(val), "methods": results,
+            "seconds": time.perf_counter() - t0}
