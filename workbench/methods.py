@@ -126,6 +126,17 @@ class Method:
     def predict(self, grid: HeightGrid, gripper, state: dict | None, dp_bar: float | None = None) -> Prediction:
         raise NotImplementedError
 
+    def predict_positions(self, grid: HeightGrid, gripper, state: dict | None, centres_mm, dp_bar=None) -> list:
+        """Predict with the gripper centred at each (x, y); placement calls this. The default cuts the disc at
+        each centre and calls `predict`; a method may override it with something faster."""
+        out = []
+        for x, y in centres_mm:
+            try:
+                out.append(self.predict(grid.cut(gripper.diameter_mm, (float(x), float(y))), gripper, state, dp_bar))
+            except Exception as exc:  # noqa: BLE001 - one position's failure is that position's
+                out.append(Prediction(self.name, None, dp_bar or gripper.dp_max_bar, None, None, error=str(exc)))
+        return out
+
     # helper for subclasses
     def answer(self, c: float | None, gripper, dp_bar: float | None, details: dict | None = None,
                graspable: bool | None = None, interval=None) -> Prediction:

@@ -381,14 +381,14 @@ class Store:
             raw = e.get("_raw", (e.get("dp_bar"), e.get("force_n")))
             dp, force = self._check_attempt(label, raw, g)
             op = e.get("operator") or operator or default_operator()
-            attempts.append((obj["id"], g, dp, force, op))
+            attempts.append((obj["id"], g, dp, force, op, e.get("timestamp") or None))
         now = _now()
         out = {}
         names = {o["id"]: o["name"] for o in objs.values()}
         with self.transaction() as c:
             c.executemany("""INSERT INTO attempts (object_id, gripper, dp_bar, force_n, timestamp, operator)
-                             VALUES (?, ?, ?, ?, ?, ?)""", [(oid, g.name, dp, f, now, op)
-                                                            for oid, g, dp, f, op in attempts])
+                             VALUES (?, ?, ?, ?, ?, ?)""", [(oid, g.name, dp, f, ts or now, op)
+                                                            for oid, g, dp, f, op, ts in attempts])
             for oid, gname, cval, source in directs:
                 c.execute("""INSERT INTO results (object_id, gripper, c_direct, direct_source, updated)
                              VALUES (?, ?, ?, ?, ?)

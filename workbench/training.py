@@ -1,14 +1,12 @@
-"""Where training sets come from. Until the results store exists this is the only provider; the store replaces
-`training_set` with objects that have measured C_combined for the gripper."""
+"""Where training sets come from: the results store (objects of split 'training' with a C_combined for the
+gripper). A workspace without any dataset gets the shipped paper-training dataset built on first use."""
 
 from __future__ import annotations
 
 from .methods import TrainingSet
 
 
-def training_set(gripper, dataset: str | None = None) -> TrainingSet:
-    try:
-        from . import store
-    except ImportError:
-        return TrainingSet()
-    return store.training_set(gripper, dataset)
+def training_set(gripper, dataset: str | None = None, progress=None) -> TrainingSet:
+    from . import store
+
+    return store.training_set(gripper, dataset, progress=progress)

@@ -23,6 +23,10 @@ from . import meshes as M
 _SINE_SAMPLES_PER_PERIOD = 48
 
 
+class Parts(list):
+    """Solids a generator wants fused; fused once, together with the pedestal if there is one."""
+
+
 def _pedestal(fn):
     """Add the pedestal keywords to a generator."""
 
@@ -30,8 +34,8 @@ def _pedestal(fn):
     def wrapper(pedestal_height_mm: float = 0.0, pedestal_diameter_mm: float = 50.0, **params):
         mesh = fn(**params)
         if pedestal_height_mm > 0:
-            mesh = M.on_pedestal(mesh, pedestal_diameter_mm, pedestal_height_mm)
-        return mesh
+            return M.on_pedestal(mesh, pedestal_diameter_mm, pedestal_height_mm)
+        return M.union(mesh) if isinstance(mesh, Parts) else mesh
 
     return wrapper
 
@@ -133,7 +137,7 @@ def beads(diameter_mm: float = 10.0, spacing: float = 0.0, width_mm: float = 200
     # all beads as one mesh of disjoint (or touching) solids, then one union with the plate
     v = (unit.vertices[None, :, :] + centres[:, None, :]).reshape(-1, 3)
     f = (unit.faces[None, :, :] + (np.arange(len(centres)) * len(unit.vertices))[:, None, None]).reshape(-1, 3)
-    return M.union([M.box(width_mm, width_mm, 0.0, thickness_mm), M._mesh(v, f)])
+    return Parts([M.box(width_mm, width_mm, 0.0, thickness_mm), M._mesh(v, f)])
 
 
 @_pedestal
@@ -181,12 +185,13 @@ def orb(diameter_mm: float = 150.0, form: str = "convex", base_mm: float = 10.0,
         return M.revolved_solid(r, base_mm + zc)
     width = max(min_width_mm, diameter_mm + 2 * rim_mm)
     top = base_mm + R
-    import trimesh
-
-    # the cutter: the bowl's whole sphere, centred on the top face (it crosses the top, never lies in it)
-    sphere = trimesh.creation.uv_sphere(radius=R, count=[rings * 2, M.CIRCLE_SECTIONS])
-    sphere.apply_translation((0.0, 0.0, top))
-    return M.difference(M.box(width, width, 0.0, top), [sphere])
+    e = 2.0
+    # the cutter: the bowl's half-sphere with a short column above the rim, so it crosses the top face
+    cutter = M.revolved_solid(r, e + zc, z_bottom_mm=0.0)
+    mirror = np.eye(4)
+    mirror[2, 2], mirror[2, 3] = -1.0, top + e  # z -> top + e - z: the dome becomes a bowl down to base_mm
+    cutter.apply_transform(mirror)
+    return M.difference(M.box(width, width, 0.0, top), [cutter])
 
 
 @_pedestal

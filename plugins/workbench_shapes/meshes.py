@@ -107,13 +107,19 @@ def difference(base, cutters) -> trimesh.Trimesh:
     return trimesh.boolean.difference([base, *cutters], engine="manifold")
 
 
-def on_pedestal(part: trimesh.Trimesh, diameter_mm: float, height_mm: float, overlap_mm: float = 2.0):
+def on_pedestal(part, diameter_mm: float, height_mm: float, overlap_mm: float = 2.0):
     """Stand the part on a round column, fused into one solid: the column's top lies inside the part, so no
-    upward face is hidden under it (the `sampled` grid builder samples every upward face)."""
-    part = part.copy()
-    part.apply_translation((0.0, 0.0, height_mm - float(part.bounds[0, 2])))
+    upward face is hidden under it (the `sampled` grid builder samples every upward face). `part` may be a list
+    of solids to fuse with it in the same union."""
+    parts = list(part) if isinstance(part, list) else [part]
+    z0 = min(float(p.bounds[0, 2]) for p in parts)
+    moved = []
+    for p in parts:
+        p = p.copy()
+        p.apply_translation((0.0, 0.0, height_mm - z0))
+        moved.append(p)
     column = cylinder_z(diameter_mm / 2, 0.0, height_mm + overlap_mm, sections=64)
-    return union([part, column])
+    return union([*moved, column])
 
 
 def tidy(mesh: trimesh.Trimesh) -> trimesh.Trimesh:

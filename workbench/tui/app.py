@@ -24,6 +24,18 @@ def _screen(module: str, cls: str):
     return make
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker while sys.stderr is still the real one. Inside the app Textual
+    replaces sys.stderr with a capture whose fileno() is -1, and a method that starts worker processes (the
+    executor) would then fail with "bad value(s) in fds_to_keep" when the tracker is first started."""
+    try:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    except Exception:  # noqa: BLE001 - without a tracker only process-parallel methods are affected
+        pass
+
+
 class WorkbenchApp(App):
     TITLE = "Grip Workbench"
     CSS_PATH = "app.tcss"
@@ -44,6 +56,7 @@ class WorkbenchApp(App):
 
     def __init__(self, file: str | None = None, gripper_name: str | None = None):
         super().__init__()
+        _start_resource_tracker()
         self.file = file
         self.gripper_name = gripper_name or "default"
         self.assessed_path: str | None = None  # the part last loaded on the assess screen

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from pathlib import Path
 
 from rich.text import Text
@@ -237,6 +238,7 @@ class AssessScreen(WorkbenchScreen):
 
         worker = get_current_worker()
         grid = None
+        t0 = time.perf_counter()
         try:
             state = assess.state_for(method, g)
             params = method.grid_params(g, state)
@@ -244,6 +246,7 @@ class AssessScreen(WorkbenchScreen):
             pred = assess.predict_one(method, store.geom, g, dp_bar, grids={params: grid})
         except Exception as exc:  # noqa: BLE001 - reported as this method's error, like predict_one does
             pred = Prediction(method.name, None, dp_bar, None, None, error=error_text(exc))
+        pred.seconds = time.perf_counter() - t0  # all of it: a first fit on the training set counts too
         if not worker.is_cancelled:
             self.post_message(MethodDone(run, method.name, pred, grid))
 

@@ -1,0 +1,261 @@
+"""The terminal workbench driven with Pilot at 80 × 24: assess (every method's row, pending then filled, known
+permeability figures, layers), a bad file, help, screens, grippers (copy + edit, active gripper), quitting."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import tomllib
+
+import numpy as np
+import pytest
+
+from workbench.hookspecs import hookimpl
+from workbench.methods import Method
+from workbench.plugins import get_manager
+from workbench.tui.app import WorkbenchApp
+
+SIZE = (80, 24)
+
+
+async def wait_until(pilot, condition, timeout: float = 30.0, what: str = "condition"):
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while not condition():
+        if loop.time() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        await pilot.pause(0.05)
+
+
+def plain(static) -> str:
+    """What a Static shows, as plain text."""
+    import io
+
+    from rich.console import Console
+
+    content = static.content
+    if isinstance(content, str):
+        return content
+    if hasattr(content, "plain"):
+        return content.plain
+    console = Console(width=120, file=io.StringIO(), record=True)
+    console.print(content)
+    return console.export_text()
+
+
+def cell_text(table, row_key: str, col_key: str) -> str:
+    value = table.get_cell(row_key, col_key)
+    return value.plain if hasattr(value, "plain") else str(value)
+
+
+class Gate(Method):
+    """Answers only once its gate is opened: shows a slow method as pending. Its details carry a contact mask
+    (the cells higher than the lowest one) to check the picture's generic mask layers."""
+
+    name = "tui-gate"
+    description = "test: waits for a gate, then C = 0.25"
+    gate = threading.Event()
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        assert Gate.gate.wait(20)
+        mask = ~np.isnan(grid.height_mm)
+        return self.answer(0.25, gripper, dp_bar, {"mask_contact": mask, "mask_other": np.zeros((2, 2), bool)})
+
+
+class _GatePlugin:
+    @hookimpl
+    def workbench_register_methods(self, register):
+        register(Gate)
+
+
+@pytest.fixture
+def gate_method():
+    Gate.gate.clear()
+    plugin = _GatePlugin()
+    get_manager().register(plugin, name="test-tui-gate")
+    yield Gate
+    Gate.gate.set()
+    get_manager().unregister(plugin)
+
+
+@pytest.fixture
+def no_training(monkeypatch):
+    """Methods that need training find none (fast, no paper dataset built): they answer with their error."""
+    from workbench import training
+    from workbench.methods import TrainingSet
+
+    monkeypatch.setattr(training, "training_set", lambda gripper, dataset=None: TrainingSet())
+
+
+async def test_assess_every_method_gets_a_row_pending_then_filled(shapes_dir, gate_method, no_training):
+    from textual.widgets import DataTable, SelectionList, Static
+
+    app = WorkbenchApp(file=str(shapes_dir / "square60.stl"))
+    async with app.run_test(size=SIZE) as pilot:
+        table = app.screen.query_one("#methods", DataTable)
+        names = list(get_manager().methods())
+        await wait_until(pilot, lambda: table.row_count == len(names), what="a row per method")
+        assert [r.value for r in table.rows] == names
+        # every method but the gated one answers; the gated one stays pending meanwhile
+        await wait_until(pilot, lambda: all(cell_text(table, n, "c") != "pending" for n in names if n != Gate.name),
+                         what="the other methods")
+        assert cell_text(table, Gate.name, "c") == "pending"
+        Gate.gate.set()
+        await wait_until(pilot, lambda: cell_text(table, Gate.name, "c") != "pending", what="the gated method")
+        assert cell_text(table, Gate.name, "c") == "0.250"
+        # Eq. 1: F = C dp A_tmax = 0.25 * 0.42 bar * 0.1 N/mm² * pi 75² mm²
+        assert cell_text(table, Gate.name, "force") == f"{0.25 * 0.42 * 0.1 * np.pi * 75**2:.1f}"
+        assert cell_text(table, Gate.name, "grasp") == "yes"
+        # a 60 mm square under a 150 mm gripper covers 61 × 61 cells of 1 mm (the edge cells are touched): Eq. 2
+        # leaves 1 - 61² / (pi 75²) of the disc open and 1 - 61² / (pi 47.5²) of the porous area; the
+        # permeability filter says not graspable
+        s_d = float(cell_text(table, "permeability", "s_d").rstrip("%")) / 100
+        s_p = float(cell_text(table, "permeability", "s_p").rstrip("%")) / 100
+        assert s_d == pytest.approx(1 - 61**2 / (np.pi * 75**2), abs=0.002)
+        assert s_p == pytest.approx(1 - 61**2 / (np.pi * 47.5**2), abs=0.002)
+        assert cell_text(table, "permeability", "grasp") == "no"
+        for n in names:
+            assert cell_text(table, n, "secs").endswith("s")
+        # the gated method's contact mask becomes a layer; a mask of another shape is left out
+        table.move_cursor(row=names.index(Gate.name))
+        await pilot.pause(0.2)
+        layers = app.screen.query_one("#layers", SelectionList)
+        keys = [layers.get_option_at_index(i).value for i in range(layers.option_count)]
+        assert keys == ["height", "permeable", "circles", "contact"]
+        assert "contact cells" in str(app.screen.query_one("#legend", Static).render())
+        # toggling a layer off redraws without it
+        before = app.screen.query_one("#picture").rgb.copy()
+        layers.focus()
+        layers.highlighted = 3
+        await pilot.press("space")
+        await pilot.pause(0.1)
+        assert "contact" not in layers.selected
+        assert not np.array_equal(before, app.screen.query_one("#picture").rgb)
+
+
+async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes_dir, no_training):
+    from textual.widgets import DataTable, Input
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        await pilot.click("#path")
+        await pilot.press(*str(shapes_dir / "plate.stl"), "enter")
+        table = screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
+                         what="permeability")
+        assert cell_text(table, "permeability", "s_d") == "0.0%"
+        assert cell_text(table, "permeability", "grasp") == "yes"
+        store = screen._store
+        # a new Δp: the part and its grids are reused, not read again
+        screen.query_one("#dp", Input).value = "0.2"
+        await pilot.press("f5")
+        await wait_until(pilot, lambda: cell_text(table, "permeability", "grasp") != "", what="re-assess")
+        assert screen._store is store
+        assert screen._predictions["permeability"].dp_bar == 0.2
+
+
+async def test_a_bad_file_gives_a_message_not_a_crash(tmp_path, no_training):
+    from textual.widgets import Static
+
+    bad = tmp_path / "broken.stl"
+    bad.write_text("solid nothing\nendsolid\n")
+    (tmp_path / "part.xyz123").write_text("1 2 3\n")
+    for path, expected in [(bad, "broken.stl"), (tmp_path / "missing.stl", "does not exist"),
+                           (tmp_path / "part.xyz123", "unsupported format")]:
+        app = WorkbenchApp(file=str(path))
+        async with app.run_test(size=SIZE) as pilot:
+            detail = app.screen.query_one("#detail", Static)
+            await wait_until(pilot, lambda: expected in str(detail.render()), what=f"message for {path.name}")
+            assert app.is_running
+
+
+async def test_dp_outside_the_gripper_range_is_refused(shapes_dir):
+    from textual.widgets import DataTable, Input, Static
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        screen.query_one("#path", Input).value = str(shapes_dir / "plate.stl")
+        screen.query_one("#dp", Input).value = "0.9"
+        await pilot.press("f5")
+        await pilot.pause(0.1)
+        assert "Δp must be ≤ 0.42" in str(screen.query_one("#detail", Static).render())
+        assert screen.query_one("#methods", DataTable).row_count == 0
+
+
+async def test_screens_switch_help_opens_and_q_quits():
+    from workbench.tui.help import HelpScreen
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        for key, mode in [("2", "register"), ("3", "compare"), ("4", "calibrate"), ("5", "data"), ("1", "assess")]:
+            await pilot.press(key)
+            await pilot.pause(0.05)
+            assert app.current_mode == mode
+            app.screen.set_focus(None)
+        await pilot.press("question_mark")
+        await pilot.pause(0.1)
+        assert isinstance(app.screen, HelpScreen)
+        text = " ".join(plain(s) for s in app.screen.query(".help-table"))
+        for description in ("Open file", "Save", "Export CSV", "Cancel", "Copy gripper", "Quit"):
+            assert description in text
+        await pilot.press("escape")
+        assert not isinstance(app.screen, HelpScreen)
+        await pilot.press("q")
+        await pilot.pause(0.1)
+    assert app.return_code == 0
+
+
+async def test_command_palette_switches_screen():
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("ctrl+p")
+        await pilot.pause(0.2)
+        await pilot.press(*"Go to Calibrate")
+        await pilot.pause(0.5)
+        await pilot.press("enter")
+        await wait_until(pilot, lambda: app.current_mode == "calibrate", what="calibrate screen")
+
+
+async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
+    from textual.widgets import DataTable, Input, Static, TabbedContent
+
+    from workbench import gripper as gripper_mod
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("5")
+        screen = app.screen
+        screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
+        await pilot.pause(0.1)
+        table = screen.query_one("#grippers", DataTable)
+        table.focus()
+        await pilot.press("c")
+        await pilot.pause(0.2)
+        form = app.screen
+        form.query_one("#f-name", Input).value = "soft-membrane"
+        form.query_one("#f-diameter_mm", Input).value = "120"
+        form.query_one("#f-porous_diameter_mm", Input).value = "130"  # invalid: larger than the gripper
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.1)
+        assert "porous_diameter_mm cannot exceed diameter_mm" in str(form.query_one("#form-problem", Static).render())
+        form.query_one("#f-porous_diameter_mm", Input).value = "80"
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.2)
+        assert app.screen is screen
+        path = fresh_home / "grippers" / "soft-membrane.toml"
+        data = tomllib.loads(path.read_text())
+        assert data["diameter_mm"] == 120 and data["porous_diameter_mm"] == 80
+        assert data["a_tmax_mm2"] == pytest.approx(np.pi * 60**2)  # recomputed from the new diameter
+        assert gripper_mod.get("soft-membrane").dp_max_bar == 0.42
+        # Enter on the new row makes it the active gripper, shown in the top bar and on the assess screen
+        assert table.get_row_at(table.cursor_row)[1] == "soft-membrane"
+        await pilot.press("enter")
+        await pilot.pause(0.1)
+        assert app.gripper_name == "soft-membrane"
+        await pilot.press("1")
+        await pilot.pause(0.1)
+        assert app.screen.query_one("#gripper").value == "soft-membrane"
+        assert "soft-membrane" in str(app.screen.query_one("#topbar", Static).render())

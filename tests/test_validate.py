@@ -1,0 +1,154 @@
+"""Validation: leave-one-out never sees the held-out object, the JSON shape, classify-only methods, and
+train-on-training / predict-validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from test_calibrate import synthetic_training
+from workbench import gripper as gripper_mod
+from workbench.hookspecs import hookimpl
+from workbench.methods import Method
+from workbench.plugins import get_manager
+from workbench.validate import validate
+
+
+class Spy(Method):
+    """Predicts the mean C_combined of what it was fitted on, and records what each fit saw."""
+
+    name = "spy"
+    description = "test spy: mean of the training values"
+    needs_training = True
+    fits: list = []
+    predictions: list = []
+
+    def fit(self, training, gripper, progress=None):
+        names = sorted(training.names)
+        Spy.fits.append(names)
+        return {"mean": float(np.mean([o.c_combined for o in training])),
+                "hashes": sorted(o.geometry_hash for o in training), "names": names}
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        Spy.predictions.append((grid.meta["source_hash"], tuple(state["hashes"])))
+        return self.answer(state["mean"], gripper, dp_bar)
+
+
+class _SpyPlugin:
+    @hookimpl
+    def workbench_register_methods(self, register):
+        register(Spy)
+
+
+@pytest.fixture(scope="module")
+def spy_registered():
+    plugin = _SpyPlugin()
+    get_manager().register(plugin, name="test-spy")
+    yield
+    get_manager().unregister(plugin)
+
+
+@pytest.fixture(autouse=True)
+def _reset_spy():
+    Spy.fits, Spy.predictions = [], []
+
+
+def test_leave_one_out_never_sees_the_held_out_object(spy_registered):
+    train = synthetic_training(6)
+    g = gripper_mod.get("default")
+    res = validate(g, methods=["spy"], objects=train)
+    m = res["methods"]["spy"]
+    loo = [r for r in m["per_object"] if r["mode"] == "loo"]
+    assert [r["name"] for r in loo] == train.names
+    # one fit on everything (in-sample), then one per held-out object on the others only
+    assert Spy.fits[0] == sorted(train.names)
+    assert sorted(map(tuple, Spy.fits[1:])) == sorted(tuple(sorted(train.without(n).names)) for n in train.names)
+    held_out_predictions = Spy.predictions[len(train):]
+    assert len(held_out_predictions) == len(train)
+    for predicted_hash, fitted_hashes in held_out_predictions:
+        assert predicted_hash not in fitted_hashes
+    # the figures are the mean-of-the-others baseline, computed here independently
+    c = np.array([o.c_combined for o in train])
+    loo_pred = np.array([(c.sum() - ci) / (len(c) - 1) for ci in c])
+    f = g.force_n(1.0)
+    assert m["loo_rmse_n"] == pytest.approx(f * math.sqrt(np.mean((loo_pred - c) ** 2)))
+    assert m["rmse_n"] == pytest.approx(f * math.sqrt(np.mean((c.mean() - c) ** 2)))
+    assert m["loo_rmse_n"] > m["rmse_n"]
+    for r, p, ci in zip(loo, loo_pred, c):
+        assert r["predicted_c"] == pytest.approx(p)
+        assert r["measured_force_n"] == pytest.approx(g.force_n(ci))
+        assert r["error_n"] == pytest.approx(g.force_n(p) - g.force_n(ci))
+
+
+def test_json_shape_with_every_kind_of_method(spy_registered):
+    train = synthetic_training(5)
+    g = gripper_mod.get("default")
+    res = validate(g, methods=["spy", "permeability", "acs"], objects=train, fast=True)
+    assert set(res["methods"]) == {"spy", "permeability", "acs"}
+    assert res["n_training"] == 5 and res["n_validation"] == 0
+    for name, m in res["methods"].items():
+        assert "error" not in m, m.get("error")
+        for key in ("rmse_n", "loo_rmse_n", "false_positives", "false_negatives", "per_object"):
+            assert key in m
+        assert len(m["per_object"]) == 5
+        for row in m["per_object"]:
+            assert {"name", "category", "measured_c", "predicted_c", "measured_force_n", "predicted_force_n",
+                    "error_n", "outcome"} <= set(row)
+    # permeability only classifies: FP/FN but no RMSE
+    p = res["methods"]["permeability"]
+    assert p["rmse_n"] is None and p["loo_rmse_n"] is None
+    assert all(r["predicted_c"] is None and r["predicted_graspable"] is not None for r in p["per_object"])
+    # the 60 mm plate leaves most of the 95 mm porous area open; a 95 mm square covers it
+    rows = {r["name"]: r for r in p["per_object"]}
+    assert rows["plate60"]["predicted_graspable"] is False and rows["plate60"]["outcome"] == "TN"
+    assert rows["plate95"]["predicted_graspable"] is True
+    counts = {o: sum(r["outcome"] == o for r in p["per_object"]) for o in ("FP", "FN")}
+    assert (p["false_positives"], p["false_negatives"]) == (counts["FP"], counts["FN"])
+    assert res["methods"]["acs"]["loo_rmse_n"] is not None
+    assert res["methods"]["acs"]["loo_rmse_n"] >= res["methods"]["acs"]["rmse_n"] - 1e-9
+    import json
+
+    json.dumps(res)  # JSON-serialisable as it is
+
+
+def test_false_positives_and_negatives_follow_the_threshold(spy_registered):
+    train = synthetic_training(5)
+    g = gripper_mod.get("default")
+    res = validate(g, methods=["spy"], objects=train)
+    for r in res["methods"]["spy"]["per_object"]:
+        pred_ok = r["predicted_c"] >= g.threshold_c
+        meas_ok = r["measured_c"] >= g.threshold_c
+        expected = {(True, False): "FP", (False, True): "FN", (True, True): "TP", (False, False): "TN"}
+        assert r["outcome"] == expected[(pred_ok, meas_ok)]
+
+
+def test_validation_objects_are_predicted_from_the_training_fit(spy_registered):
+    objs = synthetic_training(5, validation=2)
+    g = gripper_mod.get("default")
+    res = validate(g, methods=["spy"], objects=objs)
+    m = res["methods"]["spy"]
+    assert res["n_training"] == 5 and res["n_validation"] == 2
+    val_rows = [r for r in m["per_object"] if r["mode"] == "validation"]
+    assert [r["split"] for r in val_rows] == ["validation", "validation"]
+    train_c = [o.c_combined for o in objs if o.split == "training"]
+    assert all(r["predicted_c"] == pytest.approx(np.mean(train_c)) for r in val_rows)
+    for names in Spy.fits:  # no fit ever saw a validation object
+        assert not {o.name for o in objs if o.split == "validation"} & set(names)
+    assert m["validation"]["rmse_n"] is not None and m["validation_rmse_n"] == m["validation"]["rmse_n"]
+
+
+def test_a_failing_method_is_reported_not_raised(spy_registered, monkeypatch):
+    def broken(self, training, gripper, progress=None):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(Spy, "fit", broken)
+    res = validate(gripper_mod.get("default"), methods=["spy", "permeability"], objects=synthetic_training(3))
+    assert "boom" in res["methods"]["spy"]["error"]
+    assert "error" not in res["methods"]["permeability"]
+
+
+def test_cli_without_training_data(cli, fresh_home):
+    r = cli("validate", "--json", env={"WORKBENCH_HOME": str(fresh_home)})
+    assert r.returncode == 2 and "no training objects" in r.stderr

@@ -1,0 +1,74 @@
+"""`workbench place FILE`: where to put the gripper on a part larger than it, and the least vacuum that holds it."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json, gripper_option, json_option, units_option
+
+
+@click.command()
+@click.argument("file", type=click.Path())
+@gripper_option
+@click.option("--method", "-m", "method_name", default="acs", show_default=True, help="Method that predicts C.")
+@click.option("--step", "step_mm", type=float, default=5.0, show_default=True, help="Step between positions, mm.")
+@click.option("--dp", "dp_bar", type=float, default=None, help="Pressure difference in bar (default: the maximum).")
+@click.option("--mass", "mass_kg", type=float, default=None, help="Part mass in kg (gives min_dp_bar).")
+@click.option("--safety", type=float, default=2.0, show_default=True, help="Safety factor on the weight.")
+@click.option("--png", type=click.Path(dir_okay=False), default=None, help="Write the force map as a PNG.")
+@click.option("--jobs", "-j", type=int, default=None, help="Worker processes (default: all cores).")
+@units_option
+@json_option
+def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, units, as_json):
+    """Slide the gripper over FILE and map the predicted force at each position."""
+    from .. import assess, cache, geometry, gripper as gripper_mod, placement, render
+    from ..errors import WorkbenchError
+    from ..executor import get_executor
+    from ..progress import rich_progress
+
+    if step_mm <= 0:
+        raise WorkbenchError("--step must be positive")
+    if mass_kg is not None and (mass_kg <= 0 or safety <= 0):
+        raise WorkbenchError("--mass and --safety must be positive")
+    g = gripper_mod.get(gripper_name)
+    method = assess.instantiate([method_name])[0]
+    geom = geometry.load(file, units)
+    with rich_progress("placing", enabled=None if not as_json else False) as progress:
+        state = assess.state_for(method, g)
+        grid = cache.grid_for(geom, method.grid_params(g, state))
+        with get_executor("local", jobs) as ex:
+            pm = placement.place(grid, method, g, state, step_mm, dp_bar, ex, progress)
+    best = pm.best()
+    out = {"file": file, "gripper": g.name, "method": method.name, "step_mm": step_mm, "dp_bar": pm.dp_bar,
+           "n_positions": int(pm.force_n.size), "n_evaluated": int(the_count(pm)), "best": best,
+           "seconds": pm.seconds}
+    if mass_kg is not None:
+        out.update(mass_kg=mass_kg, safety=safety, min_dp_bar=placement.min_dp_for(best, g, mass_kg, safety))
+    if png:
+        render.save_png(placement.map_rgb(pm), png, scale=6)
+        out["png"] = png
+    if as_json:
+        echo_json(out)
+        return
+    from .common import console
+
+    con = console()
+    con.print(render.halfblock_text(placement.map_rgb(pm), max_width=min(con.width, 100), max_rows=30))
+    if best:
+        con.print(f"best position x = {best['x_mm']:.1f} mm, y = {best['y_mm']:.1f} mm: C = {best['c_combined']:.3f}, "
+                  f"F = {best['force_n']:.1f} N at {pm.dp_bar:g} bar ({out['n_evaluated']} positions, {pm.seconds:.1f} s)")
+    else:
+        con.print("[red]no position gives a prediction[/]")
+    if mass_kg is not None:
+        dp = out["min_dp_bar"]
+        con.print(f"least Δp holding {mass_kg:g} kg × {safety:g}: " +
+                  (f"{dp:.3f} bar" if dp is not None else f"[red]none within {g.dp_max_bar:g} bar[/]"))
+
+
+def the_count(pm) -> int:
+    import numpy as np
+
+    return int(np.isfinite(pm.c_combined).sum())
+
+
+COMMANDS = [place]

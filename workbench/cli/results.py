@@ -1,0 +1,238 @@
+"""`workbench results add|list|attempts|export|import|delete`: experimental results per (object, gripper)."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json, fmt, json_option
+
+CSV_HELP = """CSV layout (header line required, columns in any order, case-insensitive):
+object, gripper (optional here: they default to OBJECT and --gripper), dp_bar (alias dp) and force_n (alias
+force) for a raw attempt, or c_combined (alias c) for a directly known value; optional operator, timestamp,
+source. Lines starting with # are skipped."""
+
+
+def _store():
+    from ..store import Store
+
+    return Store()
+
+
+@click.group()
+def results():
+    """Experimental results: raw pull-off attempts and C_combined per (object, gripper)."""
+
+
+@results.command("add", epilog=CSV_HELP)
+@click.argument("object_name", metavar="OBJECT")
+@click.option("--gripper", "-g", "gripper_name", default="default", show_default=True, help="Gripper configuration.")
+@click.option("--dp", "dp_bar", type=float, multiple=True, help="Pressure difference in bar (repeat, paired with --force).")
+@click.option("--force", "force_n", type=float, multiple=True, help="Maximum pull-off force in N (repeat).")
+@click.option("--csv", "csv_file", type=click.Path(dir_okay=False), help="Attempts from a CSV file (layout below).")
+@click.option("--c", "c_combined", type=float, default=None, help="A directly known C_combined instead of attempts.")
+@click.option("--source", default="direct", show_default=True, help="Where a --c value comes from.")
+@click.option("--operator", default=None, help="Who measured (default: the login name).")
+@click.option("--dataset", "-d", default=None, help="The object's dataset (needed when the name is in several).")
+@json_option
+def add(object_name, gripper_name, dp_bar, force_n, csv_file, c_combined, source, operator, dataset, as_json):
+    """Register attempts (or a known C_combined) for OBJECT and refit C_combined (Eq. 1).
+
+    \b
+    workbench results add "Flat surface" --gripper default --dp 0.21 --force 150 --dp 0.42 --force 300
+    workbench results add part-7 --csv part7.csv --operator alice
+    workbench results add part-7 --c 0.31 --source handbook
+    """
+    from ..errors import WorkbenchError
+    from ..results import read_results_csv
+
+    given = sum([bool(dp_bar or force_n), bool(csv_file), c_combined is not None])
+    if given != 1:
+        raise WorkbenchError("give exactly one of: --dp/--force pairs, --csv FILE, or --c VALUE")
+    with _store() as st:
+        obj = st.get_object(object_name, dataset)
+        if c_combined is not None:
+            row = st.set_c_combined(obj["name"], gripper_name, c_combined, source=source, dataset=obj["dataset"])
+            if row["source"] == "attempts":
+                click.echo(f"workbench: warning: {obj['name']!r} has {row['n_attempts']} attempts for "
+                           f"{gripper_name!r}; their fit stays its C_combined until they are deleted", err=True)
+        elif csv_file:
+            rows = read_results_csv(csv_file)
+            if not rows:
+                raise WorkbenchError(f"{csv_file}: no data rows")
+            for r in rows:
+                if r.get("object") and r["object"] != obj["name"]:
+                    raise WorkbenchError(f"{csv_file}: row {r['line']}: object {r['object']!r} is not {obj['name']!r}"
+                                         " (use `workbench results import` for a file of several objects)")
+                r["object"] = obj["name"]
+                r["gripper"] = r.get("gripper") or gripper_name
+            st.add_entries(rows, dataset=obj["dataset"], gripper_default=gripper_name, operator=operator)
+        else:
+            if len(dp_bar) != len(force_n):
+                raise WorkbenchError(f"{len(dp_bar)} --dp but {len(force_n)} --force: give them in pairs")
+            st.add_attempts(obj["name"], gripper_name, list(zip(dp_bar, force_n)), operator=operator,
+                            dataset=obj["dataset"])
+        out = st.results(object=obj["name"], gripper=gripper_name, dataset=obj["dataset"])
+    if as_json:
+        echo_json(out[0] if out else None)
+        return
+    _print_results(out)
+
+
+@results.command("list")
+@click.option("--object", "object_name", default=None, help="Only this object.")
+@click.option("--gripper", "-g", "gripper_name", default=None, help="Only this gripper.")
+@click.option("--dataset", "-d", default=None, help="Only this dataset.")
+@json_option
+def list_(object_name, gripper_name, dataset, as_json):
+    """C_combined per (object, gripper) with R², standard error and number of attempts."""
+    with _store() as st:
+        rows = st.results(object=object_name, gripper=gripper_name, dataset=dataset)
+    rows = [_public(r) for r in rows]
+    if as_json:
+        echo_json(rows)
+        return
+    _print_results(rows)
+
+
+def _public(r: dict) -> dict:
+    return {k: r[k] for k in ("object", "gripper", "dataset", "category", "split", "c_combined", "r2", "se",
+                              "n_attempts", "source", "c_direct", "updated")}
+
+
+def _print_results(rows) -> None:
+    from rich.table import Table
+
+    from .common import console
+
+    if not rows:
+        click.echo("no results")
+        return
+    t = Table("object", "gripper", "dataset", "C_combined", "R²", "SE", "attempts", "source")
+    for r in rows:
+        t.add_row(r["object"], r["gripper"], r["dataset"], fmt(r["c_combined"]), fmt(r["r2"]), fmt(r["se"], ".4f"),
+                  str(r["n_attempts"]), r["source"])
+    console().print(t)
+
+
+@results.command("attempts")
+@click.argument("object_name", metavar="OBJECT")
+@click.option("--gripper", "-g", "gripper_name", default=None, help="Only this gripper.")
+@click.option("--dataset", "-d", default=None)
+@json_option
+def attempts_cmd(object_name, gripper_name, dataset, as_json):
+    """The raw attempts of OBJECT, with their ids (for `results delete --attempt`)."""
+    with _store() as st:
+        rows = st.attempts(object_name, gripper_name, dataset)
+    if as_json:
+        echo_json(rows)
+        return
+    if not rows:
+        click.echo("no attempts")
+        return
+    from rich.table import Table
+
+    from .common import console
+
+    t = Table("id", "gripper", "Δp bar", "force N", "timestamp", "operator")
+    for r in rows:
+        t.add_row(str(r["id"]), r["gripper"], f"{r['dp_bar']:g}", f"{r['force_n']:g}", r["timestamp"], r["operator"])
+    console().print(t)
+
+
+@results.command("export")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="File (default: stdout).")
+@click.option("--format", "fmt_", type=click.Choice(["csv", "json"]), default=None,
+              help="Default: from the file's extension, else csv.")
+@click.option("--object", "object_name", default=None)
+@click.option("--gripper", "-g", "gripper_name", default=None)
+@click.option("--dataset", "-d", default=None)
+def export(out_file, fmt_, object_name, gripper_name, dataset):
+    """Export results: CSV of every attempt and direct value (re-importable), or JSON of the fitted results
+    with their attempts."""
+    import io
+    import json
+    import os
+    import tempfile
+
+    from .. import datasets
+    from ..methods import _jsonable
+
+    fmt_ = fmt_ or ("json" if out_file and out_file.lower().endswith(".json") else "csv")
+    with _store() as st:
+        if fmt_ == "json":
+            rows = [_public(r) for r in st.results(object=object_name, gripper=gripper_name, dataset=dataset)]
+            for r in rows:
+                r["attempts"] = [{k: a[k] for k in ("id", "dp_bar", "force_n", "timestamp", "operator")}
+                                 for a in st.attempts(r["object"], r["gripper"], r["dataset"])]
+            text = json.dumps(_jsonable(rows), indent=2, ensure_ascii=False) + "\n"
+        else:
+            fd, tmp = tempfile.mkstemp(suffix=".csv")
+            os.close(fd)
+            try:
+                datasets.write_results_csv(tmp, st, dataset=dataset, object=object_name, gripper=gripper_name)
+                text = io.open(tmp, encoding="utf-8").read()
+            finally:
+                os.unlink(tmp)
+    if out_file:
+        with open(out_file, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        click.echo(f"wrote {out_file}", err=True)
+    else:
+        click.echo(text, nl=False)
+
+
+@results.command("import", epilog=CSV_HELP)
+@click.argument("csv_file", type=click.Path(dir_okay=False, exists=True))
+@click.option("--gripper", "-g", "gripper_name", default="default", show_default=True,
+              help="Gripper of rows without a gripper column.")
+@click.option("--dataset", "-d", default=None, help="Dataset of the objects (needed when names are ambiguous).")
+@click.option("--operator", default=None, help="Operator of rows without one (default: the login name).")
+@json_option
+def import_(csv_file, gripper_name, dataset, operator, as_json):
+    """Register a CSV of results for several objects, all rows or none."""
+    from ..errors import WorkbenchError
+    from ..results import read_results_csv
+
+    rows = read_results_csv(csv_file)
+    if not rows:
+        raise WorkbenchError(f"{csv_file}: no data rows")
+    if "object" not in rows[0]:
+        raise WorkbenchError(f"{csv_file}: needs an 'object' column (or use `workbench results add OBJECT --csv`)")
+    with _store() as st:
+        fits = st.add_entries(rows, dataset=dataset, gripper_default=gripper_name, operator=operator)
+        pairs = sorted(fits)
+        out = [r for o, g in pairs for r in st.results(object=o, gripper=g, dataset=dataset)]
+    if as_json:
+        echo_json([_public(r) for r in out])
+        return
+    click.echo(f"registered {len(rows)} rows for {len(pairs)} (object, gripper) pairs")
+    _print_results(out)
+
+
+@results.command("delete")
+@click.argument("object_name", metavar="OBJECT", required=False)
+@click.option("--gripper", "-g", "gripper_name", default=None, help="Delete every result of OBJECT for this gripper.")
+@click.option("--attempt", "attempt_ids", type=int, multiple=True, help="Delete one attempt by id (repeatable).")
+@click.option("--dataset", "-d", default=None)
+@click.option("--yes", "-y", is_flag=True, help="Do not ask.")
+def delete(object_name, gripper_name, attempt_ids, dataset, yes):
+    """Delete attempts by id (`--attempt ID`), or all results of OBJECT for `--gripper G`."""
+    from ..errors import WorkbenchError
+
+    with _store() as st:
+        if attempt_ids:
+            for aid in attempt_ids:
+                st.delete_attempt(aid)
+            click.echo(f"deleted {len(attempt_ids)} attempt(s)")
+            return
+        if not object_name or not gripper_name:
+            raise WorkbenchError("give OBJECT and --gripper G, or --attempt ID")
+        obj = st.get_object(object_name, dataset)
+        if not yes and not click.confirm(f"delete every result of {obj['name']!r} for gripper {gripper_name!r}?",
+                                         default=False, err=True):
+            raise click.exceptions.Abort()
+        n = st.delete_results(obj["name"], gripper_name, obj["dataset"])
+        click.echo(f"deleted the results of {obj['name']!r} for {gripper_name!r} ({n} attempts)")
+
+
+COMMANDS = [results]

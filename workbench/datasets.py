@@ -1,0 +1,288 @@
+"""Dataset manifests and the work behind `workbench dataset build|import|export`.
+
+A manifest (TOML) names a dataset and lists its objects, each built by a registered shape generator
+(`workbench_register_shapes`) from fixed parameters, with an optional measured C_combined for the manifest's
+gripper. Shipped manifests live in the repository's `datasets/` folder; a manifest of the same name in the
+workspace's `datasets/` folder overrides it, and a path to a .toml file works too.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+from . import workspace
+from .errors import GeometryError, WorkbenchError
+from .store import SPLITS, Store
+
+SHIPPED_DIR = Path(__file__).resolve().parent.parent / "datasets"
+OBJECTS_CSV = "objects.csv"
+RESULTS_CSV = "results.csv"
+
+
+def manifest_dirs() -> list[Path]:
+    return [workspace.home() / "datasets", SHIPPED_DIR]
+
+
+def available_manifests() -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    for d in reversed(manifest_dirs()):
+        if d.is_dir():
+            for p in sorted(d.glob("*.toml")):
+                found[p.stem] = p
+    return found
+
+
+def manifest_path(name: str) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml" and p.is_file():
+        return p
+    for d in manifest_dirs():
+        cand = d / f"{name}.toml"
+        if cand.is_file():
+            return cand
+    raise WorkbenchError(f"no manifest for dataset {name!r} (shipped: {', '.join(available_manifests()) or 'none'})")
+
+
+def load_manifest(name: str) -> dict:
+    """The manifest as a dict: name, description, gripper, split, objects (each with name, category, split, shape,
+    params with the manifest's defaults filled in, c_combined or None, assumptions)."""
+    path = manifest_path(name)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise WorkbenchError(f"{path}: cannot read manifest: {exc}") from None
+    where = str(path)
+    for key in ("name", "objects"):
+        if key not in data:
+            raise WorkbenchError(f"{where}: manifest has no {key!r}")
+    defaults = data.get("defaults", {})
+    split_default = data.get("split", "training")
+    objects, seen = [], set()
+    for i, o in enumerate(data["objects"], start=1):
+        if "name" not in o or "shape" not in o:
+            raise WorkbenchError(f"{where}: object {i} needs a name and a shape")
+        if o["name"] in seen:
+            raise WorkbenchError(f"{where}: object {o['name']!r} is listed twice")
+        seen.add(o["name"])
+        split = o.get("split", split_default)
+        if split not in SPLITS:
+            raise WorkbenchError(f"{where}: object {o['name']!r}: split {split!r} is not one of {', '.join(SPLITS)}")
+        c = o.get("c_combined")
+        if c is not None and not (isinstance(c, (int, float)) and 0 <= c <= 1):
+            raise WorkbenchError(f"{where}: object {o['name']!r}: c_combined must be a number in [0, 1]")
+        objects.append({"name": o["name"], "category": o.get("category", ""), "split": split, "shape": o["shape"],
+                        "params": {**defaults, **o.get("params", {})}, "c_combined": c,
+                        "assumptions": o.get("assumptions", "")})
+    return {"name": data["name"], "description": data.get("description", ""), "source": data.get("source", ""),
+            "gripper": data.get("gripper", "default"), "split": split_default, "objects": objects,
+            "path": str(path)}
+
+
+def generate(shape: str, params: dict):
+    """A mesh from a registered shape generator."""
+    from .plugins import get_manager
+
+    shapes = get_manager().shapes()
+    if shape not in shapes:
+        raise WorkbenchError(f"unknown shape generator {shape!r} (registered: {', '.join(sorted(shapes)) or 'none'})")
+    try:
+        return shapes[shape](**params)
+    except (TypeError, ValueError) as exc:
+        raise WorkbenchError(f"shape {shape!r} with {params}: {exc}") from None
+
+
+def build_dataset(name: str, store: Store | None = None, progress=None) -> dict:
+    """Materialise a manifest's geometries in the workspace and register its objects and their C_combined for
+    the manifest's gripper. Idempotent: an object whose recipe (shape + parameters) is unchanged is not rebuilt."""
+    if store is None:
+        with Store() as st:
+            return build_dataset(name, st, progress)
+    t0 = time.perf_counter()
+    man = load_manifest(name)
+    store.add_dataset(man["name"], man["description"])
+    existing = {o["name"]: o for o in store.list_objects(man["name"])}
+    tmpdir = workspace.subdir("tmp")
+    built = skipped = 0
+    n = len(man["objects"])
+    for i, o in enumerate(man["objects"]):
+        if progress:
+            progress(i, n, o["name"])
+        recipe = {"shape": o["shape"], "params": o["params"]}
+        old = existing.get(o["name"])
+        notes = o["assumptions"]
+        if (old is not None and old["recipe"] == json.loads(json.dumps(recipe)) and Path(old["geometry"]).is_file()
+                and old["category"] == o["category"] and old["split"] == o["split"] and old["notes"] == notes):
+            skipped += 1
+        else:
+            mesh = generate(o["shape"], o["params"])
+            fd, tmp = tempfile.mkstemp(dir=tmpdir, suffix=".stl")
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(mesh.export(file_type="stl"))
+            store.add_object(man["name"], o["name"], tmp, category=o["category"], split=o["split"], notes=notes,
+                             replace=True, validate=False, recipe=recipe, _move=True)
+            built += 1
+        if o["c_combined"] is not None:
+            cur = store.results(object=o["name"], gripper=man["gripper"], dataset=man["name"])
+            if not cur or cur[0]["c_direct"] != o["c_combined"] or cur[0]["direct_source"] != "paper":
+                store.set_c_combined(o["name"], man["gripper"], o["c_combined"], source="paper",
+                                     dataset=man["name"])
+    if progress:
+        progress(n, n, "done")
+    return {"dataset": man["name"], "objects": n, "built": built, "unchanged": skipped,
+            "gripper": man["gripper"], "seconds": time.perf_counter() - t0}
+
+
+def _safe_file_name(name: str) -> str:
+    s = re.sub(r"[^\w.+-]+", "_", name, flags=re.UNICODE).strip("._")
+    return s or "object"
+
+
+def import_dir(directory, name: str | None = None, results_csv=None, store: Store | None = None,
+               split: str | None = None, gripper: str = "default", progress=None) -> dict:
+    """Import a folder of meshes and point clouds as a dataset: one object per readable file, named after the
+    file without its extension (or as `objects.csv` in the folder says: columns file, name, category, split,
+    notes). Unreadable files are reported and skipped. An optional results CSV (see workbench.results) adds
+    attempts and direct C_combined values, all or nothing. Objects without a split get 'training' when they have
+    a result, else 'unlabelled'."""
+    if store is None:
+        with Store() as st:
+            return import_dir(directory, name, results_csv, st, split, gripper, progress)
+    from . import geometry
+    from .plugins import get_manager
+    from .results import read_results_csv
+
+    d = Path(directory)
+    if not d.is_dir():
+        raise WorkbenchError(f"{d}: not a directory")
+    dsname = name or d.resolve().name
+    meta = _read_objects_csv(d / OBJECTS_CSV) if (d / OBJECTS_CSV).is_file() else {}
+    res_path = Path(results_csv) if results_csv else (d / RESULTS_CSV if (d / RESULTS_CSV).is_file() else None)
+    rows = read_results_csv(res_path) if res_path else []
+    with_results = {r.get("object") for r in rows}
+    formats = get_manager().formats()
+    skip_paths = {p.resolve() for p in (res_path, d / OBJECTS_CSV) if p is not None}
+    files = [p for p in sorted(d.iterdir()) if p.is_file() and not p.name.startswith(".")
+             and p.resolve() not in skip_paths]
+    loaded, skipped = [], []
+    for i, p in enumerate(files):
+        if progress:
+            progress(i, len(files), p.name)
+        if p.suffix.lower().lstrip(".") not in formats:
+            skipped.append({"file": str(p), "error": f"unsupported format {p.suffix or '(none)'}"})
+            continue
+        try:
+            geometry.load(p)
+        except GeometryError as exc:
+            skipped.append({"file": str(p), "error": exc.problem})
+            continue
+        m = meta.get(p.name, {})
+        loaded.append((p, m.get("name") or p.stem, m))
+    names = [n for _, n, _ in loaded]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise WorkbenchError(f"{d}: several files give the object name(s) {', '.join(dupes)}")
+    store.add_dataset(dsname, f"imported from {d.resolve()}")
+    objects = []
+    for p, oname, m in loaded:
+        sp = split or m.get("split") or ("training" if oname in with_results else "unlabelled")
+        objects.append(store.add_object(dsname, oname, p, category=m.get("category", ""), split=sp,
+                                        notes=m.get("notes", ""), replace=True, validate=False))
+    n_rows = 0
+    if rows:
+        for r in rows:
+            r.setdefault("gripper", "")
+        store.add_entries([{k: v for k, v in r.items()} for r in rows], dataset=dsname, gripper_default=gripper)
+        n_rows = len(rows)
+    if progress:
+        progress(len(files), len(files), "done")
+    return {"dataset": dsname, "imported": [o["name"] for o in objects], "skipped": skipped, "result_rows": n_rows}
+
+
+def _read_objects_csv(path: Path) -> dict:
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        rows = list(csv.DictReader(fh))
+    if rows and "file" not in rows[0]:
+        raise WorkbenchError(f"{path}: needs a 'file' column")
+    return {r["file"]: {k: (v or "").strip() for k, v in r.items() if k} for r in rows}
+
+
+def dataset_summary(name: str, store: Store, gripper: str = "default") -> dict:
+    ds = store.get_dataset(name)
+    res = {r["object"]: r for r in store.results(gripper=gripper, dataset=name)}
+    objects = []
+    for o in store.list_objects(name):
+        r = res.get(o["name"])
+        objects.append({"name": o["name"], "category": o["category"], "split": o["split"],
+                        "c_combined": None if r is None else r["c_combined"],
+                        "source": None if r is None else r["source"],
+                        "n_attempts": 0 if r is None else r["n_attempts"],
+                        "geometry": o["geometry"], "geometry_hash": o["geometry_hash"], "notes": o["notes"]})
+    return {"name": ds["name"], "description": ds["description"], "created": ds["created"], "gripper": gripper,
+            "objects": objects}
+
+
+def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper: str = "default") -> dict:
+    """A dataset's objects with their geometry paths; with `out_dir`, a self-contained folder that
+    `import_dir` reads back: the geometry files, objects.csv, results.csv (every attempt and direct value of
+    every gripper) and dataset.json."""
+    if store is None:
+        with Store() as st:
+            return export_dataset(name, out_dir, st, gripper)
+    summary = dataset_summary(name, store, gripper)
+    if out_dir is None:
+        return summary
+    import shutil
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    used: set[str] = set()
+    obj_rows = []
+    for o in summary["objects"]:
+        stem = _safe_file_name(o["name"])
+        base, k = stem, 2
+        while stem.lower() in used:
+            stem, k = f"{base}-{k}", k + 1
+        used.add(stem.lower())
+        dest = out / f"{stem}{Path(o['geometry']).suffix}"
+        shutil.copyfile(o["geometry"], dest)
+        o["geometry"] = str(dest)
+        obj_rows.append({"file": dest.name, "name": o["name"], "category": o["category"], "split": o["split"],
+                         "notes": o["notes"]})
+    with open(out / OBJECTS_CSV, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, ["file", "name", "category", "split", "notes"])
+        w.writeheader()
+        w.writerows(obj_rows)
+    write_results_csv(out / RESULTS_CSV, store, dataset=name)
+    summary["out_dir"] = str(out)
+    (out / "dataset.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False), encoding="utf-8")
+    return summary
+
+
+def write_results_csv(path, store: Store, dataset: str | None = None, object: str | None = None,
+                      gripper: str | None = None) -> int:
+    """Every attempt and every direct C_combined, in the layout `read_results_csv` reads; returns the row count."""
+    rows = []
+    for a in store.all_attempts(dataset):
+        if (object and a["object"] != object) or (gripper and a["gripper"] != gripper):
+            continue
+        rows.append({"object": a["object"], "gripper": a["gripper"], "dp_bar": repr(a["dp_bar"]),
+                     "force_n": repr(a["force_n"]), "c_combined": "", "operator": a["operator"],
+                     "timestamp": a["timestamp"], "source": ""})
+    for r in store.results(object=object, gripper=gripper, dataset=dataset):
+        if r["c_direct"] is not None:
+            rows.append({"object": r["object"], "gripper": r["gripper"], "dp_bar": "", "force_n": "",
+                         "c_combined": repr(r["c_direct"]), "operator": "", "timestamp": r["updated"],
+                         "source": r["direct_source"] or "direct"})
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, ["object", "gripper", "dp_bar", "force_n", "c_combined", "operator", "timestamp",
+                                "source"])
+        w.writeheader()
+        w.writerows(rows)
+    return len(rows)

@@ -1,0 +1,384 @@
+"""Datasets and grippers: browse datasets and their objects (grid picture and measured C_combined for the active
+gripper), build the shipped paper dataset, add a gripper by copying one and editing its fields (validated, written
+as TOML to the workspace), and choose the active gripper."""
+
+from __future__ import annotations
+
+from rich.text import Text
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.widgets import Button, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
+
+from .common import WorkProgress, WorkbenchScreen, error_text, fmt, worker_progress
+from .data_access import field, opened
+from .picture import GridPicture, display_grid, picture
+
+PAPER_DATASET = "paper-training"
+GRIPPER_FIELDS = [  # (key, label) of the fields an operator edits; `methods` (calibrations) is copied as it is
+    ("name", "name"), ("description", "description"), ("diameter_mm", "diameter / mm"),
+    ("porous_diameter_mm", "porous diameter / mm"), ("a_tmax_mm2", "A_tmax / mm² (blank: πD²/4)"),
+    ("dp_max_bar", "Δp max / bar"), ("threshold_c", "threshold C"), ("membrane", "membrane"),
+    ("granulate", "granulate"), ("filling", "filling"),
+]
+NUMBER_FIELDS = {"diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar", "threshold_c"}
+
+
+class BuildDone(Message):
+    def __init__(self, summary: str | None = None, problem: str | None = None, cancelled: bool = False):
+        super().__init__()
+        self.summary, self.problem, self.cancelled = summary, problem, cancelled
+
+
+class ObjectGrid(Message):
+    def __init__(self, name: str, grid=None, problem: str | None = None):
+        super().__init__()
+        self.name, self.grid, self.problem = name, grid, problem
+
+
+def gripper_from_form(values: dict, methods: dict):
+    """A validated Gripper from the form's text fields (raises ValueError / ConfigError with the reason)."""
+    from ..gripper import Gripper
+
+    data: dict = {}
+    for key, _ in GRIPPER_FIELDS:
+        text = values.get(key, "").strip()
+        if key in NUMBER_FIELDS:
+            if not text:
+                if key == "a_tmax_mm2":
+                    continue
+                raise ValueError(f"{key} is required")
+            try:
+                data[key] = float(text)
+            except ValueError:
+                raise ValueError(f"{key}: {text!r} is not a number") from None
+        else:
+            data[key] = text
+    return Gripper(**data, methods=methods)
+
+
+class DataScreen(WorkbenchScreen):
+    MODE = "data"
+    CSS_PATH = "datasets.tcss"
+    BINDINGS = [
+        Binding("ctrl+b", "build", "Build paper dataset", id="data.build"),
+        Binding("escape", "cancel", "Cancel build", show=False, id="data.cancel"),
+        Binding("c", "copy_gripper", "Copy gripper", id="data.copy"),
+        Binding("e", "edit_gripper", "Edit gripper", id="data.edit"),
+        Binding("a", "activate", "Make active", id="data.activate"),
+    ]
+
+    def __init__(self):
+        super().__init__()
+        self._grippers: list = []
+
+    def compose_body(self) -> ComposeResult:
+        with TabbedContent(id="tabs"):
+            with TabPane("Datasets", id="tab-datasets"):
+                with Horizontal(classes="row"):
+                    yield Label("Dataset ", classes="label")
+                    yield Select([], id="dataset", compact=True, prompt="(none: ctrl+b builds paper-training)")
+                    yield Button("Build paper dataset", id="build", compact=True)
+                    yield Button("Cancel", id="cancel", compact=True, disabled=True)
+                with Horizontal(classes="row"):
+                    yield ProgressBar(id="progress", show_eta=True)
+                    yield Static("", id="status", classes="status")
+                with Horizontal(id="objects-box"):
+                    table = DataTable(id="objects", cursor_type="row", zebra_stripes=True)
+                    for key, label in [("name", "object"), ("category", "category"), ("split", "split"),
+                                       ("c", "C meas."), ("n", "n"), ("r2", "R²")]:
+                        table.add_column(label, key=key)
+                    yield table
+                    with Vertical(id="object-view"):
+                        yield GridPicture(id="object-picture")
+                        yield Static("", id="object-info")
+            with TabPane("Grippers", id="tab-grippers"):
+                table = DataTable(id="grippers", cursor_type="row", zebra_stripes=True)
+                for key, label in [("active", ""), ("name", "gripper"), ("d", "D mm"), ("p", "porous"),
+                                   ("dp", "Δp max"), ("thr", "thr. C"), ("cal", "calibrated")]:
+                    table.add_column(label, key=key)
+                yield table
+                yield Static("", id="gripper-info")
+                with Horizontal(classes="row"):
+                    yield Button("Make active (a)", id="activate", compact=True, variant="primary")
+                    yield Button("Copy and edit (c)", id="copy", compact=True)
+                    yield Button("Edit (e)", id="edit", compact=True)
+
+    def on_mount(self) -> None:
+        self._fill_datasets()
+        self._fill_grippers()
+
+    def active_gripper_changed(self) -> None:
+        self._fill_grippers()
+        self._fill_objects()
+
+    # ------------------------------------------------------------------ datasets
+    def _fill_datasets(self, select: str | None = None) -> None:
+        from ..errors import WorkbenchError
+
+        sel = self.query_one("#dataset", Select)
+        current = select or (sel.value if isinstance(sel.value, str) else None)
+        try:
+            with opened() as s:
+                rows = s.list_datasets()
+        except (ImportError, WorkbenchError, OSError) as exc:
+            self.query_one("#status", Static).update(Text(f"results store: {error_text(exc)}", style="red"))
+            rows = []
+        options = [(f"{field(d, 'name')} ({field(d, 'n_objects', 0)} objects)", field(d, "name")) for d in rows]
+        sel.set_options(options)
+        names = [v for _, v in options]
+        if current in names:
+            sel.value = current
+        elif names:
+            sel.value = names[0]
+        self._fill_objects()
+
+    @on(Select.Changed, "#dataset")
+    def _dataset_changed(self) -> None:
+        self._fill_objects()
+
+    def _fill_objects(self) -> None:
+        from ..errors import WorkbenchError
+
+        table = self.query_one("#objects", DataTable)
+        table.clear()
+        ds = self.query_one("#dataset", Select).value
+        if not isinstance(ds, str):
+            return
+        gname = self.app.gripper_name
+        try:
+            with opened() as s:
+                objects = s.list_objects(ds)
+                results = {field(r, "object"): r for r in s.results(gripper=gname, dataset=ds)}
+        except (ImportError, WorkbenchError, OSError) as exc:
+            self.query_one("#status", Static).update(Text(error_text(exc), style="red"))
+            return
+        for o in objects:
+            name = field(o, "name")
+            r = results.get(name)
+            table.add_row(name, field(o, "category", ""), field(o, "split", ""),
+                          fmt(field(r, "c_combined") if r else None), str(field(r, "n_attempts", 0) or 0) if r else "",
+                          fmt(field(r, "r2") if r else None, ".3f"), key=name)
+        self.query_one("#status", Static).update(f"{len(objects)} objects · C for gripper {gname}")
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        if event.data_table.id == "objects" and event.row_key is not None:
+            ds = self.query_one("#dataset", Select).value
+            self.query_one("#object-info", Static).update(Text(f"{event.row_key.value} …", style="dim"))
+            self._load_grid(ds, event.row_key.value)
+        elif event.data_table.id == "grippers" and event.row_key is not None:
+            self._show_gripper(event.row_key.value)
+
+    @work(thread=True, group="object-grid", exclusive=True, exit_on_error=False)
+    def _load_grid(self, dataset: str, name: str) -> None:
+        from textual.worker import get_current_worker
+
+        from .. import cache, geometry
+        from ..grid import GridParams
+
+        try:
+            with opened() as s:
+                path = s.geometry_path(name, dataset)
+            grid = cache.grid_for(geometry.load(path), GridParams())
+        except Exception as exc:  # noqa: BLE001 - a broken object is a message
+            self.post_message(ObjectGrid(name, problem=error_text(exc)))
+            return
+        if not get_current_worker().is_cancelled:
+            self.post_message(ObjectGrid(name, grid))
+
+    def on_object_grid(self, message: ObjectGrid) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import get
+
+        info = self.query_one("#object-info", Static)
+        if message.problem:
+            info.update(Text(message.problem, style="red"))
+            self.query_one("#object-picture", GridPicture).show(None, "no grid")
+            return
+        try:
+            g = get(self.app.gripper_name)
+        except WorkbenchError as exc:
+            info.update(Text(str(exc), style="red"))
+            return
+        grid = message.grid
+        rgb, _ = picture(display_grid(grid, g), g, {}, {})
+        self.query_one("#object-picture", GridPicture).show(rgb)
+        info.update(f"{message.name}\nS_perm {grid.s_a_permeability(g.diameter_mm):.1%} at {g.diameter_mm:g} mm, "
+                    f"{grid.s_a_permeability(g.porous_diameter_mm):.1%} at {g.porous_diameter_mm:g} mm")
+
+    # ------------------------------------------------------------------ build the paper dataset
+    @on(Button.Pressed, "#build")
+    def action_build(self) -> None:
+        if any(w.group == "build" and not w.is_finished for w in self.workers):
+            self.notify("the dataset is being built (Escape cancels)", severity="warning")
+            return
+        self.query_one("#tabs", TabbedContent).active = "tab-datasets"
+        self.query_one("#build", Button).disabled = True
+        self.query_one("#cancel", Button).disabled = False
+        self.query_one("#progress", ProgressBar).update(total=None, progress=0)
+        self.query_one("#status", Static).update(f"building {PAPER_DATASET} …")
+        self._build(PAPER_DATASET)
+
+    @on(Button.Pressed, "#cancel")
+    def action_cancel(self) -> None:
+        for w in self.workers:
+            if w.group == "build" and not w.is_finished:
+                w.cancel()
+                self.query_one("#status", Static).update("cancelling …")
+
+    @work(thread=True, group="build", exit_on_error=False)
+    def _build(self, name: str) -> None:
+        from ..progress import Cancelled
+
+        try:
+            from ..datasets import build_dataset
+
+            result = build_dataset(name, progress=worker_progress(self, "build"))
+        except Cancelled:
+            self.post_message(BuildDone(cancelled=True))
+        except Exception as exc:  # noqa: BLE001 - shown on the screen
+            self.post_message(BuildDone(problem=error_text(exc)))
+        else:
+            n, built = field(result, "objects", None), field(result, "built", None)
+            self.post_message(BuildDone(f"{name}: {n} objects" + (f", {built} built" if built is not None else "")))
+
+    def on_work_progress(self, message: WorkProgress) -> None:
+        if message.key == "build":
+            self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=message.done)
+            self.query_one("#status", Static).update(message.text[:50])
+
+    def on_build_done(self, message: BuildDone) -> None:
+        self.query_one("#build", Button).disabled = False
+        self.query_one("#cancel", Button).disabled = True
+        status = self.query_one("#status", Static)
+        if message.cancelled:
+            status.update(Text("build cancelled", style="yellow"))
+        elif message.problem:
+            status.update(Text(message.problem, style="red"))
+            self.notify(message.problem, severity="error", timeout=8)
+        else:
+            self.notify(message.summary)
+            self._fill_datasets(select=PAPER_DATASET)
+            status.update(message.summary)
+
+    # ------------------------------------------------------------------ grippers
+    def _fill_grippers(self) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import available
+
+        table = self.query_one("#grippers", DataTable)
+        row = table.cursor_row
+        table.clear()
+        try:
+            grippers = available()
+        except WorkbenchError as exc:
+            self.query_one("#gripper-info", Static).update(Text(str(exc), style="red"))
+            return
+        self._grippers = [grippers[n] for n in sorted(grippers)]
+        for g in self._grippers:
+            active = Text("●", style="bold green") if g.name == self.app.gripper_name else ""
+            table.add_row(active, g.name, f"{g.diameter_mm:g}", f"{g.porous_diameter_mm:g}", f"{g.dp_max_bar:g}",
+                          f"{g.threshold_c:g}", ", ".join(sorted(g.methods)) or "–", key=g.name)
+        if self._grippers:
+            table.move_cursor(row=min(max(row, 0), len(self._grippers) - 1))
+            self._show_gripper(self._grippers[table.cursor_row].name)
+
+    def _current_gripper(self):
+        table = self.query_one("#grippers", DataTable)
+        if not self._grippers or not 0 <= table.cursor_row < len(self._grippers):
+            return None
+        return self._grippers[table.cursor_row]
+
+    def _show_gripper(self, name: str) -> None:
+        g = next((x for x in self._grippers if x.name == name), None)
+        if g is None:
+            return
+        self.query_one("#gripper-info", Static).update(Text.assemble(
+            (g.name, "bold"), f" {g.description}\nmembrane {g.membrane or '–'} · granulate {g.granulate or '–'} · "
+            f"filling {g.filling or '–'}\nA_tmax {g.a_tmax_mm2:.0f} mm² · {g.path}"))
+
+    def _on_grippers_tab(self) -> bool:
+        return self.query_one("#tabs", TabbedContent).active == "tab-grippers"
+
+    def check_action(self, action: str, parameters: tuple) -> bool | None:
+        """The gripper keys belong to the grippers tab: hidden (and off) on the datasets tab."""
+        if action in ("copy_gripper", "edit_gripper", "activate"):
+            return self._on_grippers_tab()
+        return True
+
+    def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
+        self.refresh_bindings()
+
+    @on(Button.Pressed, "#activate")
+    def action_activate(self) -> None:
+        g = self._current_gripper()
+        if g is None:
+            return
+        self.app.set_active_gripper(g.name)
+
+    def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
+        if event.data_table.id == "grippers":
+            self.action_activate()
+
+    @on(Button.Pressed, "#copy")
+    def action_copy_gripper(self) -> None:
+        g = self._current_gripper()
+        if g is not None:
+            self._edit(g, copy=True)
+
+    @on(Button.Pressed, "#edit")
+    def action_edit_gripper(self) -> None:
+        g = self._current_gripper()
+        if g is not None:
+            self._edit(g, copy=False)
+
+    def _edit(self, g, copy: bool) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import available
+        from .dialogs import FormDialog
+
+        initial = {}
+        for key, _ in GRIPPER_FIELDS:
+            value = getattr(g, key)
+            initial[key] = "" if value is None else (f"{value:g}" if isinstance(value, float) else str(value))
+        if copy:
+            initial["name"] = f"{g.name}-copy"
+            initial["a_tmax_mm2"] = ""  # recomputed from the diameter unless typed
+        methods = dict(g.methods)
+
+        def check(values: dict) -> str | None:
+            name = values["name"].strip()
+            if copy or name != g.name:
+                if name in available():
+                    return f"a gripper named {name!r} exists: choose another name"
+            try:
+                gripper_from_form(values, methods)
+            except (ValueError, WorkbenchError) as exc:
+                return str(exc)
+            return None
+
+        def done(values: dict | None) -> None:
+            if values:
+                self._save_gripper(gripper_from_form(values, methods))
+
+        title = f"New gripper from {g.name}" if copy else f"Edit gripper {g.name} (saved in the workspace)"
+        self.app.push_screen(FormDialog(title, [(k, label, initial[k]) for k, label in GRIPPER_FIELDS], check),
+                             done)
+
+    def _save_gripper(self, g) -> None:
+        from ..errors import WorkbenchError
+        from ..gripper import save
+
+        try:
+            path = save(g)
+        except (WorkbenchError, OSError) as exc:
+            self.notify(error_text(exc), severity="error")
+            return
+        self.notify(f"gripper {g.name} written to {path}")
+        self._fill_grippers()
+        table = self.query_one("#grippers", DataTable)
+        names = [x.name for x in self._grippers]
+        if g.name in names:
+            table.move_cursor(row=names.index(g.name))
