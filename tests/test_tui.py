@@ -203,6 +203,7 @@ async def test_screens_switch_help_opens_and_q_quits():
             assert description in text
         await pilot.press("escape")
         assert not isinstance(app.screen, HelpScreen)
+        app.screen.query_one("#methods").focus()  # in a text field `q` is a letter; ctrl+q quits from anywhere
         await pilot.press("q")
         await pilot.pause(0.1)
     assert app.return_code == 0
@@ -226,6 +227,7 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
 
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
         await pilot.press("5")
         screen = app.screen
         screen.query_one("#tabs", TabbedContent).active = "tab-grippers"

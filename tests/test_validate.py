@@ -149,6 +149,7 @@ def test_a_failing_method_is_reported_not_raised(spy_registered, monkeypatch):
     assert "error" not in res["methods"]["permeability"]
 
 
-def test_cli_without_training_data(cli, fresh_home):
-    r = cli("validate", "--json", env={"WORKBENCH_HOME": str(fresh_home)})
-    assert r.returncode == 2 and "no training objects" in r.stderr
+def test_cli_unknown_dataset_is_one_line_error(cli, fresh_home):
+    r = cli("validate", "--dataset", "no-such-dataset", "--method", "acs", "--json",
+            env={"WORKBENCH_HOME": str(fresh_home)})
+    assert r.returncode == 2 and "no-such-dataset" in r.stderr and "Traceback" not in r.stderr

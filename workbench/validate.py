@@ -33,6 +33,20 @@ def split_objects(objects) -> tuple[TrainingSet, TrainingSet]:
     return train, val
 
 
+def load_objects(gripper, dataset: str | None = None) -> TrainingSet:
+    """The gripper's measured training objects and, when the store has them, its measured validation objects."""
+    from . import training
+
+    objects = training.training_set(gripper, dataset)
+    try:
+        from .store import Store
+    except ImportError:
+        return objects
+    with Store() as st:
+        val = st.training_objects(gripper, dataset, split="validation")
+    return TrainingSet(list(objects) + list(val), getattr(objects, "name", dataset or ""))
+
+
 def _predict(method, obj, gripper, state) -> tuple[float | None, bool | None, str | None]:
     try:
         grid = obj.grid(method.grid_params(gripper, state))
@@ -140,9 +154,7 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
              objects=None) -> dict:
     """Every method side by side (or those named). `objects` overrides the store's training set (tests)."""
     if objects is None:
-        from . import training
-
-        objects = training.training_set(gripper, dataset)
+        objects = load_objects(gripper, dataset)
     train, val = split_objects(objects)
     if not train:
         raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"

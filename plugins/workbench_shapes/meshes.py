@@ -99,12 +99,14 @@ def cylinder_z(radius_mm, z0_mm, z1_mm, sections: int = CIRCLE_SECTIONS, xy_mm=(
     return m
 
 
+# Every solid built here is a closed, outward-oriented volume by construction (tests check the results), so the
+# booleans skip trimesh's costly is_volume check of their inputs. manifold3d works in float32.
 def union(meshes) -> trimesh.Trimesh:
-    return trimesh.boolean.union(list(meshes), engine="manifold")
+    return trimesh.boolean.union(list(meshes), engine="manifold", check_volume=False)
 
 
 def difference(base, cutters) -> trimesh.Trimesh:
-    return trimesh.boolean.difference([base, *cutters], engine="manifold")
+    return trimesh.boolean.difference([base, *cutters], engine="manifold", check_volume=False)
 
 
 def on_pedestal(part, diameter_mm: float, height_mm: float, overlap_mm: float = 2.0):

@@ -291,9 +291,9 @@ class AssessScreen(WorkbenchScreen):
             grasp = Text("yes", style="bold green") if p.graspable else Text("no", style="bold red")
         c = fmt(p.c_combined)
         values = {"c": c, "force": fmt(p.force_n, ".1f"), "grasp": grasp, "s_d": pct(s_d), "s_p": pct(s_p),
-                  "secs": f"{p.seconds:.2f}s"}
+                  "secs": f"{p.seconds:.2f}s" if p.seconds < 10 else f"{p.seconds:.0f}s"}
         for key, value in values.items():
-            table.update_cell(message.name, key, value)
+            table.update_cell(message.name, key, value, update_width=True)
         highlighted = self._highlighted()
         if highlighted is None or highlighted == message.name or self._shown_method is None:
             self._show(highlighted or message.name)

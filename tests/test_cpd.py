@@ -1,0 +1,267 @@
+"""The CPD similarity method (paper 3.2, Eq. 7) on small, coarse grids: a 40 mm gripper disc."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from workbench import cache
+from workbench.geometry import Geometry
+from workbench.grid import GridParams
+from workbench.gripper import Gripper
+from workbench.methods import TrainingObject, TrainingSet
+
+from workbench_cpd import CPD
+from workbench_cpd.clouds import CloudParams, make_cloud, rotation_z, symmetry_steps, voxel_downsample
+from workbench_cpd.registration import CPDParams, nn_rms, register_pair, register_reference
+from workbench_cpd.similarity import Engine, PairCache, similarity
+
+SIZE_MM = 60.0  # side of the test parts
+DISC_MM = 40.0  # the test gripper's diameter
+SMALL = dict(coarse_mm=4.0, refine_mm=3.0)
+
+
+def gripper() -> Gripper:
+    return Gripper(name="small", diameter_mm=DISC_MM, porous_diameter_mm=25.0)
+
+
+def heightfield(f, n: int = 61) -> Geometry:
+    """A mesh of the surface z = 5 + f(x, y) over a SIZE_MM square (the builders only see what faces +z)."""
+    x = np.linspace(-SIZE_MM / 2, SIZE_MM / 2, n)
+    X, Y = np.meshgrid(x, x)
+    v = np.column_stack([X.ravel(), Y.ravel(), 5.0 + f(X, Y).ravel()])
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return Geometry(v, faces)
+
+
+def rotated(geom: Geometry, angle_deg: float) -> Geometry:
+    return Geometry(geom.vertices @ rotation_z(angle_deg), geom.faces.copy())
+
+
+# shape families of the paper's training set, at test size
+SHAPES = {
+    "plate": (lambda X, Y: 0 * X),
+    "edge_vex_90": (lambda X, Y: np.clip(20 - np.abs(X), 0, 20)),
+    "edge_vex_120": (lambda X, Y: np.clip(20 - np.abs(X) / math.tan(math.radians(60)), 0, 20)),
+    "edge_cave_90": (lambda X, Y: np.clip(np.abs(X), 0, 20)),
+    "cyl_vex_40": (lambda X, Y: np.sqrt(np.clip(400 - X**2, 0, None))),
+    "cyl_vex_60": (lambda X, Y: np.sqrt(np.clip(900 - X**2, 0, None))),
+    "cyl_cave_40": (lambda X, Y: 20 - np.sqrt(np.clip(400 - X**2, 0, None))),
+    "cone_vex": (lambda X, Y: np.clip(20 - np.hypot(X, Y), 0, 20)),
+    "cone_cave": (lambda X, Y: np.clip(np.hypot(X, Y), 0, 20)),
+    "corrugated": (lambda X, Y: 3 * (1 + np.sin(2 * np.pi * X / 10))),
+    "steps": (lambda X, Y: 4 * np.floor(X / 8)),
+    "pyramid": (lambda X, Y: np.clip(20 - np.maximum(np.abs(X), np.abs(Y)), 0, 20)),
+    "ramp_bump": (lambda X, Y: 0.2 * X + 6 * np.exp(-((X - 8) ** 2 + (Y + 6) ** 2) / 30)),  # no symmetry
+}
+C_VALUES = dict(zip(SHAPES, np.linspace(0.05, 0.37, len(SHAPES))))
+
+
+def obj(name: str, geom: Geometry, c: float | None = None) -> TrainingObject:
+    return TrainingObject(name, name.split("_")[0], C_VALUES.get(name, 0.2) if c is None else c,
+                          cache.geometry_hash(geom), load_geometry=lambda: geom)
+
+
+@pytest.fixture(scope="module")
+def geoms():
+    return {k: heightfield(f) for k, f in SHAPES.items()}
+
+
+@pytest.fixture(scope="module")
+def training(geoms):
+    return TrainingSet([obj(k, g) for k, g in geoms.items()], "test-shapes")
+
+
+def method(**kw) -> CPD:
+    return CPD(**{**SMALL, **kw})
+
+
+def cloud_of(geom, m: CPD | None = None, key=None):
+    m = m or method()
+    return make_cloud(cache.grid_for(geom, m.grid_params()), m.cloud_params(gripper()), key=key)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+def test_similarity_is_one_for_zero_residual_and_decreases():
+    s = similarity([0.0, 1.0, 5.0, math.inf], 5.0)
+    assert s[0] == 1.0 and s[3] == 0.0
+    assert s[0] > s[1] > s[2] > s[3]
+    assert s[2] == pytest.approx(math.exp(-1))
+
+
+def test_voxel_downsample_means_columns():
+    pts = np.array([[0.1, 0.1, 1.0], [0.2, -0.2, 3.0], [5.0, 0.0, 7.0]])
+    out = voxel_downsample(pts, 1.0)
+    assert len(out) == 2
+    assert sorted(out[:, 2].tolist()) == [2.0, 7.0]
+
+
+def test_symmetry_of_known_shapes(geoms):
+    m = method()
+    expect = {"plate": 1, "cone_vex": 1, "edge_vex_90": 6, "cyl_vex_40": 6, "pyramid": 3, "ramp_bump": 12}
+    for name, steps in expect.items():
+        c = cloud_of(geoms[name], m)
+        assert symmetry_steps(c.points_mm, 1.0, 12, 0.5) == steps, name
+
+
+def test_identical_grids_give_similarity_one(geoms):
+    """Two distinct objects with identical clouds register onto each other exactly: similarity 1 (computed, not
+    short-cut by the key)."""
+    for name in ("ramp_bump", "edge_vex_90", "steps"):
+        a = cloud_of(geoms[name], key="a")
+        b = cloud_of(geoms[name], key="b")
+        r = register_pair(a, b, method().cpd_params())
+        assert r.rms_mm < 0.02, name
+        assert similarity(r.rms_mm, 5.0) > 0.996
+
+
+def test_identical_part_is_its_own_top_neighbour(training, geoms):
+    m = method()
+    g = gripper()
+    state = m.fit(training, g)
+    for name in ("ramp_bump", "cone_cave", "corrugated"):
+        pred = m.predict(cache.grid_for(geoms[name], m.grid_params()), g, state)
+        top = pred.details["neighbours"][0]
+        assert top["object"] == name and top["similarity"] == 1.0
+        assert top["weight"] == max(n["weight"] for n in pred.details["neighbours"])
+
+
+def test_rotated_copy_finds_its_original_first(training, geoms):
+    """A part turned by an angle that is no multiple of the 30 degree start rotations still finds itself."""
+    m = method()
+    g = gripper()
+    state = m.fit(training, g)
+    for name, angle in (("ramp_bump", 40.0), ("edge_vex_120", 77.0), ("steps", 200.0)):
+        geom = rotated(geoms[name], angle)
+        pred = m.predict(cache.grid_for(geom, m.grid_params()), g, state)
+        top = pred.details["neighbours"][0]
+        assert top["object"] == name, (name, pred.details["neighbours"])
+        assert top["similarity"] > 0.85
+
+
+def test_weights_sum_to_one_and_give_eq7(training, geoms):
+    m = method(k=5)
+    g = gripper()
+    state = m.fit(training.without("cyl_vex_60"), g)
+    pred = m.predict(cache.grid_for(geoms["cyl_vex_60"], m.grid_params()), g, state)
+    nb = pred.details["neighbours"]
+    assert len(nb) == 5 and "cyl_vex_60" not in [n["object"] for n in nb]
+    w = np.array([n["weight"] for n in nb])
+    s = np.array([n["similarity"] for n in nb])
+    assert w.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.allclose(w, s / s.sum())
+    assert list(s) == sorted(s, reverse=True)
+    assert pred.c_combined == pytest.approx(float(w @ [n["c_combined"] for n in nb]))  # Eq. 7
+    # the nearest shape family comes first: the other convex cylinder
+    assert nb[0]["object"] == "cyl_vex_40"
+
+
+def test_prediction_uses_measured_c_of_neighbours(geoms):
+    """Two families with very different C: a query from one family is predicted near that family's C."""
+    g = gripper()
+    m = method(k=2)
+    ts = TrainingSet([obj("plate", geoms["plate"], 0.35), obj("corrugated", geoms["corrugated"], 0.35),
+                      obj("edge_vex_90", geoms["edge_vex_90"], 0.02), obj("cone_vex", geoms["cone_vex"], 0.02)])
+    state = m.fit(ts, g)
+    flat = heightfield(lambda X, Y: 0.5 * (1 + np.sin(2 * np.pi * X / 15)))
+    peaky = heightfield(lambda X, Y: np.clip(19 - np.abs(X) * 1.1, 0, 20))
+    assert m.predict(cache.grid_for(flat, m.grid_params()), g, state).c_combined > 0.3
+    assert m.predict(cache.grid_for(peaky, m.grid_params()), g, state).c_combined < 0.07
+
+
+def test_matrix_computes_only_the_new_row(geoms, fresh_home):
+    names = ["plate", "edge_vex_90", "cyl_vex_40", "cone_vex"]
+    g = gripper()
+    m = method()
+    ts = TrainingSet([obj(n, geoms[n]) for n in names])
+    clouds = m.fit(ts, g)["clouds"]
+    eng = m.engine(g)
+    rms, stats = eng.matrix(clouds)
+    assert stats["computed"] == 6 and stats["pairs"] == 6
+    assert np.allclose(rms, rms.T) and np.all(np.diag(rms) == 0)
+    assert np.all(rms[~np.eye(4, dtype=bool)] > 0)
+    # a second time: everything from the disk cache (a new engine, as a new process would have)
+    rms2, stats2 = m.engine(g).matrix(clouds)
+    assert stats2["computed"] == 0 and np.array_equal(rms, rms2)
+    # continuous retraining (paper 4.2): one object more registers only its own row
+    ts5 = TrainingSet([*ts, obj("steps", geoms["steps"])])
+    clouds5 = m.fit(ts5, g)["clouds"]
+    eng5 = m.engine(g)
+    rms5, stats5 = eng5.matrix(clouds5)
+    assert stats5["computed"] == 4 and eng5.computed == 4
+    assert np.array_equal(rms5[:4, :4], rms)
+    # a prediction for a part already in the cache registers nothing new
+    pred = m.predict(cache.grid_for(geoms["steps"], m.grid_params()), g, m.fit(ts, g))
+    assert pred.details["registered"] == 0
+    # other CPD settings are other cache entries
+    assert method(outlier_weight=0.1).engine(g).settings != eng.settings
+
+
+def test_cached_clouds_are_reused(geoms, fresh_home):
+    g = gripper()
+    m = method()
+    calls = []
+    geom = geoms["pyramid"]
+
+    def load():
+        calls.append(1)
+        return geom
+
+    o = TrainingObject("pyramid", "pyramid", 0.1, cache.geometry_hash(geom), load_geometry=load)
+    a = m.fit(TrainingSet([o]), g)["clouds"][0]
+    b = m.fit(TrainingSet([o]), g)["clouds"][0]
+    assert len(calls) <= 1
+    assert np.array_equal(a.points_mm, b.points_mm) and a.symmetry == b.symmetry == 3
+
+
+def test_fast_search_agrees_with_slow_reference(training, geoms):
+    """Item 3 on small grids: for 8 queries from different families (each held out of the pool), the fast top-5
+    shares >= 4 of 5 objects with the slow reference (CPD at 2 mm from all 12 rotations) and C differs < 0.02."""
+    g = gripper()
+    m = method(k=5, candidates=6)
+    cp = m.cloud_params(g)
+    p = CPDParams(n_rotations=12)
+    clouds = {o.name: make_cloud(o.grid(m.grid_params()), cp, key=o.geometry_hash) for o in training}
+    c_of = {o.name: o.c_combined for o in training}
+    queries = ["plate", "edge_vex_120", "cyl_cave_40", "cone_vex", "corrugated", "steps", "pyramid", "ramp_bump"]
+    for q in queries:
+        pool = training.without(q)
+        fast = m.predict(cache.grid_for(geoms[q], m.grid_params()), g, m.fit(pool, g)).details["neighbours"]
+        ref = sorted(((similarity(register_reference(clouds[q], clouds[o.name], p).rms_mm, 5.0), o.name)
+                      for o in pool), reverse=True)[:5]
+        w = np.array([s for s, _ in ref])
+        c_ref = float((w / w.sum()) @ [c_of[n] for _, n in ref])
+        c_fast = float(sum(n["weight"] * n["c_combined"] for n in fast))
+        shared = {n["object"] for n in fast} & {n for _, n in ref}
+        assert len(shared) >= 4, (q, fast, ref)
+        assert abs(c_fast - c_ref) < 0.02, (q, c_fast, c_ref)
+
+
+def test_nn_rms_of_shifted_plane():
+    x, y = np.meshgrid(np.arange(-10, 11.0), np.arange(-10, 11.0))
+    a = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    assert nn_rms(a, a + [0, 0, 2.0]) == pytest.approx(2.0)
+    assert math.isinf(nn_rms(a, a[:0]))
+
+
+def test_no_training_is_a_method_error(fresh_home):
+    from workbench.errors import MethodError
+
+    with pytest.raises(MethodError):
+        method().fit(TrainingSet([]), gripper())
+
+
+def test_pair_cache_roundtrip(tmp_path):
+    from workbench_cpd.registration import PairResult
+
+    pc = PairCache(tmp_path / "p.sqlite")
+    pc.put("s", "a", "b", PairResult(1.5, 30.0, np.eye(3), np.zeros(3), 2))
+    pc.put("s", "a", "c", PairResult(math.inf, 0.0, np.eye(3), np.zeros(3), 0))
+    got = pc.get("s", [("a", "b"), ("a", "c"), ("a", "d")])
+    assert got[("a", "b")] == (1.5, 30.0) and math.isinf(got[("a", "c")][0]) and ("a", "d") not in got
+    assert pc.count("s") == 2 and pc.count("other") == 0

@@ -1,0 +1,113 @@
+"""Concurrent writers lose nothing; backups are consistent while others write; doctor finds and repairs."""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import trimesh
+
+from workbench import doctor
+from workbench.store import Store
+
+
+@pytest.fixture
+def workspace_with_part(fresh_home, tmp_path):
+    part = tmp_path / "part.stl"
+    trimesh.creation.box((120, 120, 10)).export(part)
+    with Store() as st:
+        st.add_dataset("lab")
+        st.add_object("lab", "part", part, category="plate")
+    return fresh_home
+
+
+TUI_LIKE_WRITER = textwrap.dedent("""
+    import sys
+    from workbench.store import Store
+    n = int(sys.argv[1])
+    for i in range(n):
+        with Store() as st:   # as the TUI's register screen does: one transaction per save
+            st.add_attempts("part", "default", [(0.2, 100.0 + i)], operator="tui")
+""")
+
+
+def test_tui_and_cli_writing_at_once_lose_nothing(workspace_with_part, tmp_path):
+    env = dict(os.environ, WORKBENCH_HOME=str(workspace_with_part))
+    script = tmp_path / "writer.py"
+    script.write_text(TUI_LIKE_WRITER)
+    n_tui, n_cli = 40, 12
+    tui = subprocess.Popen([sys.executable, str(script), str(n_tui)], env=env)
+    cli_rc = []
+    for i in range(n_cli):
+        r = subprocess.run([sys.executable, "-m", "workbench", "results", "add", "part", "--dp", "0.3", "--force",
+                            str(150 + i), "--operator", "cli"], env=env, capture_output=True, text=True)
+        cli_rc.append((r.returncode, r.stderr))
+    assert tui.wait(timeout=120) == 0
+    assert all(rc == 0 for rc, _ in cli_rc), cli_rc
+    with Store() as st:
+        rows = st.attempts("part", "default")
+    assert sum(r["operator"] == "tui" for r in rows) == n_tui
+    assert sum(r["operator"] == "cli" for r in rows) == n_cli
+    assert sorted(r["force_n"] for r in rows if r["operator"] == "cli") == [150.0 + i for i in range(n_cli)]
+
+
+def test_backup_while_writing_is_consistent(workspace_with_part, tmp_path):
+    env = dict(os.environ, WORKBENCH_HOME=str(workspace_with_part))
+    script = tmp_path / "writer.py"
+    script.write_text(TUI_LIKE_WRITER)
+    writer = subprocess.Popen([sys.executable, str(script), "60"], env=env)
+    time.sleep(1.0)
+    out = tmp_path / "backup"
+    rep = doctor.backup(out)
+    assert writer.wait(timeout=120) == 0
+    con = sqlite3.connect(out / "workbench.db")
+    assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    n_backup = con.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
+    assert n_backup == rep["attempts"] <= 60
+    # the copy is a workspace of its own: its geometry is there and it opens with the store
+    with Store(out / "workbench.db") as st:
+        assert st.geometry_path("part").exists()
+    assert json.loads((out / "backup.json").read_text())["objects"] == 1
+    with pytest.raises(Exception):
+        doctor.backup(out)  # never overwrites an existing backup
+
+
+def test_doctor_finds_and_repairs(workspace_with_part):
+    from workbench import cache
+    from workbench.grid import GridParams
+
+    with Store() as st:
+        geom_path = st.geometry_path("part")
+    # a damaged cache file and a left-over temporary
+    bad = workspace_with_part / "cache" / "grids" / "ab" / "ab-0.npz"
+    bad.parent.mkdir(parents=True, exist_ok=True)
+    bad.write_bytes(b"not a zip")
+    (bad.parent / "x.npz.tmp").write_bytes(b"half")
+    rep = doctor.check()
+    assert not rep["ok"] and len(rep["problems"]) == 2
+    rep = doctor.check(repair=True)
+    assert rep["ok"] and not bad.exists()
+    assert doctor.check()["problems"] == []
+    # a missing geometry file of an imported (not generated) object is reported, not invented
+    geom_path.unlink()
+    rep = doctor.check(repair=True)
+    assert not rep["ok"] and "missing" in rep["problems"][0]
+
+
+def test_doctor_rebuilds_generated_geometry(fresh_home):
+    from workbench import datasets
+
+    datasets.build_dataset("paper-training")
+    with Store() as st:
+        obj = st.get_object("Edge 90° convex")
+    path = obj["geometry"]
+    os.unlink(path)
+    rep = doctor.check(repair=True)
+    assert rep["ok"] and os.path.exists(path)
+    assert any("rebuilt" in r for r in rep["repaired"])

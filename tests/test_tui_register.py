@@ -1,0 +1,141 @@
+"""Register results in the TUI: type two attempts, see the live Eq. 1 fit, save them in one transaction and find
+them in the database; a bad row saves nothing; a CSV loads; deleting a saved attempt asks first."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from test_tui import SIZE, plain, wait_until
+from workbench.store import Store
+from workbench.tui.app import WorkbenchApp
+from workbench.tui.register import read_attempts_csv
+
+A_TMAX_MM2 = math.pi * 75**2  # default gripper, 150 mm
+
+
+def force_n(c, dp_bar):
+    return c * dp_bar * 0.1 * A_TMAX_MM2  # Eq. 1 with 1 bar = 0.1 N/mm²
+
+
+@pytest.fixture
+def lab_object(fresh_home, shapes_dir):
+    with Store() as s:
+        s.add_dataset("lab")
+        s.add_object("lab", "square60", shapes_dir / "square60.stl", category="box", split="validation")
+    return ("lab", "square60")
+
+
+async def open_register(pilot, app):
+    app.screen.query_one("#methods").focus()
+    await pilot.press("2")
+    await pilot.pause(0.1)
+    return app.screen
+
+
+async def test_register_two_attempts_and_find_them_in_the_database(lab_object):
+    from textual.widgets import DataTable, Select, Static
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        screen.query_one("#object", Select).value = lab_object
+        await pilot.pause(0.1)
+        await pilot.click("#dp")
+        f1, f2 = force_n(0.2, 0.4), force_n(0.2, 0.2)
+        await pilot.press(*"0.4", "enter", *f"{f1:.4f}", "enter")
+        await pilot.press(*"0.2", "enter", *f"{f2:.4f}", "enter")
+        table = screen.query_one("#attempts", DataTable)
+        assert table.row_count == 2
+        fit = plain(screen.query_one("#fit", Static))
+        assert "C_combined 0.2000" in fit and "R² 1.000" in fit and "2 (2 new)" in fit
+        await pilot.press("ctrl+s")
+        await wait_until(pilot, lambda: table.row_count == 2 and all(a.saved_id for a in screen.attempts),
+                         what="saved")
+    with Store() as s:
+        rows = s.attempts("square60", "default", dataset="lab")
+        res = s.results(object="square60", gripper="default", dataset="lab")
+    assert [(r["dp_bar"], round(r["force_n"], 4)) for r in rows] == [(0.4, round(f1, 4)), (0.2, round(f2, 4))]
+    assert rows[0]["operator"]
+    assert res[0]["c_combined"] == pytest.approx(0.2, abs=1e-6) and res[0]["n_attempts"] == 2
+
+
+async def test_a_bad_row_saves_nothing_and_delete_asks_first(lab_object):
+    from textual.widgets import DataTable, Select
+
+    from workbench.tui.dialogs import ConfirmDialog
+    from workbench.tui.register import Attempt
+
+    with Store() as s:
+        s.add_attempts("square60", "default", [(0.3, force_n(0.1, 0.3))], "earlier", dataset="lab")
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        screen.query_one("#object", Select).value = lab_object
+        await pilot.pause(0.1)
+        assert [a.saved_id is not None for a in screen.attempts] == [True]
+        # the form refuses a Δp above the gripper's range ...
+        await pilot.click("#dp")
+        await pilot.press(*"0.9", "enter", *"100", "enter")
+        assert len(screen.attempts) == 1
+        # ... and the store refuses a bad row as a whole (checked by the store, not only by the form)
+        screen.attempts += [Attempt(0.2, 50.0), Attempt(0.2, -5.0)]
+        screen._refresh()
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.5)
+        with Store() as s:
+            assert len(s.attempts("square60", "default", dataset="lab")) == 1
+        # delete the saved attempt: a confirmation first; "n" keeps it, "y" deletes it
+        screen.attempts = screen.attempts[:1]
+        screen._refresh()
+        table = screen.query_one("#attempts", DataTable)
+        table.focus()
+        table.move_cursor(row=0)
+        await pilot.press("delete")
+        await pilot.pause(0.1)
+        assert isinstance(app.screen, ConfirmDialog)
+        await pilot.press("n")
+        await pilot.pause(0.1)
+        with Store() as s:
+            assert len(s.attempts("square60", "default", dataset="lab")) == 1
+        await pilot.press("delete")
+        await pilot.pause(0.1)
+        await pilot.press("y")
+        await pilot.pause(0.2)
+        with Store() as s:
+            assert s.attempts("square60", "default", dataset="lab") == []
+        assert screen.attempts == []
+
+
+async def test_add_the_assessed_part_as_an_object(fresh_home, shapes_dir):
+    from textual.widgets import Input, Select
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.assessed_path = str(shapes_dir / "plate.stl")
+        screen = await open_register(pilot, app)
+        await pilot.press("ctrl+n")
+        await pilot.pause(0.2)
+        form = app.screen
+        assert form.query_one("#f-name", Input).value == "plate"
+        form.query_one("#f-category", Input).value = "flat"
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.3)
+        assert screen.query_one("#object", Select).value == ("lab", "plate")
+    with Store() as s:
+        obj = s.get_object("plate", "lab")
+    assert obj["category"] == "flat" and obj["split"] == "validation"
+
+
+def test_csv_of_attempts_with_or_without_a_header(tmp_path):
+    a = tmp_path / "a.csv"
+    a.write_text("force_n,dp_bar\n120.5,0.4\n60,0.2\n")
+    assert read_attempts_csv(a) == [(0.4, 120.5), (0.2, 60.0)]
+    b = tmp_path / "b.csv"
+    b.write_text("0.4;120,5\n0.2;60\n")
+    assert read_attempts_csv(b) == [(0.4, 120.5), (0.2, 60.0)]
+    bad = tmp_path / "bad.csv"
+    bad.write_text("dp_bar,force_n\n0.4,120\n0.3,lots\n")
+    with pytest.raises(ValueError, match="line 3"):
+        read_attempts_csv(bad)

@@ -1,0 +1,47 @@
+"""`workbench doctor`, `workbench backup OUT`."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json, json_option
+
+
+@click.command()
+@click.option("--repair", is_flag=True, help="Repair what can be repaired safely.")
+@json_option
+def doctor(repair, as_json):
+    """Check the workspace: database integrity, geometry files, caches."""
+    from .. import doctor as doctor_mod
+    from ..progress import rich_progress
+
+    with rich_progress("checking", enabled=None if not as_json else False) as progress:
+        rep = doctor_mod.check(repair, progress)
+    if as_json:
+        echo_json(rep)
+    else:
+        click.echo(f"workspace {rep['workspace']}")
+        for p in rep["problems"]:
+            click.echo(f"  problem: {p}")
+        for r in rep["repaired"]:
+            click.echo(f"  repaired: {r}")
+        click.echo("ok" if not rep["problems"] else ("repaired" if rep["ok"] else "problems remain (try --repair)"))
+    if not rep["ok"]:
+        raise SystemExit(1)
+
+
+@click.command()
+@click.argument("out", type=click.Path(file_okay=False))
+@json_option
+def backup(out, as_json):
+    """Copy the workspace consistently to OUT (a new folder), even while others write."""
+    from .. import doctor as doctor_mod
+
+    rep = doctor_mod.backup(out)
+    if as_json:
+        echo_json(rep)
+    else:
+        click.echo(f"backed up {rep['objects']} objects and {rep['attempts']} attempts to {rep['out']}")
+
+
+COMMANDS = [doctor, backup]
