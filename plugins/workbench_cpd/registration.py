@@ -27,16 +27,17 @@ from .clouds import Cloud, jittered, rotation_z, voxel_downsample
 @dataclass(frozen=True)
 class CPDParams:
     n_rotations: int = 12  # query rotations about z (paper 3.2)
-    coarse_rotations: int = 3  # rotations registered at the coarse resolution (fast search)
+    coarse_rotations: int = 2  # start rotations registered at the coarse resolution (fast search)
     outlier_weight: float = 0.0  # CPD w (pycpd's default)
     max_iterations: int = 100
     tolerance: float = 1e-3  # rustcpd's relative tolerance
+    refine_mm: float = 0.0  # > 0: refine the best coarse pose with CPD at this resolution (off: see docs/cpd.md)
     reference_mm: float = 2.0  # resolution of the slow reference
 
     def key(self) -> dict:
         return {"n_rotations": self.n_rotations, "coarse_rotations": self.coarse_rotations,
                 "outlier_weight": self.outlier_weight, "max_iterations": self.max_iterations,
-                "tolerance": self.tolerance, "scale": False}
+                "tolerance": self.tolerance, "refine_mm": self.refine_mm, "scale": False}
 
 
 @dataclass
@@ -63,8 +64,10 @@ def nn_rms(a_mm: np.ndarray, b_mm: np.ndarray, b_tree=None) -> float:
 
 
 def rigid_cpd(target_mm: np.ndarray, source_mm: np.ndarray, p: CPDParams, sigma2: float | None = None,
-              parallel: bool = False):
-    """Rigid CPD with the scale fixed to 1: (R, t, sigma2, iterations) with source @ R + t ~ target."""
+              parallel: bool = True):
+    """Rigid CPD with the scale fixed to 1: (R, t, sigma2, iterations) with source @ R + t ~ target.
+    parallel=True: rustcpd then releases the GIL, so registrations in two threads use both cores (with
+    parallel=False two threads run one after the other)."""
     import rustcpd
 
     res = rustcpd.register_rigid(jittered(target_mm), jittered(source_mm, 1), scale=False, sigma2=sigma2,
@@ -107,23 +110,25 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
         return _empty()
     angles = start_angles(src, tgt, p.n_rotations)
     cheap = cheap_distances(src, tgt, angles)
-    tried = []
+    best, n_reg = None, 0
     for i in np.argsort(cheap, kind="stable")[: p.coarse_rotations]:
         rz = rotation_z(angles[i])
         r, t, s2, _ = rigid_cpd(tgt.coarse_mm, src.coarse_mm @ rz, p)
+        n_reg += 1
         m, t = _compose(rz, np.zeros(3), r, t)
-        tried.append((nn_rms(src.refine_mm @ m + t, tgt.refine_mm, tgt.tree("refine")), angles[i], m, t, s2))
-    _, angle, m, t, s2 = min(tried, key=lambda x: x[0])
-    # refine the best coarse pose at the finer resolution, from the coarse pose and variance
-    r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4))
-    m2, tt2 = _compose(m, t, r2, t2)
-    rms_coarse = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
-    rms_fine = nn_rms(src.points_mm @ m2 + tt2, tgt.points_mm, tgt.tree())
-    if rms_fine <= rms_coarse:
-        m, t, rms = m2, tt2, rms_fine
-    else:  # refinement can only be kept when it helps: the search looks for the best pose
-        rms = rms_coarse
-    return PairResult(rms, angle, m, t, len(tried) + 1, time.perf_counter() - t0)
+        rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
+        if best is None or rms < best[0]:
+            best = (rms, angles[i], m, t, s2)
+    rms, angle, m, t, s2 = best
+    if p.refine_mm:  # optional: CPD again at the refine resolution, from the coarse pose and variance
+        r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p,
+                                 sigma2=max(s2, 1e-4))
+        n_reg += 1
+        m2, tt2 = _compose(m, t, r2, t2)
+        rms2 = nn_rms(src.points_mm @ m2 + tt2, tgt.points_mm, tgt.tree())
+        if rms2 < rms:  # the search looks for the best pose: a refinement is kept only when it helps
+            rms, m, t = rms2, m2, tt2
+    return PairResult(rms, angle, m, t, n_reg, time.perf_counter() - t0)
 
 
 def register_reference(src: Cloud, tgt: Cloud, p: CPDParams, parallel: bool = True) -> PairResult:

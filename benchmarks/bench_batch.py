@@ -1,0 +1,81 @@
+"""Batch prediction of 100 parts with `acs` and the permeability pre-filter (issue 8: under 60 s on 2 cores), on
+the local executor and on a 2-worker Dask LocalCluster (target: within 20 % of local).
+
+    .venv/bin/python benchmarks/bench_batch.py [--parts 100]
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import report  # noqa: E402
+
+
+def make_parts(folder: Path, n: int) -> None:
+    """n different parts: boxes, cylinders and spheres of assorted sizes, some with bumps (seeded)."""
+    import trimesh
+
+    rng = np.random.default_rng(7)
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            m = trimesh.creation.box(rng.uniform(50, 220, 2).tolist() + [10.0])
+        elif kind == 1:
+            m = trimesh.creation.cylinder(radius=rng.uniform(30, 110), height=20, sections=96)
+        elif kind == 2:
+            m = trimesh.creation.icosphere(subdivisions=4, radius=rng.uniform(40, 120))
+        else:
+            base = trimesh.creation.box((200, 200, 10))
+            bumps = [trimesh.creation.box((8, 8, rng.uniform(2, 15)),
+                                          transform=trimesh.transformations.translation_matrix(
+                                              (*rng.uniform(-90, 90, 2), 5))) for _ in range(12)]
+            m = trimesh.util.concatenate([base, *bumps])
+        m.export(folder / f"part{i:03d}.stl")
+
+
+def run(folder: Path, executor: str, jobs: int) -> tuple[float, int]:
+    import subprocess
+
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "workbench", "predict", str(folder), "--json", "--jobs", str(jobs),
+                        "--executor", executor, "--method", "acs", "--method", "permeability"],
+                       capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    if r.returncode != 0:
+        print(r.stderr[-2000:])
+    return dt, len(lines)
+
+
+def main() -> None:
+    n = int(sys.argv[sys.argv.index("--parts") + 1]) if "--parts" in sys.argv else 100
+    folder = Path(tempfile.mkdtemp(prefix="wb-batch-"))
+    make_parts(folder, n)
+    os.environ.setdefault("WORKBENCH_HOME", tempfile.mkdtemp(prefix="wb-bench-"))
+    from workbench import assess, gripper
+
+    g = gripper.get("default")
+    acs = assess.instantiate(["acs"])[0]
+    assess.state_for(acs, g)  # the shipped calibration (or a fit, once, outside the timing)
+    rows = []
+    local = None
+    for executor in ("local", "dask"):
+        # each run starts cold: a fresh grid cache
+        os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")
+        dt, lines = run(folder, executor, 2)
+        local = dt if executor == "local" else local
+        target = 60.0 if executor == "local" else local * 1.2
+        rows.append({"executor": executor, "workers": 2, "parts": lines, "seconds": dt, "per_part_s": dt / max(lines, 1),
+                     "target_s": target, "ok": "yes" if dt < target else "NO"})
+    report("bench_batch", rows)
+
+
+if __name__ == "__main__":
+    main()
