@@ -17,7 +17,7 @@ from workbench.methods import TrainingObject, TrainingSet
 from workbench_cpd import CPD
 from workbench_cpd.clouds import CloudParams, make_cloud, rotation_z, symmetry_steps, voxel_downsample
 from workbench_cpd.registration import CPDParams, nn_rms, register_pair, register_reference
-from workbench_cpd.similarity import Engine, PairCache, similarity
+from workbench_cpd.pairs import Engine, PairCache, similarity
 
 SIZE_MM = 60.0  # side of the test parts
 DISC_MM = 40.0  # the test gripper's diameter

@@ -95,8 +95,8 @@ def test_pedestal_is_hidden_under_a_small_part():
     h = g.height_mm[np.isfinite(g.height_mm)]
     assert h.min() == pytest.approx(50.0, abs=1e-3)
     n_total, n_perm = g.count_in_disc(150.0)
-    # the 70 mm disc covers (70/150)^2 of the gripper disc; the rest is permeable
-    assert (n_total - n_perm) / n_total == pytest.approx((70 / 150) ** 2, rel=0.03)
+    # the 70 mm disc covers (70/150)^2 of the gripper disc, plus the ring of 1 mm cells its rim cuts through
+    assert (70 / 150) ** 2 <= (n_total - n_perm) / n_total <= (72 / 150) ** 2
 
 
 def test_corrugated_period_and_height():
@@ -105,7 +105,7 @@ def test_corrugated_period_and_height():
     assert height_at(g, 0, 0) == pytest.approx(25.0, abs=0.1)  # a crest over the centre
     assert height_at(g, 30, 20) == pytest.approx(25.0, abs=0.1)  # one period on
     assert height_at(g, 15, -20) == pytest.approx(10.0, abs=0.1)  # a trough half a period on
-    assert height_at(g, 7.5, 0) == pytest.approx(17.5, abs=0.3)  # the sine's mean at a quarter period
+    assert height_at(g, 5, 0) == pytest.approx(10 + 7.5 * (1 + math.cos(math.pi / 3)), abs=0.1)  # a sine
     t = shapes()["corrugated"](period_mm=10.0, height_mm=5.0, profile="triangle", base_mm=10.0)
     gt = grid_of(t, z_stat=0.5)
     assert height_at(gt, 2.0, 0) == pytest.approx(13.0, abs=0.2)  # straight flanks: 15 - 5 * 2 / 5
@@ -153,7 +153,7 @@ def test_perforations_are_where_asked():
     outside = grid_of(shapes()["perforated_plate"](hole_diameter_mm=10.0, pitch_mm=25.0, region="outside"))
     assert under.s_a_permeability(95.0) > 0 and outside.s_a_permeability(95.0) == 0
     assert outside.s_a_permeability(150.0) > 0
-    assert np.isnan(height_at(under, 0, 0)) and np.isnan(height_at(outside, 50, 50))
+    assert np.isnan(height_at(under, 0, 0)) and np.isnan(height_at(outside, 50, 25))
 
 
 def test_bad_parameters_are_value_errors():

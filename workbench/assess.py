@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 from . import cache
@@ -13,6 +14,47 @@ from .methods import Prediction, TrainingSet
 from .plugins import get_manager
 
 _fitted: dict[tuple, dict] = {}
+
+
+@dataclass(frozen=True)
+class Options:
+    """How raw method answers become verdicts, the same in `predict`, the TUI and `validate`.
+
+    gate: the permeability check at the porous-area diameter gates every method (paper 4.6): a part whose porous
+    area is more open than the gripper's `gate_max_porous_permeability` is not graspable, C = 0 (the method's own
+    answer stays in details["gate"]["ungated_c_combined"]).
+    conservative: graspable only if the lower end of the prediction's interval reaches the threshold (a false
+    positive drops parts in production, paper 3.3); without an interval, the point prediction decides.
+    """
+
+    gate: bool = True
+    conservative: bool = False
+
+
+def finish(pred: Prediction, gripper, porous_permeability: float | None, options: Options = Options()) -> Prediction:
+    """Add the conformal interval, apply the gate and the verdict rule to a method's raw prediction."""
+    if pred.error is not None:
+        return pred
+    iv = gripper.intervals.get(pred.method)
+    if iv and pred.c_combined is not None and pred.interval is None:
+        q = float(iv["q_c"])
+        pred.interval = [max(0.0, pred.c_combined - q), min(1.0, pred.c_combined + q)]
+        pred.details["interval_level"] = iv.get("level")
+    if pred.c_combined is not None:
+        c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
+        pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
+        pred.details["verdict"] = "conservative" if (options.conservative and pred.interval) else "point"
+    if options.gate and porous_permeability is not None and pred.c_combined is not None:
+        passed = porous_permeability <= gripper.gate_max_porous_permeability
+        pred.details["gate"] = {"passed": bool(passed), "s_a_permeability_porous": float(porous_permeability),
+                                "max": gripper.gate_max_porous_permeability}
+        if not passed:
+            pred.details["gate"]["ungated_c_combined"] = pred.c_combined
+            pred.c_combined = 0.0
+            pred.force_n = 0.0
+            pred.interval = [0.0, 0.0] if pred.interval is not None else None
+            pred.graspable = False
+    return pred
 
 
 def instantiate(names: list[str] | None = None) -> list:
@@ -45,16 +87,31 @@ def state_for(method, gripper, training_provider: Callable | None = None, progre
     return _fitted[key]
 
 
-def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=None, grids=None) -> Prediction:
+def grids_for(method, gripper, state, get_grid: Callable):
+    """The grid(s) a method asked for: `grid_params` returns one GridParams, or a dict name -> GridParams for a
+    method that combines others (it then receives a dict of grids). `get_grid(params)` builds or loads one."""
+    params = method.grid_params(gripper, state)
+    if isinstance(params, dict):
+        return {k: get_grid(p) for k, p in params.items()}
+    return get_grid(params)
+
+
+def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=None, grids=None,
+                options: Options = Options()) -> Prediction:
     """One method on one part; a failing method becomes that method's error, never the caller's crash."""
     t0 = time.perf_counter()
-    try:
-        state = state_for(method, gripper, training_provider)
-        params = method.grid_params(gripper, state)
-        grids = {} if grids is None else grids
+    grids = {} if grids is None else grids
+
+    def get_grid(params):
         if params not in grids:
             grids[params] = cache.grid_for(geom, params)
-        pred = method.predict(grids[params], gripper, state, dp_bar)
+        return grids[params]
+
+    try:
+        state = state_for(method, gripper, training_provider)
+        pred = method.predict(grids_for(method, gripper, state, get_grid), gripper, state, dp_bar)
+        porous = get_grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
+        pred = finish(pred, gripper, porous, options)
     except Exception as exc:  # noqa: BLE001 - reported as this method's error
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
         pred = Prediction(method.name, None, gripper.dp_max_bar if dp_bar is None else dp_bar, None, None,
@@ -64,7 +121,7 @@ def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=
 
 
 def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider=None, progress=None,
-           grid_params: GridParams | None = None) -> dict:
+           grid_params: GridParams | None = None, options: Options = Options()) -> dict:
     """Every method's answer for a part, plus the permeability summary of its default grid."""
     t0 = time.perf_counter()
     methods = instantiate(methods) if methods is None or isinstance(methods[0], str) else methods
@@ -85,10 +142,11 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
     for i, m in enumerate(methods):
         if progress:
             progress(i, len(methods), f"method {m.name}")
-        preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, grids)
+        preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, grids, options)
     if progress:
         progress(len(methods), len(methods), "done")
     return {"file": geom.source, "gripper": gripper.name, "grid": summary, "predictions": preds,
+            "options": {"gate": options.gate, "conservative": options.conservative},
             "seconds": time.perf_counter() - t0}
 
 
@@ -105,7 +163,8 @@ def predict_path(job: dict) -> dict:
             warnings.simplefilter("always")
             geom = geometry.load(path, job.get("units", "mm"))
         g = gripper_mod.get(job.get("gripper", "default"))
-        res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"))
+        res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
+                     options=Options(job.get("gate", True), job.get("conservative", False)))
     except WorkbenchError as exc:
         return {"file": path, "error": str(exc)}
     res["predictions"] = {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}

@@ -27,10 +27,13 @@ class Gripper:
     a_tmax_mm2: float | None = None  # pi D^2 / 4 unless given
     dp_max_bar: float = 0.42
     threshold_c: float = 0.15  # success threshold on C_combined (paper, 3.3)
+    # gating pre-filter (paper 4.6): more open porous area than this and every method answers "not graspable"
+    gate_max_porous_permeability: float = 0.10
     membrane: str = ""
     granulate: str = ""
     filling: str = ""
     methods: dict = field(default_factory=dict)  # method name -> calibrated parameters / learned state
+    intervals: dict = field(default_factory=dict)  # method name -> {"q_c", "level", "n"}: conformal half-widths
     path: str = ""
 
     def __post_init__(self):
@@ -50,6 +53,9 @@ class Gripper:
             problems.append("porous_diameter_mm cannot exceed diameter_mm")
         if not isinstance(self.threshold_c, (int, float)) or not 0 <= self.threshold_c <= 1:
             problems.append("threshold_c must be in [0, 1]")
+        g = self.gate_max_porous_permeability
+        if not isinstance(g, (int, float)) or not 0 <= g <= 1:
+            problems.append("gate_max_porous_permeability must be in [0, 1]")
         if problems:
             raise ConfigError(f"gripper {self.name!r}: " + "; ".join(problems))
 

@@ -18,7 +18,7 @@ from workbench.methods import Method
 
 from .clouds import CloudParams, cached_cloud, make_cloud
 from .registration import CPDParams
-from .similarity import Engine, similarity
+from .pairs import Engine, similarity
 
 
 class CPD(Method):
@@ -34,7 +34,8 @@ class CPD(Method):
             "n_rotations": 12,  # start rotations about z
             "length_mm": 5.0,  # similarity = exp(-rms / length_mm)
             "candidates": 10,  # objects registered after the cheap first ranking (all of them if >= pool size)
-            "coarse_rotations": 3,  # start rotations registered at the coarse resolution per object
+            "coarse_rotations": 2,  # start rotations registered at the coarse resolution per object
+            "refine": False,  # CPD once more at refine_mm from the best coarse pose
             "coarse_mm": 5.0,
             "refine_mm": 3.0,
             "d_grid_mm": 1.0,  # the scoring grid
@@ -54,7 +55,7 @@ class CPD(Method):
     def cpd_params(self) -> CPDParams:
         p = self.params
         return CPDParams(n_rotations=int(p["n_rotations"]), coarse_rotations=int(p["coarse_rotations"]),
-                         outlier_weight=float(p["outlier_weight"]))
+                         outlier_weight=float(p["outlier_weight"]), refine=bool(p["refine"]))
 
     def engine(self, gripper) -> Engine:
         return Engine(self.grid_params().key(), self.cloud_params(gripper), self.cpd_params(),

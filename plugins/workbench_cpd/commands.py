@@ -59,7 +59,7 @@ def similarity_matrix(dataset, gripper_name, csv_path, png_path, as_json):
     from workbench.progress import rich_progress
 
     from . import CPD
-    from .similarity import similarity
+    from .pairs import similarity
 
     g = gripper_mod.get(gripper_name)
     objs = training.training_set(g, dataset)

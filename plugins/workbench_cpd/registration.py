@@ -4,10 +4,10 @@ The answer for a pair is the symmetric nearest-neighbour RMS distance (mm) betwe
 resolution after the best rigid registration found over the z-rotations of the source. Two searches give it:
 
 * `register_reference`: the slow reference — CPD at `reference_mm` (2 mm) from every one of the n rotations.
-* `register_pair`: coarse-to-fine — rank the rotations by a registration-free distance (centroids matched) at the
-  coarse resolution, skip rotations that the clouds' symmetry makes equivalent, run CPD at the coarse resolution
-  (5 mm) from the best few, refine the best of those with CPD at 3 mm (started from the coarse pose and sigma^2),
-  score on the full-resolution clouds.
+* `register_pair`: coarse-to-fine — skip start rotations that the clouds' symmetry makes equivalent, rank the rest
+  by a registration-free distance (centroids matched) at the coarse resolution, run CPD at the coarse resolution
+  (5 mm) from the best `coarse_rotations` of them, score each pose on the full-resolution (1 mm) clouds and keep
+  the best; optionally (`refine`) run CPD once more at 3 mm from that pose and sigma^2.
 
 Scale is fixed to 1 (rustcpd `scale=False`): all clouds are cut to the same disc, and a part's size and curvature
 are what the gripper feels — a 100 mm cylinder scaled up is a 150 mm cylinder, which grips differently.
@@ -31,13 +31,13 @@ class CPDParams:
     outlier_weight: float = 0.0  # CPD w (pycpd's default)
     max_iterations: int = 100
     tolerance: float = 1e-3  # rustcpd's relative tolerance
-    refine_mm: float = 0.0  # > 0: refine the best coarse pose with CPD at this resolution (off: see docs/cpd.md)
+    refine: bool = False  # refine the best coarse pose with CPD on the refine cloud (off: see docs/cpd.md)
     reference_mm: float = 2.0  # resolution of the slow reference
 
     def key(self) -> dict:
         return {"n_rotations": self.n_rotations, "coarse_rotations": self.coarse_rotations,
                 "outlier_weight": self.outlier_weight, "max_iterations": self.max_iterations,
-                "tolerance": self.tolerance, "refine_mm": self.refine_mm, "scale": False}
+                "tolerance": self.tolerance, "refine": self.refine, "scale": False}
 
 
 @dataclass
@@ -120,7 +120,7 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
         if best is None or rms < best[0]:
             best = (rms, angles[i], m, t, s2)
     rms, angle, m, t, s2 = best
-    if p.refine_mm:  # optional: CPD again at the refine resolution, from the coarse pose and variance
+    if p.refine:  # optional: CPD again at the refine resolution, from the coarse pose and variance
         r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p,
                                  sigma2=max(s2, 1e-4))
         n_reg += 1

@@ -25,7 +25,8 @@ class Permeability(Method):
         s_porous = grid.s_a_permeability(gripper.porous_diameter_mm)  # Eq. 2 at the porous-area diameter
         limit = self.params["max_porous_permeability"]
         details = {"s_a_permeability": s_full, "s_a_permeability_porous": s_porous,
-                   "max_porous_permeability": limit}
+                   "max_porous_permeability": limit,
+                   "summary": f"open: {s_porous:.0%} of porous area, {s_full:.0%} of disc"}
         return self.answer(None, gripper, dp_bar, details, graspable=bool(s_porous <= limit))
 
 

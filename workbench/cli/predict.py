@@ -18,7 +18,11 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--executor", type=click.Choice(["local", "serial", "dask"]), default=None,
               help="Where batch work runs: local processes (default), serially, or a Dask LocalCluster.")
 @click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="Run a batch on an existing Dask cluster.")
-def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler):
+@click.option("--gate/--no-gate", default=True, show_default=True,
+              help="Gate every method with the permeability check at the porous-area diameter (paper 4.6).")
+@click.option("--conservative", is_flag=True,
+              help="Graspable only if the lower end of the prediction interval reaches the threshold.")
+def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler, gate, conservative):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
@@ -34,15 +38,16 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
     if dp_bar is not None and not 0 < dp_bar <= g.dp_max_bar:
         fail(f"--dp {dp_bar} is outside (0, {g.dp_max_bar}] bar for gripper {g.name!r}")
     meths = assess.instantiate(list(methods) or None)
+    options = assess.Options(gate=gate, conservative=conservative)
     if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
-        _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler)
+        _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options)
         return
     results, failed = [], 0
     for path in files:
         try:
             with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
                 geom = geometry.load(path, units)
-                res = assess.assess(geom, g, meths, dp_bar, progress=progress)
+                res = assess.assess(geom, g, meths, dp_bar, progress=progress, options=options)
         except WorkbenchError as exc:
             failed += 1
             click.echo(f"workbench: error: {exc}", err=True)
@@ -60,7 +65,7 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         raise SystemExit(2)
 
 
-def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler) -> None:
+def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler, options) -> None:
     import json
     import sys
     from pathlib import Path
@@ -74,7 +79,8 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler)
     for p in paths:
         parts.extend(assess.list_parts(p) if Path(p).is_dir() else [p])
     # fit every method once here, so that workers find the training grids and states cached on disk
-    jobs_list = [{"file": p, "gripper": g.name, "methods": methods, "dp_bar": dp_bar, "units": units} for p in parts]
+    jobs_list = [{"file": p, "gripper": g.name, "methods": methods, "dp_bar": dp_bar, "units": units,
+                  "gate": options.gate, "conservative": options.conservative} for p in parts]
     failed = 0
     rows = []
     with get_executor(executor, jobs, scheduler) as ex, rich_progress("predicting", enabled=None) as progress:
@@ -99,23 +105,38 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler)
         raise SystemExit(2)
 
 
+def _note(p) -> str:
+    """One short line per method: the gate if it closed, else the method's own `summary`, else a number."""
+    gate = p["details"].get("gate")
+    if gate and not gate["passed"]:
+        return f"gated: porous area {gate['s_a_permeability_porous']:.0%} open"
+    if p["details"].get("summary"):
+        return str(p["details"]["summary"])
+    for k, v in p["details"].items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and k != "interval_level":
+            return f"{k}={fmt(v)}"
+    return ""
+
+
 def _print_table(res, g) -> None:
     from rich.table import Table
 
     from .common import console
 
     s = res["grid"]
-    t = Table(title=f"{res['file']}  ·  gripper {g.name}  ·  {res['seconds']:.2f} s", title_justify="left")
-    for col in ("method", "C_combined", "force N", "Δp bar", "graspable", "details", "s"):
-        t.add_column(col, justify="right" if col not in ("method", "details") else "left")
+    dp = next((p["dp_bar"] for p in res["predictions"].values()), g.dp_max_bar)
+    t = Table(title=f"{res['file']} · {g.name} · Δp {dp:g} bar · {res['seconds']:.2f} s", title_justify="left")
+    for col in ("method", "C", "interval", "force N", "graspable", "note", "s"):
+        t.add_column(col, justify="left" if col in ("method", "note") else "right",
+                     overflow="fold" if col == "note" else "ellipsis")
     for name, p in res["predictions"].items():
         if p["error"]:
             t.add_row(name, "-", "-", "-", "[red]error[/]", f"[red]{p['error']}[/]", fmt(p["seconds"], ".2f"))
             continue
         grasp = {True: "[green]yes[/]", False: "[red]no[/]", None: "-"}[p["graspable"]]
-        det = ", ".join(f"{k}={fmt(v)}" for k, v in p["details"].items() if isinstance(v, (int, float)))[:60]
-        t.add_row(name, fmt(p["c_combined"]), fmt(p["force_n"], ".1f"), fmt(p["dp_bar"], ".2f"), grasp, det,
-                  fmt(p["seconds"], ".2f"))
+        iv = p.get("interval")
+        t.add_row(name, fmt(p["c_combined"]), f"{iv[0]:.2f}–{iv[1]:.2f}" if iv else "-", fmt(p["force_n"], ".1f"),
+                  grasp, _note(p), fmt(p["seconds"], ".2f"))
     console().print(t)
     console().print(f"permeable: {s['s_a_permeability']:.1%} of the {g.diameter_mm:g} mm disc, "
                     f"{s['s_a_permeability_porous']:.1%} of the {g.porous_diameter_mm:g} mm porous area "

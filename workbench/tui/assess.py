@@ -80,14 +80,14 @@ class AssessScreen(WorkbenchScreen):
 
     def __init__(self):
         super().__init__()
-        self._run = 0
+        self._run_id = 0
         self._store: GridStore | None = None
         self._store_key = None
         self._gripper = None
         self._predictions: dict = {}
         self._grids: dict = {}
         self._order: list[str] = []
-        self._layers = {key: True for key, _ in BASE_LAYERS}
+        self._layer_on = {key: True for key, _ in BASE_LAYERS}
         self._shown_method: str | None = None
 
     # ------------------------------------------------------------------ layout
@@ -197,11 +197,11 @@ class AssessScreen(WorkbenchScreen):
             self._problem(str(exc))
             return
         units = self.query_one("#units", Select).value
-        self._run += 1
+        self._run_id += 1
         self.workers.cancel_group(self, "assess")
         self._gripper = g
         self.query_one("#detail", Static).update(Text(f"loading {path} …", style="dim"))
-        self._load(self._run, path, units, g, dp_bar)
+        self._load(self._run_id, path, units, g, dp_bar)
         if isinstance(self.focused, Input):
             self.query_one("#methods", DataTable).focus()
 
@@ -252,11 +252,11 @@ class AssessScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ results
     def on_part_failed(self, message: PartFailed) -> None:
-        if message.run == self._run:
+        if message.run == self._run_id:
             self._problem(message.problem)
 
     def on_part_loaded(self, message: PartLoaded) -> None:
-        if message.run != self._run:
+        if message.run != self._run_id:
             return
         self.app.assessed_path = message.store.geom.source
         table = self.query_one("#methods", DataTable)
@@ -276,7 +276,7 @@ class AssessScreen(WorkbenchScreen):
             self._predict(message.run, m, message.store, message.gripper, message.dp_bar)
 
     def on_method_done(self, message: MethodDone) -> None:
-        if message.run != self._run:
+        if message.run != self._run_id:
             return
         p, g = message.prediction, self._gripper
         self._predictions[message.name] = p
@@ -332,7 +332,7 @@ class AssessScreen(WorkbenchScreen):
         chosen = set(event.selection_list.selected)
         for i in range(event.selection_list.option_count):
             key = event.selection_list.get_option_at_index(i).value
-            self._layers[key] = key in chosen
+            self._layer_on[key] = key in chosen
         if self._shown_method:
             self._draw(self._shown_method)
 
@@ -363,13 +363,13 @@ class AssessScreen(WorkbenchScreen):
         current = [layers.get_option_at_index(i).value for i in range(layers.option_count)]
         if current != [k for k, _ in wanted]:
             layers.clear_options()
-            layers.add_options([Selection(label, key, self._layers.setdefault(key, True)) for key, label in wanted])
+            layers.add_options([Selection(label, key, self._layer_on.setdefault(key, True)) for key, label in wanted])
         self._draw(name)
 
     def _draw(self, name: str) -> None:
         if not hasattr(self, "_shown"):
             return
         shown, masks = self._shown
-        rgb, items = picture(shown, self._gripper, dict(self._layers), masks)
+        rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)

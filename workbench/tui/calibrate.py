@@ -101,7 +101,7 @@ class CalibrateScreen(WorkbenchScreen):
         select.set_options(options)
         select.value = current if current in [v for _, v in options] else ALL_DATASETS
 
-    def _running(self) -> bool:
+    def _calibrating(self) -> bool:
         return any(w.group == "calibrate" and not w.is_finished for w in self.workers)
 
     def _buttons(self, running: bool, have_result: bool) -> None:
@@ -116,7 +116,7 @@ class CalibrateScreen(WorkbenchScreen):
         from ..errors import WorkbenchError
         from ..gripper import get
 
-        if self._running():
+        if self._calibrating():
             self.notify("a calibration is running (Escape cancels it)", severity="warning")
             return
         method = self.query_one("#method", Select).value

@@ -1,0 +1,80 @@
+"""From a method's raw answer to a verdict: conformal interval, conservative rule and the permeability gate."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from workbench import assess, gripper
+from workbench.methods import Prediction
+
+
+def raw(c, method="m"):
+    g = gripper.get("default")
+    return Prediction(method, c, 0.42, g.force_n(c), c >= g.threshold_c, {})
+
+
+def with_interval(q):
+    g = gripper.get("default")
+    return dataclasses.replace(g, intervals={"m": {"q_c": q, "level": 0.9, "n": 31}})
+
+
+def test_interval_is_added_and_clipped():
+    p = assess.finish(raw(0.2), with_interval(0.08), porous_permeability=0.0)
+    assert p.interval == pytest.approx([0.12, 0.28])
+    p = assess.finish(raw(0.95), with_interval(0.08), porous_permeability=0.0)
+    assert p.interval[1] == 1.0
+
+
+def test_conservative_verdict_uses_the_lower_bound():
+    g = with_interval(0.08)
+    assert assess.finish(raw(0.2), g, 0.0, assess.Options(conservative=False)).graspable is True
+    p = assess.finish(raw(0.2), g, 0.0, assess.Options(conservative=True))
+    assert p.graspable is False and p.details["verdict"] == "conservative"
+    assert assess.finish(raw(0.3), g, 0.0, assess.Options(conservative=True)).graspable is True
+
+
+def test_gate_closes_on_an_open_porous_area_and_can_be_switched_off():
+    g = gripper.get("default")
+    p = assess.finish(raw(0.35), g, porous_permeability=0.4)
+    assert p.c_combined == 0.0 and p.force_n == 0.0 and p.graspable is False
+    assert p.details["gate"] == {"passed": False, "s_a_permeability_porous": 0.4, "max": 0.10,
+                                 "ungated_c_combined": 0.35}
+    p = assess.finish(raw(0.35), g, porous_permeability=0.4, options=assess.Options(gate=False))
+    assert p.c_combined == 0.35 and p.graspable is True and "gate" not in p.details
+    p = assess.finish(raw(0.35), g, porous_permeability=0.05)
+    assert p.details["gate"]["passed"] is True and p.c_combined == 0.35
+
+
+def test_gate_leaves_classifiers_and_errors_alone():
+    g = gripper.get("default")
+    cls = Prediction("perm", None, 0.42, None, True, {})
+    assert assess.finish(cls, g, 0.5).graspable is True
+    err = Prediction("x", None, 0.42, None, None, error="boom")
+    assert assess.finish(err, g, 0.5).error == "boom"
+
+
+def test_cli_shows_the_gate_in_json(cli, shapes_dir, tmp_path):
+    """A throwaway plugin method that always says C = 0.5 is gated on the 60 mm square, not on the plate."""
+    import json
+    import os
+
+    (tmp_path / "half_wb.py").write_text(
+        "from workbench.hookspecs import hookimpl\nfrom workbench.methods import Method\n"
+        "class Half(Method):\n    name = 'half'\n    description = 'C = 0.5'\n"
+        "    def predict(self, grid, gripper, state=None, dp_bar=None):\n"
+        "        return self.answer(0.5, gripper, dp_bar)\n"
+        "@hookimpl\ndef workbench_register_methods(register):\n    register(Half)\n")
+    dist = tmp_path / "half_wb-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: half-wb\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[workbench]\nhalf = half_wb\n")
+    env = {"PYTHONPATH": str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    out = json.loads(cli("predict", shapes_dir / "square60.stl", shapes_dir / "plate.stl", "-m", "half", "--json",
+                         env=env).stdout)
+    sq, plate = out[0]["predictions"]["half"], out[1]["predictions"]["half"]
+    assert sq["c_combined"] == 0.0 and sq["details"]["gate"]["passed"] is False
+    assert plate["c_combined"] == 0.5 and plate["details"]["gate"]["passed"] is True
+    out = json.loads(cli("predict", shapes_dir / "square60.stl", "-m", "half", "--json", "--no-gate", env=env).stdout)
+    assert out[0]["predictions"]["half"]["c_combined"] == 0.5

@@ -1,0 +1,214 @@
+"""Compare and calibrate in the TUI with small known methods on a small dataset: the leave-one-out RMSE shown is
+the one computed here by hand, false positives and negatives are marked, columns sort, CSV exports; a
+calibration can be cancelled (nothing written) or accepted (written to the gripper's TOML)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+import tomllib
+
+import numpy as np
+import pytest
+import trimesh
+
+from test_tui import SIZE, cell_text, plain, wait_until
+from workbench import plugins
+from workbench.hookspecs import hookimpl
+from workbench.methods import Method
+from workbench.store import Store
+from workbench.tui.app import WorkbenchApp
+
+MEASURED = {"plate": 0.30, "square100": 0.25, "square60": 0.20, "cyl80": 0.10}
+CATEGORY = {"plate": "flat", "square100": "flat", "square60": "box", "cyl80": "round"}
+
+
+class Mean(Method):
+    """C = the mean of the training values it was fitted on."""
+
+    name = "mean"
+    description = "test: mean of the training set"
+    needs_training = True
+
+    def fit(self, training, gripper, progress=None):
+        return {"mean": float(np.mean([o.c_combined for o in training]))}
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        return self.answer(state["mean"], gripper, dp_bar)
+
+
+class SlowFit(Mean):
+    """A calibratable method whose fit takes `steps` progress steps of 10 ms and reports an RMSE curve."""
+
+    name = "slowfit"
+    stores_state = True
+    steps = 300
+
+    def fit(self, training, gripper, progress=None):
+        for i in range(SlowFit.steps):
+            time.sleep(0.01)
+            if progress:
+                progress(i, SlowFit.steps, "searching")
+        state = super().fit(training, gripper)
+        state["report"] = {"diameter_mm": [60.0, 90.0, 120.0], "best_rmse_by_diameter_n": {"linear": [30, 20, 25]},
+                           "best": {"linear": [90.0, 20.0]}}
+        return state
+
+
+def install_methods(*classes) -> None:
+    """A plugin manager with the permeability filter and the given methods only."""
+    import workbench_permeability
+
+    class Plugin:
+        @hookimpl
+        def workbench_register_methods(self, register):
+            for cls in classes:
+                register(cls)
+
+    m = plugins.Manager(load_entrypoints=False)
+    m.register(workbench_permeability, name="permeability")
+    m.register(Plugin(), name="test-methods")
+    plugins.reset_manager(m)
+
+
+@pytest.fixture
+def lab(fresh_home, tmp_path):
+    parts = tmp_path / "parts"
+    parts.mkdir()
+    trimesh.creation.box((200, 200, 10)).export(parts / "plate.stl")
+    trimesh.creation.box((100, 100, 10)).export(parts / "square100.stl")
+    trimesh.creation.box((60, 60, 10)).export(parts / "square60.stl")
+    trimesh.creation.cylinder(40, 30).export(parts / "cyl80.stl")
+    with Store() as s:
+        s.add_dataset("lab")
+        for name, c in MEASURED.items():
+            s.add_object("lab", name, parts / f"{name}.stl", category=CATEGORY[name], split="training")
+            s.set_c_combined(name, "default", c, source="test", dataset="lab")
+    yield fresh_home
+    plugins.reset_manager(None)
+
+
+def loo_rmse_n(names) -> float:
+    c = np.array([MEASURED[n] for n in MEASURED])
+    all_names = list(MEASURED)
+    pred = np.array([(c.sum() - ci) / (len(c) - 1) for ci in c])  # the mean of the others
+    keep = [all_names.index(n) for n in names]
+    newtons_per_c = 0.42 * 0.1 * math.pi * 75**2  # Eq. 1 at dp_max
+    return newtons_per_c * math.sqrt(np.mean((pred[keep] - c[keep]) ** 2))
+
+
+async def run_compare(pilot, app):
+    from textual.widgets import Select
+
+    app.screen.query_one("#methods").focus()
+    await pilot.press("3")
+    await pilot.pause(0.1)
+    screen = app.screen
+    screen.query_one("#dataset", Select).value = "lab"
+    await pilot.press("f5")
+    await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="comparison")
+    return screen
+
+
+async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
+    from textual.widgets import DataTable, Input, TabbedContent
+    from textual_plotext import PlotextPlot
+
+    install_methods(Mean)
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await run_compare(pilot, app)
+        objects = screen.query_one("#objects", DataTable)
+        assert [r.value for r in objects.rows] == list(MEASURED)
+        # the mean of the others, leave-one-out; cyl80 (measured 0.10) predicted 0.25: a false positive
+        assert cell_text(objects, "cyl80", "mean") == f"{0.75 / 3:.3f} FP"
+        # the permeability filter refuses the 60 mm square that held (measured 0.20): a false negative
+        assert cell_text(objects, "square60", "permeability") == "no FN"
+        assert cell_text(objects, "plate", "permeability") == "ok"
+        screen.query_one("#tabs", TabbedContent).active = "tab-rmse"
+        await pilot.pause(0.1)
+        rmse = screen.query_one("#rmse", DataTable)
+        assert cell_text(rmse, "mean", "LOO") == f"{loo_rmse_n(MEASURED):.1f}"
+        assert cell_text(rmse, "mean", "flat") == f"{loo_rmse_n(['plate', 'square100']):.1f}"
+        assert cell_text(rmse, "mean", "round") == f"{loo_rmse_n(['cyl80']):.1f}"
+        assert cell_text(rmse, "mean", "FP") == "1" and cell_text(rmse, "mean", "FN") == "0"
+        assert cell_text(rmse, "permeability", "LOO") == "–"  # classifies only: no force RMSE
+        assert cell_text(rmse, "permeability", "FN") == "1"
+        screen.query_one("#tabs", TabbedContent).active = "tab-scatter"
+        await pilot.pause(0.1)
+        assert screen.query_one("#scatter", PlotextPlot)
+        # sort by the measured C column, then the other way round
+        screen.query_one("#tabs", TabbedContent).active = "tab-objects"
+        objects.focus()
+        objects.move_cursor(column=3)
+        await pilot.press("s")
+        assert [r.value for r in objects.rows] == ["cyl80", "square60", "square100", "plate"]
+        await pilot.press("s")
+        assert [r.value for r in objects.rows] == ["plate", "square100", "square60", "cyl80"]
+        # export through the dialog
+        out = tmp_path / "cmp.csv"
+        await pilot.press("ctrl+e")
+        await pilot.pause(0.1)
+        app.screen.query_one("#path-input", Input).value = str(out)
+        await pilot.press("enter")
+        await pilot.pause(0.1)
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 2 * len(MEASURED)
+    fp = [r for r in rows if r["outcome"] == "FP"]
+    assert [(r["object"], r["method"]) for r in fp] == [("cyl80", "mean")]
+    assert float(next(r for r in rows if r["object"] == "plate" and r["method"] == "mean")["predicted_c"]) == \
+        pytest.approx((0.25 + 0.20 + 0.10) / 3)
+
+
+async def test_calibration_can_be_cancelled_and_writes_nothing(lab):
+    from textual.widgets import Button, ProgressBar, Select, Static
+
+    install_methods(SlowFit)
+    SlowFit.steps = 3000  # 30 s unless cancelled
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        await pilot.press("4")
+        await pilot.pause(0.1)
+        screen = app.screen
+        assert screen.query_one("#method", Select).value == "slowfit"
+        screen.query_one("#dataset", Select).value = "lab"
+        t0 = time.monotonic()
+        await pilot.press("f5")
+        bar = screen.query_one("#progress", ProgressBar)
+        await wait_until(pilot, lambda: (bar.progress or 0) > 5, what="progress")
+        assert bar.total == 3000
+        await pilot.press("escape")
+        status = screen.query_one("#status", Static)
+        await wait_until(pilot, lambda: "cancelled" in plain(status), what="cancelled")
+        assert time.monotonic() - t0 < 20
+        assert screen.query_one("#accept", Button).disabled
+    assert not (lab / "grippers" / "default.toml").exists()
+
+
+async def test_calibration_accepted_is_written_to_the_gripper(lab):
+    from textual.widgets import Button, Select
+    from textual_plotext import PlotextPlot
+
+    from workbench import gripper as gripper_mod
+
+    install_methods(SlowFit)
+    SlowFit.steps = 3
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        await pilot.press("4")
+        await pilot.pause(0.1)
+        screen = app.screen
+        screen.query_one("#dataset", Select).value = "lab"
+        await pilot.press("f5")
+        await wait_until(pilot, lambda: screen.result is not None, what="calibration")
+        assert not screen.query_one("#accept", Button).disabled
+        assert screen.query_one("#curve", PlotextPlot)
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.1)
+    data = tomllib.loads((lab / "grippers" / "default.toml").read_text())
+    assert data["methods"]["slowfit"]["mean"] == pytest.approx(np.mean(list(MEASURED.values())))
+    assert "report" not in data["methods"]["slowfit"]
+    assert gripper_mod.get("default").calibration("slowfit")["mean"] == pytest.approx(0.2125)
