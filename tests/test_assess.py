@@ -78,3 +78,27 @@ def test_cli_shows_the_gate_in_json(cli, shapes_dir, tmp_path):
     assert plate["c_combined"] == 0.5 and plate["details"]["gate"]["passed"] is True
     out = json.loads(cli("predict", shapes_dir / "square60.stl", "-m", "half", "--json", "--no-gate", env=env).stdout)
     assert out[0]["predictions"]["half"]["c_combined"] == 0.5
+
+
+def test_a_plugin_that_raises_is_that_methods_error_only(cli, shapes_dir, tmp_path):
+    import json
+    import os
+
+    (tmp_path / "boom_wb.py").write_text(
+        "from workbench.hookspecs import hookimpl\nfrom workbench.methods import Method\n"
+        "class Boom(Method):\n    name = 'boom'\n    description = 'always fails'\n"
+        "    def predict(self, grid, gripper, state=None, dp_bar=None):\n"
+        "        raise ZeroDivisionError('division by zero in plugin')\n"
+        "@hookimpl\ndef workbench_register_methods(register):\n    register(Boom)\n")
+    dist = tmp_path / "boom_wb-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: boom-wb\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[workbench]\nboom = boom_wb\n")
+    env = {"PYTHONPATH": str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    preds = json.loads(r.stdout)[0]["predictions"]
+    assert "ZeroDivisionError" in preds["boom"]["error"] and preds["boom"]["c_combined"] is None
+    assert preds["permeability"]["error"] is None and preds["permeability"]["graspable"] is True
+    r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", env=env)
+    assert r.returncode == 0 and "division by zero" in r.stdout

@@ -107,3 +107,39 @@ def test_method_handles_an_empty_grid(name, training, fresh_home):
         return
     check_prediction(p, m, g)
     assert p.graspable is False
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def fitted(training):
+    g = gripper.get("default")
+    out = {}
+    for name in METHODS:
+        m = get_manager().methods()[name]()
+        out[name] = (m, m.fit(training, g) if m.needs_training else m.stored_state(g))
+    return out
+
+
+heights = arrays(np.float64, st.tuples(st.integers(1, 90), st.integers(1, 90)),
+                 elements=st.one_of(st.floats(-50, 80, allow_nan=False), st.just(np.nan)))
+
+
+@pytest.mark.parametrize("name", METHODS)
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(h=heights, d=st.sampled_from([1.0, 2.0, 3.0]))
+def test_random_grids_give_valid_predictions_or_our_error(name, fitted, h, d):
+    from workbench.grid import from_heights
+
+    m, state = fitted[name]
+    g = gripper.get("default")
+    grid = from_heights(h, d_grid_mm=d, origin_mm=(-h.shape[1] * d / 2, -h.shape[0] * d / 2))
+    try:
+        p = m.predict(grid, g, state)
+    except WorkbenchError:
+        return
+    check_prediction(p, m, g)

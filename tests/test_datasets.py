@@ -197,7 +197,7 @@ def lab_dir(tmp_path, shapes_dir):
     for f in ("plate.stl", "square60.stl"):
         (d / f).write_bytes((shapes_dir / f).read_bytes())
     (d / "broken.stl").write_bytes(b"\x00" * 10)
-    (d / "notes.txt").write_text("not a geometry")
+    (d / "readme.md").write_text("not a geometry")
     (d / "cloud.xyz").write_text("".join(f"{x} {y} 3.0\n" for x in range(0, 50, 5) for y in range(0, 50, 5)))
     (d / "results.csv").write_text("object,gripper,dp_bar,force_n,c_combined,operator\n"
                                    "plate,default,0.21,140,,erin\nplate,default,0.42,280,,erin\n"
@@ -209,7 +209,7 @@ def test_import_dir(fresh_home, lab_dir):
     out = datasets.import_dir(lab_dir)
     assert out["dataset"] == "lab" and sorted(out["imported"]) == ["cloud", "plate", "square60"]
     skipped = {Path(s["file"]).name: s["error"] for s in out["skipped"]}
-    assert set(skipped) == {"broken.stl", "notes.txt"} and "unsupported" in skipped["notes.txt"]
+    assert set(skipped) == {"broken.stl", "readme.md"} and "unsupported" in skipped["readme.md"]
     with Store() as st:
         splits = {o["name"]: o["split"] for o in st.list_objects("lab")}
         assert splits == {"plate": "training", "square60": "training", "cloud": "unlabelled"}

@@ -40,6 +40,7 @@ CASES = [
     ("corrugated", {"period_mm": 10.0, "width_mm": 60.0, "depth_mm": 40.0}),
     ("corrugated", {"period_mm": 30.0, "profile": "triangle"}),
     ("beads", {"diameter_mm": 10.0, "spacing": 0.2, "width_mm": 50.0}),
+    ("beads", {"diameter_mm": 10.0, "spacing": 0.0, "width_mm": 50.0}),
     ("cylinder", {"diameter_mm": 100.0}),
     ("cylinder", {"diameter_mm": 100.0, "form": "concave"}),
     ("edge", {"angle_deg": 60.0}),
@@ -71,6 +72,12 @@ def test_deterministic_and_closed(name, params):
     sa, sb = a.export(file_type="stl"), b.export(file_type="stl")
     assert hashlib.sha256(sa).digest() == hashlib.sha256(sb).digest()
     assert a.is_watertight and a.is_winding_consistent and a.volume > 0
+    import io
+
+    import trimesh
+
+    back = trimesh.load(io.BytesIO(sa), file_type="stl")  # still closed as the file others read
+    assert back.is_watertight and back.is_volume
     lo, hi = a.bounds
     assert lo[2] == pytest.approx(0.0, abs=1e-4)  # stands on z = 0
     if name != "tetrahedron" or params.get("form") == "concave":

@@ -87,10 +87,12 @@ def no_training(monkeypatch):
     monkeypatch.setattr(training, "training_set", lambda gripper, dataset=None: TrainingSet())
 
 
-async def test_assess_every_method_gets_a_row_pending_then_filled(shapes_dir, gate_method, no_training):
+async def test_assess_every_method_gets_a_row_pending_then_filled(tmp_path, gate_method, no_training):
+    import trimesh
     from textual.widgets import DataTable, SelectionList, Static
 
-    app = WorkbenchApp(file=str(shapes_dir / "square60.stl"))
+    trimesh.creation.box((100, 100, 10)).export(tmp_path / "square100.stl")
+    app = WorkbenchApp(file=str(tmp_path / "square100.stl"))
     async with app.run_test(size=SIZE) as pilot:
         table = app.screen.query_one("#methods", DataTable)
         names = list(get_manager().methods())
@@ -106,14 +108,13 @@ async def test_assess_every_method_gets_a_row_pending_then_filled(shapes_dir, ga
         # Eq. 1: F = C dp A_tmax = 0.25 * 0.42 bar * 0.1 N/mm² * pi 75² mm²
         assert cell_text(table, Gate.name, "force") == f"{0.25 * 0.42 * 0.1 * np.pi * 75**2:.1f}"
         assert cell_text(table, Gate.name, "grasp") == "yes"
-        # a 60 mm square under a 150 mm gripper covers 61 × 61 cells of 1 mm (the edge cells are touched): Eq. 2
-        # leaves 1 - 61² / (pi 75²) of the disc open and 1 - 61² / (pi 47.5²) of the porous area; the
-        # permeability filter says not graspable
+        # a 100 mm square under a 150 mm gripper covers 101 × 101 cells of 1 mm (the edge cells are touched):
+        # Eq. 2 leaves 1 - 101² / (pi 75²) of the disc open and none of the 95 mm porous area (its corners reach
+        # 70 mm from the centre); the permeability filter lets it pass
         s_d = float(cell_text(table, "permeability", "s_d").rstrip("%")) / 100
-        s_p = float(cell_text(table, "permeability", "s_p").rstrip("%")) / 100
-        assert s_d == pytest.approx(1 - 61**2 / (np.pi * 75**2), abs=0.002)
-        assert s_p == pytest.approx(1 - 61**2 / (np.pi * 47.5**2), abs=0.002)
-        assert cell_text(table, "permeability", "grasp") == "no"
+        assert s_d == pytest.approx(1 - 101**2 / (np.pi * 75**2), abs=0.002)
+        assert cell_text(table, "permeability", "s_p") == "0.0%"
+        assert cell_text(table, "permeability", "grasp") == "yes"
         for n in names:
             assert cell_text(table, n, "secs").endswith("s")
         # the gated method's contact mask becomes a layer; a mask of another shape is left out
@@ -131,6 +132,23 @@ async def test_assess_every_method_gets_a_row_pending_then_filled(shapes_dir, ga
         await pilot.pause(0.1)
         assert "contact" not in layers.selected
         assert not np.array_equal(before, app.screen.query_one("#picture").rgb)
+
+
+async def test_small_square_is_too_open_and_a_plate_fully_covered(shapes_dir, no_training):
+    """A 60 mm square covers 61 × 61 cells: 1 - 61² / (pi 47.5²) of the porous area stays open, far above the
+    permeability limit, so it is not graspable."""
+    from textual.widgets import DataTable
+
+    app = WorkbenchApp(file=str(shapes_dir / "square60.stl"))
+    async with app.run_test(size=SIZE) as pilot:
+        table = app.screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
+                         what="permeability")
+        s_d = float(cell_text(table, "permeability", "s_d").rstrip("%")) / 100
+        s_p = float(cell_text(table, "permeability", "s_p").rstrip("%")) / 100
+        assert s_d == pytest.approx(1 - 61**2 / (np.pi * 75**2), abs=0.002)
+        assert s_p == pytest.approx(1 - 61**2 / (np.pi * 47.5**2), abs=0.002)
+        assert cell_text(table, "permeability", "grasp") == "no"
 
 
 async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes_dir, no_training):

@@ -24,6 +24,7 @@ from .store import SPLITS, Store
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "datasets"
 OBJECTS_CSV = "objects.csv"
 RESULTS_CSV = "results.csv"
+DATASET_JSON = "dataset.json"
 
 
 def manifest_dirs() -> list[Path]:
@@ -167,7 +168,8 @@ def import_dir(directory, name: str | None = None, results_csv=None, store: Stor
     rows = read_results_csv(res_path) if res_path else []
     with_results = {r.get("object") for r in rows}
     formats = get_manager().formats()
-    skip_paths = {p.resolve() for p in (res_path, d / OBJECTS_CSV) if p is not None}
+    # the files an export writes next to the geometry are read (or ignored), never imported as objects
+    skip_paths = {p.resolve() for p in (res_path, d / OBJECTS_CSV, d / DATASET_JSON) if p is not None}
     files = [p for p in sorted(d.iterdir()) if p.is_file() and not p.name.startswith(".")
              and p.resolve() not in skip_paths]
     loaded, skipped = [], []
@@ -261,7 +263,7 @@ def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper:
         w.writerows(obj_rows)
     write_results_csv(out / RESULTS_CSV, store, dataset=name)
     summary["out_dir"] = str(out)
-    (out / "dataset.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False), encoding="utf-8")
+    (out / DATASET_JSON).write_text(json.dumps(summary, indent=2, ensure_ascii=False), encoding="utf-8")
     return summary
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-CLOUD_VERSION = 1  # bump when the way a cloud is made changes: old cache files are then ignored
+CLOUD_VERSION = 2  # bump when the way a cloud is made changes: old cache files are then ignored
 JITTER_MM = 1e-6  # rustcpd's k-d tree (kiddo) panics when > 32 points share one coordinate, as every lattice does
 
 
@@ -26,6 +26,7 @@ class Cloud:
     points_mm: np.ndarray  # (N, 3) at the scoring resolution
     coarse_mm: np.ndarray  # (N5, 3) voxel-downsampled to the coarse resolution
     refine_mm: np.ndarray  # (N3, 3) voxel-downsampled to the refine resolution
+    screen_mm: np.ndarray  # (N10, 3) voxel-downsampled to the screening resolution
     symmetry: int  # smallest number of rotation steps that maps the cloud onto itself (n_rotations: none)
     _trees: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -115,18 +116,19 @@ class CloudParams:
     diameter_mm: float
     coarse_mm: float = 5.0
     refine_mm: float = 3.0
+    screen_mm: float = 10.0
     n_rotations: int = 12
     symmetry_tol_mm: float = 0.5
 
     def key(self) -> dict:
         return {"v": CLOUD_VERSION, "diameter_mm": self.diameter_mm, "coarse_mm": self.coarse_mm,
-                "refine_mm": self.refine_mm, "n_rotations": self.n_rotations, "symmetry_tol_mm": self.symmetry_tol_mm}
+                "refine_mm": self.refine_mm, "screen_mm": self.screen_mm, "n_rotations": self.n_rotations, "symmetry_tol_mm": self.symmetry_tol_mm}
 
 
 def make_cloud(grid, p: CloudParams, key: str | None = None) -> Cloud:
     pts = disc_points(grid, p.diameter_mm)
     return Cloud(key or grid_key(grid), pts, voxel_downsample(pts, p.coarse_mm), voxel_downsample(pts, p.refine_mm),
-                 symmetry_steps(pts, grid.d_grid_mm, p.n_rotations, p.symmetry_tol_mm))
+                 voxel_downsample(pts, p.screen_mm), symmetry_steps(pts, grid.d_grid_mm, p.n_rotations, p.symmetry_tol_mm))
 
 
 def cloud_path(key: str, grid_params_key: str, p: CloudParams) -> Path:
@@ -142,12 +144,13 @@ def cached_cloud(obj, grid_params, p: CloudParams) -> Cloud:
     if path.exists():
         try:
             with np.load(path, allow_pickle=False) as z:
-                return Cloud(obj.geometry_hash, z["points"], z["coarse"], z["refine"], int(z["symmetry"]))
+                return Cloud(obj.geometry_hash, z["points"], z["coarse"], z["refine"], z["screen"],
+                             int(z["symmetry"]))
         except Exception:  # a damaged cache file is rebuilt, never trusted
             path.unlink(missing_ok=True)
     cloud = make_cloud(obj.grid(grid_params), p, key=obj.geometry_hash)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, points=cloud.points_mm, coarse=cloud.coarse_mm, refine=cloud.refine_mm,
+    np.savez(tmp, points=cloud.points_mm, coarse=cloud.coarse_mm, refine=cloud.refine_mm, screen=cloud.screen_mm,
              symmetry=np.array(cloud.symmetry))
     tmp.replace(path)  # atomic: a killed process never leaves half a cache file
     return cloud

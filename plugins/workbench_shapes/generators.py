@@ -130,8 +130,11 @@ def beads(diameter_mm: float = 10.0, spacing: float = 0.0, width_mm: float = 200
     phi = np.linspace(0.0, np.pi / 2, sections // 4 + 1)
     rr, zz = r * np.sin(phi), r * np.cos(phi)
     rr[0], rr[-1], zz[-1] = 0.0, r, 0.0
-    # one hemisphere on a 1 mm foot sunk into the plate, so the union never meets a coplanar face
-    unit = M.revolved_solid(rr, thickness_mm + zz, z_bottom_mm=thickness_mm - 1.0, sections=sections)
+    # one hemisphere on a 1 mm foot sunk into the plate, so the union never meets a coplanar face; turned by half
+    # a facet so touching beads (0 % spacing) meet facet to facet with a hair's gap (2 r (1 - cos(pi / n)),
+    # 0.05 mm for 10 mm beads), never vertex to vertex, which would make the STL non-manifold
+    unit = M.revolved_solid(rr, thickness_mm + zz, z_bottom_mm=thickness_mm - 1.0, sections=sections,
+                            phase_rad=math.pi / sections)
     gx, gy = np.meshgrid(k, k)
     centres = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
     # all beads as one mesh of disjoint (or touching) solids, then one union with the plate

@@ -52,7 +52,8 @@ def profile_solid(x_mm, z_mm, length_mm: float, z_bottom_mm: float = 0.0) -> tri
     return heightfield_solid(x_mm, y, np.vstack([z, z]), z_bottom_mm)
 
 
-def revolved_solid(r_mm, z_mm, z_bottom_mm: float = 0.0, sections: int = CIRCLE_SECTIONS) -> trimesh.Trimesh:
+def revolved_solid(r_mm, z_mm, z_bottom_mm: float = 0.0, sections: int = CIRCLE_SECTIONS,
+                   phase_rad: float = 0.0) -> trimesh.Trimesh:
     """A closed solid of revolution about the z axis: top profile z(r) for r from 0 (the axis) outwards, a
     vertical wall at the last radius and a flat bottom."""
     r, z = np.asarray(r_mm, float), np.asarray(z_mm, float)
@@ -60,7 +61,7 @@ def revolved_solid(r_mm, z_mm, z_bottom_mm: float = 0.0, sections: int = CIRCLE_
         raise ValueError("r must start at 0 and increase")
     if np.any(z <= z_bottom_mm):
         raise ValueError("the top must lie above the bottom everywhere")
-    t = np.arange(sections) * (2 * np.pi / sections)
+    t = phase_rad + np.arange(sections) * (2 * np.pi / sections)
     ct, st = np.cos(t), np.sin(t)
     nr = len(r) - 1  # rings outside the apex
     ring_xyz = np.stack([r[1:, None] * ct, r[1:, None] * st, np.broadcast_to(z[1:, None], (nr, sections))], -1)

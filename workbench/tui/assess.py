@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 from pathlib import Path
 
 from rich.text import Text
@@ -27,6 +26,26 @@ from .picture import BASE_LAYERS, GridPicture, Legend, display_grid, method_mask
 COLUMNS = [("method", "method"), ("c", "C"), ("force", "F N"), ("grasp", "grasp"), ("s_d", "S_perm D"),
            ("s_p", "S_perm P"), ("secs", "time")]
 PENDING = Text("pending", style="italic dim")
+
+
+def note(p) -> str:
+    """One line about a prediction: the interval, then the gate if it closed, else the method's own `summary`,
+    else its scalar details."""
+    import numpy as np
+
+    d = p.details or {}
+    parts = [f"C∈[{p.interval[0]:.3f}, {p.interval[1]:.3f}]"] if p.interval else []
+    gate = d.get("gate")
+    if isinstance(gate, dict) and gate.get("passed") is False:
+        ungated = gate.get("ungated_c_combined")
+        parts.append(f"gated: porous area {gate.get('s_a_permeability_porous', 0):.0%} open "
+                     f"(> {gate.get('max', 0):.0%})" + (f", ungated C {ungated:.3f}" if ungated is not None else ""))
+    elif isinstance(d.get("summary"), str):
+        parts.append(d["summary"])
+    else:
+        parts += [f"{k}={fmt(v, '.3g')}" for k, v in d.items()
+                  if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)]
+    return " ".join(parts) or f"Δp {p.dp_bar:g} bar"
 
 
 class GridStore:
@@ -47,6 +66,30 @@ class GridStore:
             if params not in self._grids:
                 self._grids[params] = cache.grid_for(self.geom, params)
             return self._grids[params]
+
+
+class GridView:
+    """The `grids` mapping `predict_one` fills, for one method: every grid comes from the run's shared GridStore
+    (built once under its lock), and the view remembers which it handed out, the method's own grid first."""
+
+    def __init__(self, store: GridStore):
+        self.store = store
+        self.used: list = []
+
+    def __contains__(self, params) -> bool:
+        return True  # every grid is available: __getitem__ builds or loads it
+
+    def __getitem__(self, params):
+        grid = self.store.get(params)
+        if params not in self.used:
+            self.used.append(params)
+        return grid
+
+    def __setitem__(self, params, grid) -> None:
+        pass  # never needed: the store holds every grid
+
+    def first(self):
+        return self.store.get(self.used[0]) if self.used else None
 
 
 class PartLoaded(Message):
@@ -234,21 +277,13 @@ class AssessScreen(WorkbenchScreen):
         from textual.worker import get_current_worker
 
         from .. import assess
-        from ..methods import Prediction
 
         worker = get_current_worker()
-        grid = None
-        t0 = time.perf_counter()
-        try:
-            state = assess.state_for(method, g)
-            params = method.grid_params(g, state)
-            grid = store.get(params)
-            pred = assess.predict_one(method, store.geom, g, dp_bar, grids={params: grid})
-        except Exception as exc:  # noqa: BLE001 - reported as this method's error, like predict_one does
-            pred = Prediction(method.name, None, dp_bar, None, None, error=error_text(exc))
-        pred.seconds = time.perf_counter() - t0  # all of it: a first fit on the training set counts too
+        view = GridView(store)
+        # predict_one turns any failure into this method's error and times everything, a first fit included
+        pred = assess.predict_one(method, store.geom, g, dp_bar, grids=view)
         if not worker.is_cancelled:
-            self.post_message(MethodDone(run, method.name, pred, grid))
+            self.post_message(MethodDone(run, method.name, pred, view.first()))
 
     # ------------------------------------------------------------------ results
     def on_part_failed(self, message: PartFailed) -> None:
@@ -338,8 +373,6 @@ class AssessScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ the picture of one method's grid
     def _show(self, name: str) -> None:
-        import numpy as np
-
         p = self._predictions.get(name)
         if p is None:
             return
@@ -347,10 +380,7 @@ class AssessScreen(WorkbenchScreen):
         if p.error:
             detail.update(Text(f"{name}: {p.error}", style="red"))
         else:
-            scalars = [f"{k}={fmt(v, '.3g')}" for k, v in (p.details or {}).items()
-                       if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)]
-            interval = f"C∈[{p.interval[0]:.3f}, {p.interval[1]:.3f}] " if p.interval else ""
-            detail.update(Text(f"{name}: {interval}Δp={p.dp_bar:g} bar " + " ".join(scalars)))
+            detail.update(Text(f"{name}: " + note(p)))
         self._shown_method = name
         grid = self._grids.get(name)
         if grid is None:

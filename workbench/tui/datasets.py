@@ -20,10 +20,13 @@ PAPER_DATASET = "paper-training"
 GRIPPER_FIELDS = [  # (key, label) of the fields an operator edits; `methods` (calibrations) is copied as it is
     ("name", "name"), ("description", "description"), ("diameter_mm", "diameter / mm"),
     ("porous_diameter_mm", "porous diameter / mm"), ("a_tmax_mm2", "A_tmax / mm² (blank: πD²/4)"),
-    ("dp_max_bar", "Δp max / bar"), ("threshold_c", "threshold C"), ("membrane", "membrane"),
+    ("dp_max_bar", "Δp max / bar"), ("threshold_c", "threshold C"),
+    ("gate_max_porous_permeability", "gate: max open porous"), ("membrane", "membrane"),
     ("granulate", "granulate"), ("filling", "filling"),
 ]
-NUMBER_FIELDS = {"diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar", "threshold_c"}
+NUMBER_FIELDS = {"diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar", "threshold_c",
+                 "gate_max_porous_permeability"}
+COPIED_TABLES = ("methods", "intervals")  # calibrations: kept as they are by an edit or a copy
 
 
 class BuildDone(Message):
@@ -38,12 +41,23 @@ class ObjectGrid(Message):
         self.name, self.grid, self.problem = name, grid, problem
 
 
-def gripper_from_form(values: dict, methods: dict):
-    """A validated Gripper from the form's text fields (raises ValueError / ConfigError with the reason)."""
+def form_fields() -> list[tuple[str, str]]:
+    """The editable fields this version of the Gripper has."""
+    from dataclasses import fields
+
+    from ..gripper import Gripper
+
+    known = {f.name for f in fields(Gripper)}
+    return [(k, label) for k, label in GRIPPER_FIELDS if k in known]
+
+
+def gripper_from_form(values: dict, tables: dict):
+    """A validated Gripper from the form's text fields and the copied calibration tables (raises ValueError or
+    ConfigError with the reason)."""
     from ..gripper import Gripper
 
     data: dict = {}
-    for key, _ in GRIPPER_FIELDS:
+    for key, _ in form_fields():
         text = values.get(key, "").strip()
         if key in NUMBER_FIELDS:
             if not text:
@@ -56,7 +70,7 @@ def gripper_from_form(values: dict, methods: dict):
                 raise ValueError(f"{key}: {text!r} is not a number") from None
         else:
             data[key] = text
-    return Gripper(**data, methods=methods)
+    return Gripper(**data, **tables)
 
 
 class DataScreen(WorkbenchScreen):
@@ -340,13 +354,13 @@ class DataScreen(WorkbenchScreen):
         from .dialogs import FormDialog
 
         initial = {}
-        for key, _ in GRIPPER_FIELDS:
+        for key, _ in form_fields():
             value = getattr(g, key)
             initial[key] = "" if value is None else (f"{value:g}" if isinstance(value, float) else str(value))
         if copy:
             initial["name"] = f"{g.name}-copy"
             initial["a_tmax_mm2"] = ""  # recomputed from the diameter unless typed
-        methods = dict(g.methods)
+        tables = {t: dict(getattr(g, t)) for t in COPIED_TABLES if hasattr(g, t)}
 
         def check(values: dict) -> str | None:
             name = values["name"].strip()
@@ -354,17 +368,17 @@ class DataScreen(WorkbenchScreen):
                 if name in available():
                     return f"a gripper named {name!r} exists: choose another name"
             try:
-                gripper_from_form(values, methods)
+                gripper_from_form(values, tables)
             except (ValueError, WorkbenchError) as exc:
                 return str(exc)
             return None
 
         def done(values: dict | None) -> None:
             if values:
-                self._save_gripper(gripper_from_form(values, methods))
+                self._save_gripper(gripper_from_form(values, tables))
 
         title = f"New gripper from {g.name}" if copy else f"Edit gripper {g.name} (saved in the workspace)"
-        self.app.push_screen(FormDialog(title, [(k, label, initial[k]) for k, label in GRIPPER_FIELDS], check),
+        self.app.push_screen(FormDialog(title, [(k, label, initial[k]) for k, label in form_fields()], check),
                              done)
 
     def _save_gripper(self, g) -> None:
