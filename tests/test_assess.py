@@ -100,5 +100,5 @@ def test_a_plugin_that_raises_is_that_methods_error_only(cli, shapes_dir, tmp_pa
     preds = json.loads(r.stdout)[0]["predictions"]
     assert "ZeroDivisionError" in preds["boom"]["error"] and preds["boom"]["c_combined"] is None
     assert preds["permeability"]["error"] is None and preds["permeability"]["graspable"] is True
-    r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", env=env)
-    assert r.returncode == 0 and "division by zero" in r.stdout
+    r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", env={**env, "COLUMNS": "200"})
+    assert r.returncode == 0 and "division by zero in plugin" in r.stdout

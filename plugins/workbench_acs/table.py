@@ -217,7 +217,10 @@ def _parallel(training, todo, space, out, done, total, progress, workers) -> int
 
     # An object whose geometry loader cannot be pickled (a closure) has its grid built here and sent instead.
     can_send = {i: _picklable(training[i]) for i in {i for i, _, _ in todo}}
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    # fork is quick and needs no `if __name__ == "__main__"` guard in a user's script; with other threads alive
+    # (the TUI) forking is unsafe, so spawn then
+    method = "fork" if threading.active_count() == 1 and "fork" in mp.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method), initializer=_worker_init)
     futures = {}
     try:
         for i, j, params in todo:

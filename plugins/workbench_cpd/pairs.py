@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clouds import Cloud, CloudParams
-from .registration import CPDParams, PairResult, cheap_distances, register_pair
+from .registration import CPDParams, PairResult, register_pair, screen_pair
 
-SCHEME = "coarse-to-fine-v1"  # bump when register_pair changes its answers
+SCHEME = "coarse-to-fine-v2"  # bump when register_pair changes its answers
 
 
 def similarity(rms_mm, length_mm: float):
@@ -137,19 +137,18 @@ class Engine:
         return out
 
     def shortlist(self, query: Cloud, pool: list[Cloud], n: int) -> list[int]:
-        """Indices of the n pool clouds closest to the query by the registration-free distance (best start
-        rotation, centroids matched): the cheap first ranking, so only likely neighbours are registered."""
+        """Indices of the n pool clouds closest to the query by `screen_pair` (one CPD of 10 mm clouds each): the
+        cheap first ranking, so that only the likely neighbours are registered in full."""
         if n >= len(pool):
             return list(range(len(pool)))
-        d = np.empty(len(pool))
-        for i, c in enumerate(pool):
+
+        def screen(c):
             if c.key == query.key:
-                d[i] = -1.0
-                continue
-            a, b = self.canonical(query, c)
-            g = math.gcd(math.gcd(a.symmetry, b.symmetry), self.cpd_params.n_rotations)
-            angles = [360.0 * j / self.cpd_params.n_rotations for j in range(g)]
-            d[i] = cheap_distances(a, b, angles).min()
+                return -1.0
+            return screen_pair(*self.canonical(query, c), self.cpd_params)
+
+        with ThreadPoolExecutor(self.workers) as ex:
+            d = np.array(list(ex.map(screen, pool)))
         return sorted(np.argsort(d, kind="stable")[:n].tolist())
 
     def matrix(self, clouds: list[Cloud], progress=None) -> tuple[np.ndarray, dict]:

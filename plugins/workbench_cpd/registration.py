@@ -82,15 +82,17 @@ def start_angles(src: Cloud, tgt: Cloud, n: int) -> list[float]:
     return [360.0 * i / n for i in range(g)]
 
 
-def cheap_distances(src: Cloud, tgt: Cloud, angles: list[float]) -> np.ndarray:
-    """Registration-free distance per start rotation: coarse clouds with their centroids matched (where CPD's
+def cheap_distances(src: Cloud, tgt: Cloud, angles: list[float], which: str = "coarse") -> np.ndarray:
+    """Registration-free distance per start rotation: the clouds with their centroids matched (where CPD's
     first, wide-sigma^2 step puts them)."""
-    out = np.empty(len(angles))
-    shift = tgt.coarse_mm.mean(axis=0) - src.coarse_mm.mean(axis=0) if len(src.coarse_mm) else 0.0
-    tree = tgt.tree("coarse") if len(tgt.coarse_mm) else None
-    for i, a in enumerate(angles):
-        q = src.coarse_mm @ rotation_z(a) + shift  # the centroid is on the z axis up to the part's asymmetry
-        out[i] = nn_rms(q, tgt.coarse_mm, tree) if tree is not None else math.inf
+    a, b = getattr(src, f"{which}_mm"), getattr(tgt, f"{which}_mm")
+    out = np.full(len(angles), math.inf)
+    if len(a) == 0 or len(b) == 0:
+        return out
+    shift = b.mean(axis=0) - a.mean(axis=0)
+    tree = tgt.tree(which)
+    for i, ang in enumerate(angles):
+        out[i] = nn_rms(a @ rotation_z(ang) + shift, b, tree)
     return out
 
 
@@ -101,6 +103,19 @@ def _compose(m1, t1, m2, t2):
 
 def _empty(n_reg=0) -> PairResult:
     return PairResult(math.inf, 0.0, np.eye(3), np.zeros(3), n_reg)
+
+
+def screen_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> float:
+    """A cheap, registered distance for the first ranking of a pool: CPD of the screening clouds (10 mm) from the
+    best start rotation by the registration-free distance, scored on the coarse clouds (5 mm)."""
+    if min(len(src.screen_mm), len(tgt.screen_mm)) < 3:
+        return math.inf
+    angles = start_angles(src, tgt, p.n_rotations)
+    angle = angles[int(np.argmin(cheap_distances(src, tgt, angles, "screen")))]
+    rz = rotation_z(angle)
+    r, t, _, _ = rigid_cpd(tgt.screen_mm, src.screen_mm @ rz, p)
+    m, t = _compose(rz, np.zeros(3), r, t)
+    return nn_rms(src.coarse_mm @ m + t, tgt.coarse_mm, tgt.tree("coarse"))
 
 
 def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
@@ -116,13 +131,13 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
         r, t, s2, _ = rigid_cpd(tgt.coarse_mm, src.coarse_mm @ rz, p)
         n_reg += 1
         m, t = _compose(rz, np.zeros(3), r, t)
-        rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
-        if best is None or rms < best[0]:
-            best = (rms, angles[i], m, t, s2)
-    rms, angle, m, t, s2 = best
-    if p.refine:  # optional: CPD again at the refine resolution, from the coarse pose and variance
-        r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p,
-                                 sigma2=max(s2, 1e-4))
+        d = nn_rms(src.refine_mm @ m + t, tgt.refine_mm, tgt.tree("refine"))  # which pose: judged at 3 mm
+        if best is None or d < best[0]:
+            best = (d, angles[i], m, t, s2)
+    _, angle, m, t, s2 = best
+    rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
+    if p.refine:  # optional: CPD again on the refine clouds, from the coarse pose and variance
+        r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4))
         n_reg += 1
         m2, tt2 = _compose(m, t, r2, t2)
         rms2 = nn_rms(src.points_mm @ m2 + tt2, tgt.points_mm, tgt.tree())
