@@ -27,7 +27,9 @@ class Prediction:
     seconds: float = 0.0
 
     def to_dict(self) -> dict:
+        """JSON-ready; `mask_*` details (per-cell pictures for the TUI's layers) stay out of it."""
         d = asdict(self)
+        d["details"] = {k: v for k, v in d["details"].items() if not k.startswith("mask_")}
         return _jsonable(d)
 
 
