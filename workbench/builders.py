@@ -155,7 +155,6 @@ def build_raster(geom: Geometry, params: GridParams, progress=None, chunk_candid
     x0, y0 = np.maximum(x0, 0), np.maximum(y0, 0)
     x1, y1 = np.minimum(x1, mx_n - 1), np.minimum(y1, my_n - 1)
     wx, wy = np.maximum(x1 - x0 + 1, 0), np.maximum(y1 - y0 + 1, 0)
-    ncand = wx * wy
     # per triangle: barycentric l1, l2 and the height as affine functions of (x, y), so that each candidate point
     # gathers 9 scalars instead of its triangle's 3 x 3 vertices
     ax, ay, bx, by, cx, cy = tri[:, 0, 0], tri[:, 0, 1], tri[:, 1, 0], tri[:, 1, 1], tri[:, 2, 0], tri[:, 2, 1]
@@ -166,28 +165,59 @@ def build_raster(geom: Geometry, params: GridParams, progress=None, chunk_candid
     c1, c2 = -(a1 * cx + b1 * cy), -(a2 * cx + b2 * cy)
     za, zb, zc = tri[:, 0, 2] - tri[:, 2, 2], tri[:, 1, 2] - tri[:, 2, 2], tri[:, 2, 2]
     coef = np.stack([a1, b1, c1, a2, b2, c2, za, zb, zc])  # (9, n_tri): rows repeat contiguously
-    keep = np.flatnonzero(ncand > 0)
-    cum = np.cumsum(ncand[keep])
-    n_chunks = max(1, int(math.ceil(cum[-1] / chunk_candidates))) if len(cum) else 0
-    bounds_idx = np.searchsorted(cum, np.arange(1, n_chunks) * chunk_candidates)
     eps = -1e-9  # inclusive edges: a point on an edge shared by two triangles is covered by both
-    for ci, sel in enumerate(np.split(keep, bounds_idx)):
-        if len(sel) == 0:
-            continue
-        nc = ncand[sel]
-        local = np.arange(nc.sum()) - np.repeat(np.cumsum(nc) - nc, nc)
-        wxs = np.repeat(wx[sel], nc)
-        mx = np.repeat(x0[sel], nc) + local % wxs
-        my = np.repeat(y0[sel], nc) + local // wxs
+
+    def splat(mx, my, tt):
         px, py = ox + mx * h, oy + my * h
-        k = np.repeat(coef[:, sel], nc, axis=1)
+        k = coef[:, tt]
         l1 = k[0] * px + k[1] * py + k[2]
         l2 = k[3] * px + k[4] * py + k[5]
         ok = (l1 >= eps) & (l2 >= eps) & (1 - l1 - l2 >= eps)
         z = l1[ok] * k[6, ok] + l2[ok] * k[7, ok] + k[8, ok]
         np.maximum.at(zbuf, (my * mx_n + mx)[ok], z)
+
+    # Compact triangles test every point of their bounding box; slivers (long and thin, common in CAD exports)
+    # go by scanlines, so that they cost the points they cover, not their bounding box.
+    ncand = wx * wy
+    covered_est = 0.5 * np.abs(det) / (h * h) + wx + wy
+    sliver = ncand > 4 * covered_est
+    jobs = []
+    for kind, mask, cost in (("bbox", ~sliver & (ncand > 0), ncand), ("scan", sliver & (ncand > 0), covered_est + wy)):
+        idx = np.flatnonzero(mask)
+        if len(idx) == 0:
+            continue
+        cum = np.cumsum(cost[idx])
+        n = max(1, int(math.ceil(cum[-1] / chunk_candidates)))
+        jobs += [(kind, sel) for sel in np.split(idx, np.searchsorted(cum, np.arange(1, n) * chunk_candidates)) if len(sel)]
+    X, Y = tri[:, :, 0], tri[:, :, 1]
+    for ci, (kind, sel) in enumerate(jobs):
+        if kind == "bbox":
+            nc = ncand[sel]
+            local = np.arange(nc.sum()) - np.repeat(np.cumsum(nc) - nc, nc)
+            wxs = np.repeat(wx[sel], nc)
+            splat(np.repeat(x0[sel], nc) + local % wxs, np.repeat(y0[sel], nc) + local // wxs, np.repeat(sel, nc))
+        else:
+            nr = wy[sel]
+            t = np.repeat(sel, nr)  # one entry per (triangle, row)
+            my_row = np.repeat(y0[sel], nr) + (np.arange(nr.sum()) - np.repeat(np.cumsum(nr) - nr, nr))
+            py_row = oy + my_row * h
+            xlo = np.full(len(t), np.inf)
+            xhi = np.full(len(t), -np.inf)
+            for a, b in ((0, 1), (1, 2), (2, 0)):
+                xa, ya, xb, yb = X[t, a], Y[t, a], X[t, b], Y[t, b]
+                dy = yb - ya
+                spans = (np.minimum(ya, yb) - 1e-9 <= py_row) & (py_row <= np.maximum(ya, yb) + 1e-9) & (dy != 0)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    u = np.clip((py_row - ya) / dy, 0.0, 1.0)
+                xe = np.where(spans, xa + u * (xb - xa), np.nan)
+                xlo, xhi = np.fmin(xlo, xe), np.fmax(xhi, xe)
+            c0 = np.maximum(np.ceil((xlo - ox) / h - 1e-9), x0[t]).astype(np.int64)
+            c1 = np.minimum(np.floor((xhi - ox) / h + 1e-9), x1[t]).astype(np.int64)
+            w = np.where(np.isfinite(xlo) & np.isfinite(xhi), np.maximum(c1 - c0 + 1, 0), 0)
+            local = np.arange(w.sum()) - np.repeat(np.cumsum(w) - w, w)
+            splat(np.repeat(c0, w) + local, np.repeat(my_row, w), np.repeat(t, w))
         if progress:
-            progress(ci + 1, n_chunks, "rasterising triangles")
+            progress(ci + 1, len(jobs), "rasterising triangles")
     sub = zbuf.reshape(ny, s, nx, s).transpose(0, 2, 1, 3).reshape(ny * nx, s * s)
     covered = np.isfinite(sub)
     count = covered.sum(axis=1)
