@@ -111,3 +111,27 @@ def test_doctor_rebuilds_generated_geometry(fresh_home):
     rep = doctor.check(repair=True)
     assert rep["ok"] and os.path.exists(path)
     assert any("rebuilt" in r for r in rep["repaired"])
+
+
+def test_workspace_of_an_older_schema_migrates(fresh_home, tmp_path):
+    """A database made by schema 1 (before the indexes of migration 2) opens, migrates, and keeps its data."""
+    from workbench import store
+
+    db = fresh_home / store.DB_NAME
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE schema_version (version INTEGER PRIMARY KEY, applied TEXT NOT NULL)")
+    for stmt in (s.strip() for s in store.MIGRATIONS[0][1].split(";")):
+        if stmt:
+            con.execute(stmt)
+    con.execute("INSERT INTO schema_version VALUES (1, '2025-01-01T00:00:00+00:00')")
+    con.execute("INSERT INTO datasets (name, created) VALUES ('old', '2025-01-01')")
+    con.execute("""INSERT INTO objects (dataset_id, name, geometry_hash, geometry_file, created)
+                   VALUES (1, 'legacy', 'abc', 'geometry/ab/abc.stl', '2025-01-01')""")
+    con.execute("INSERT INTO results (object_id, gripper, c_direct, direct_source, updated) VALUES (1, 'default', 0.3, 'paper', '2025')")
+    con.commit()
+    con.close()
+    with Store() as st:
+        assert st.schema_version() == store.SCHEMA_VERSION >= 2
+        assert st.results(object="legacy")[0]["c_combined"] == 0.3
+        idx = {r[1] for r in st.conn.execute("PRAGMA index_list(results)").fetchall()}
+        assert "results_gripper" in idx

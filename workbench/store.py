@@ -78,6 +78,11 @@ MIGRATIONS: list[tuple[int, str]] = [
     );
     CREATE INDEX attempts_pair ON attempts (object_id, gripper);
     """),
+    # 2: `results list --gripper` and every training set filter by gripper; with many objects that is a scan
+    (2, """
+    CREATE INDEX results_gripper ON results (gripper);
+    CREATE INDEX objects_hash ON objects (geometry_hash);
+    """),
 ]
 
 SCHEMA_VERSION = MIGRATIONS[-1][0]
@@ -156,6 +161,11 @@ class Store:
         return int(row["v"] or 0)
 
     def _migrate(self) -> None:
+        try:  # the common case, an up-to-date database, needs no write lock
+            if self.schema_version() == SCHEMA_VERSION:
+                return
+        except sqlite3.OperationalError:  # no schema_version table yet
+            pass
         with self.transaction() as c:
             c.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER PRIMARY KEY, applied TEXT NOT NULL)")
             current = c.execute("SELECT COALESCE(MAX(version), 0) FROM schema_version").fetchone()[0]
@@ -369,7 +379,10 @@ class Store:
                 raise WorkbenchError(f"row {label}: {exc}") from None
             obj, g = objs[oname], grips[gkey]
             c = e.get("c_combined")
-            if c not in (None, "") and e.get("dp_bar") in (None, "") and e.get("force_n") in (None, ""):
+            has_attempt = e.get("dp_bar") not in (None, "") or e.get("force_n") not in (None, "")
+            if c not in (None, "") and has_attempt:
+                raise WorkbenchError(f"row {label}: give dp_bar and force_n, or c_combined, not both")
+            if c not in (None, ""):
                 try:
                     c = float(c)
                 except (TypeError, ValueError):
@@ -535,6 +548,11 @@ def training_set(gripper, dataset: str | None = None, progress=None) -> Training
             if progress is not None:
                 datasets.build_dataset(PAPER_DATASET, store=st, progress=progress)
             else:
-                with rich_progress(f"building the shipped {PAPER_DATASET} dataset (first use)") as bar:
+                import sys
+
+                # a bar only on a real terminal: inside the TUI, stderr is Textual's capture (which claims a tty)
+                real_tty = sys.stderr is sys.__stderr__ and bool(sys.stderr) and sys.stderr.isatty()
+                with rich_progress(f"building the shipped {PAPER_DATASET} dataset (first use)",
+                                   enabled=real_tty) as bar:
                     datasets.build_dataset(PAPER_DATASET, store=st, progress=bar)
         return st.training_objects(gripper, dataset)
