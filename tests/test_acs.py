@@ -169,3 +169,17 @@ def test_predict_uses_the_calibrated_state():
 def test_registered_as_a_method():
     (m,) = assess.instantiate(["acs"])
     assert isinstance(m, Acs) and m.stores_state and m.needs_training
+
+
+def test_segmenting_the_whole_part_lets_a_higher_rim_outside_the_disc_take_the_contact():
+    # a 200 mm part: a flat floor with a 30 mm high rim beyond r = 80 mm, outside the 150 mm disc
+    n = 201
+    c = np.arange(n) - 100.0
+    x, y = np.meshgrid(c, c)
+    h = np.where(np.hypot(x, y) > 80, 30.0, 0.0)
+    g = from_heights(h, 1.0, origin_mm=(-100.0, -100.0))
+    disc = contact.prepare(g, np.array([150.0]), 150.0, "disc")
+    part = contact.prepare(g, np.array([150.0]), 150.0, "part")
+    assert contact.s_a_extended_table(disc, [5.0], [2.0])[0, 0, 0] == 1.0  # the floor is all the disc sees
+    assert contact.s_a_extended_table(part, [5.0], [2.0])[0, 0, 0] == 0.0  # the rim is higher: no contact inside
+    assert contact.s_a_extended_table(part, [5.0], [40.0])[0, 0, 0] == 1.0  # within Z_comb: combined again

@@ -173,10 +173,11 @@ def test_ctrl_c_stops_without_writing(fresh_home):
         if done >= 2:
             raise Cancelled()
 
+    before = gripper_mod.get("default").calibration("acs")  # the shipped calibration, or None
     with pytest.raises(Cancelled):
         calibrate("acs", g, objects=train, fast=True, progress=cancel_after_two)
     assert not (fresh_home / "grippers" / "default.toml").exists()
-    assert gripper_mod.get("default").calibration("acs") is None
+    assert gripper_mod.get("default").calibration("acs") == before
 
     def interrupt(done, total, msg=""):
         if done >= 1:
@@ -197,3 +198,58 @@ def test_calibrate_refuses_methods_without_stored_state_and_empty_sets(fresh_hom
         calibrate("permeability", g, objects=synthetic_training(3))
     with pytest.raises(WorkbenchError, match="no training objects"):
         calibrate("acs", g, objects=TrainingSet())
+
+
+# ------------------------------------------------------------------------------------------ the CLI
+@pytest.fixture
+def tiny_dataset(fresh_home, tmp_path):
+    """A store with a dataset of 6 plates (4 training, 2 validation) with results for the default gripper."""
+    from workbench.store import Store
+
+    objs = synthetic_training(4, validation=2)
+    with Store() as st:
+        st.add_dataset("tiny")
+        for o in objs:
+            path = tmp_path / f"{o.name}.stl"
+            import trimesh
+
+            g = o.load_geometry()
+            trimesh.Trimesh(g.vertices, g.faces, process=False).export(path)
+            st.add_object("tiny", o.name, path, o.category, split=o.split)
+            st.set_c_combined(o.name, "default", o.c_combined, dataset="tiny")
+    return fresh_home
+
+
+def test_cli_calibrate_json_and_stores(cli, tiny_dataset):
+    import json
+
+    env = {"WORKBENCH_HOME": str(tiny_dataset)}
+    r = cli("calibrate", "--dataset", "tiny", "--fast", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["method"] == "acs" and out["n_objects"] == 4 and out["saved"]
+    assert "report" not in out["state"] and len(out["report"]["diameter_mm"]) == 1001
+    stored = gripper_mod.load_file(out["saved"]).calibration("acs")
+    assert stored["coefficients"] == pytest.approx(out["state"]["coefficients"])
+    # the human-readable form: the table, the two plots
+    r = cli("calibrate", "--dataset", "tiny", "--fast", "--dry-run", env=env)
+    assert r.returncode == 0, r.stderr
+    assert "Fig. 13a" in r.stdout and "Fig. 14" in r.stdout and "dry run" in r.stdout
+
+
+def test_cli_validate_json(cli, tiny_dataset):
+    import json
+
+    env = {"WORKBENCH_HOME": str(tiny_dataset)}
+    r = cli("validate", "--dataset", "tiny", "--method", "acs", "--method", "permeability", "--fast", "--json",
+            env=env)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["n_training"] == 4 and out["n_validation"] == 2
+    assert set(out["methods"]) == {"acs", "permeability"}
+    acs = out["methods"]["acs"]
+    assert acs["loo_rmse_n"] is not None and acs["validation"]["rmse_n"] is not None
+    assert [r["mode"] for r in acs["per_object"]].count("validation") == 2
+    assert out["methods"]["permeability"]["rmse_n"] is None
+    r = cli("validate", "--dataset", "tiny", "--method", "acs", "--fast", env=env)
+    assert r.returncode == 0 and "LOO" in r.stdout and "leave-one-out predicted vs measured" in r.stdout

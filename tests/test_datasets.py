@@ -205,8 +205,10 @@ def lab_dir(tmp_path, shapes_dir):
     return d
 
 
-def test_import_dir(fresh_home, lab_dir):
-    out = datasets.import_dir(lab_dir)
+def test_import_dir(fresh_home, lab_dir, cli):
+    r = cli("dataset", "import", lab_dir, "--json", env={"WORKBENCH_HOME": str(fresh_home)})
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
     assert out["dataset"] == "lab" and sorted(out["imported"]) == ["cloud", "plate", "square60"]
     skipped = {Path(s["file"]).name: s["error"] for s in out["skipped"]}
     assert set(skipped) == {"broken.stl", "readme.md"} and "unsupported" in skipped["readme.md"]

@@ -61,8 +61,12 @@ CASES = [
 
 
 def test_every_family_is_registered_through_the_hook():
+    import workbench_shapes
+    from workbench_shapes.generators import GENERATORS
+
     names = set(shapes())
     assert {c[0] for c in CASES} <= names
+    assert set(workbench_shapes.NAMES) == set(GENERATORS) <= names  # the lazy names match the generators
 
 
 @pytest.mark.parametrize("name,params", CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)])
@@ -125,9 +129,9 @@ def test_beads_are_hemispheres_on_a_plate():
     assert height_at(g, 36, 36) == pytest.approx(25.0, abs=0.1)  # the next bead, pitch 36 mm
     assert height_at(g, 18, 18) == pytest.approx(10.0, abs=0.05)  # the plate between beads
     assert height_at(g, 9, 0) == pytest.approx(10 + math.sqrt(15**2 - 9**2), abs=0.3)  # spherical
-    n = int((100 - 15) // 36)
-    assert len(m.split(only_watertight=False)) == 1  # one solid
-    assert n == 2
+    assert height_at(g, 72, -72) == pytest.approx(25.0, abs=0.1)  # two pitches out: the last whole bead
+    assert height_at(g, 96, 0) == pytest.approx(10.0, abs=0.05)  # a third would overhang the plate: none
+    assert len(m.split(only_watertight=False)) == 1  # beads and plate are one solid
 
 
 def test_edges_orbs_and_cylinders_have_their_angles_and_radii():

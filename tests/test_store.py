@@ -152,6 +152,10 @@ def test_many_entries_all_or_nothing(st):
     with pytest.raises(WorkbenchError, match="row 4: unknown object 'ghost'"):
         st.add_entries([good, direct, bad])
     assert st.results() == []
+    both = {"object": "plate", "dp_bar": "0.3", "force_n": "100", "c_combined": "0.2", "line": 5}
+    with pytest.raises(WorkbenchError, match="row 5: give dp_bar and force_n, or c_combined, not both"):
+        st.add_entries([good, both])
+    assert st.results() == []
     out = st.add_entries([good, direct])
     assert out[("square", "default")] == 0.2 and out[("plate", "default")].n_attempts == 1
 
@@ -218,9 +222,10 @@ def test_killed_writer_leaves_consistent_db(st, fresh_home):
 
 
 def test_cli_result_visible_to_next_process(cli, fresh_home, shapes_dir, tmp_path):
+    from workbench import datasets
+
     env = {"WORKBENCH_HOME": str(fresh_home)}
-    r = cli("dataset", "import", shapes_dir, "--name", "lab", env=env)
-    assert r.returncode == 0, r.stderr
+    datasets.import_dir(shapes_dir, name="lab")  # (`dataset import` itself is tested in test_datasets)
     r = cli("results", "add", "plate", "--gripper", "default", "--dp", "0.21", "--force", "150", "--dp", "0.42",
             "--force", "300", "--operator", "carol", env=env)
     assert r.returncode == 0, r.stderr
@@ -241,6 +246,7 @@ def test_cli_result_visible_to_next_process(cli, fresh_home, shapes_dir, tmp_pat
     assert r.returncode == 2 and "row 3" in r.stderr
     csv.write_text("dp_bar,force_n,operator\n0.3,100,dave\n")
     assert cli("results", "add", "plate", "--csv", csv, env=env).returncode == 0
-    r = cli("results", "export", "--format", "json", env=env)
-    (row,) = json.loads(r.stdout)
-    assert row["n_attempts"] == 3 and [a["operator"] for a in row["attempts"]] == ["carol", "carol", "dave"]
+    with Store() as st:
+        (row,) = st.results(object="plate")
+        assert row["n_attempts"] == 3
+        assert [a["operator"] for a in st.attempts("plate")] == ["carol", "carol", "dave"]

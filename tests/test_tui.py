@@ -279,3 +279,60 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
         await pilot.pause(0.1)
         assert app.screen.query_one("#gripper").value == "soft-membrane"
         assert "soft-membrane" in str(app.screen.query_one("#topbar", Static).render())
+
+
+async def test_file_browser_is_rooted_at_the_working_directory(shapes_dir, tmp_path, monkeypatch, no_training):
+    import shutil
+
+    from textual.widgets import DataTable, Input
+
+    from workbench.tui.dialogs import FileBrowser
+
+    for name in ("plate.stl", "square60.stl"):
+        shutil.copy(shapes_dir / name, tmp_path / name)
+    (tmp_path / "notes.docx").write_text("not a part")
+    monkeypatch.chdir(tmp_path)
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("ctrl+o")
+        await pilot.pause(0.3)
+        assert isinstance(app.screen, FileBrowser)
+        tree = app.screen.query_one("#tree")
+        await wait_until(pilot, lambda: len(tree.root.children) >= 2, what="directory listing")
+        labels = [str(n.label) for n in tree.root.children]
+        assert labels == ["plate.stl", "square60.stl"]  # only readable formats
+        await pilot.press("down", "enter")  # the first file
+        await pilot.pause(0.2)
+        assert not isinstance(app.screen, FileBrowser)
+        assert app.screen.query_one("#path", Input).value == str(tmp_path / "plate.stl")
+        table = app.screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count > 0, what="assessment started")
+
+
+async def test_an_unknown_gripper_falls_back_to_default_with_a_message():
+    app = WorkbenchApp(gripper_name="no-such-gripper")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.1)
+        assert app.gripper_name == "default"
+        assert any("no-such-gripper" in str(n.message) for n in app._notifications)
+        assert app.screen.query_one("#gripper").value == "default"
+
+
+async def test_the_gate_checkbox_decides_whether_the_permeability_check_gates_methods(shapes_dir, gate_method,
+                                                                                      no_training):
+    """A 60 mm square leaves ~48 % of the porous area open: gated, every method says C = 0 (paper 4.6); with the
+    gate off the method's own answer shows."""
+    from textual.widgets import Checkbox, DataTable
+
+    Gate.gate.set()
+    app = WorkbenchApp(file=str(shapes_dir / "square60.stl"))
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        table = screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: Gate.name in screen._predictions, what="gated answer")
+        assert cell_text(table, Gate.name, "c") == "0.000"
+        assert screen._predictions[Gate.name].details["gate"]["passed"] is False
+        screen.query_one("#gate", Checkbox).value = False
+        await wait_until(pilot, lambda: Gate.name in screen._predictions
+                         and screen._predictions[Gate.name].c_combined == 0.25, what="ungated answer")
+        assert cell_text(table, Gate.name, "c") == "0.250"

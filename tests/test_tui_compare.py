@@ -212,3 +212,48 @@ async def test_calibration_accepted_is_written_to_the_gripper(lab):
     assert data["methods"]["slowfit"]["mean"] == pytest.approx(np.mean(list(MEASURED.values())))
     assert "report" not in data["methods"]["slowfit"]
     assert gripper_mod.get("default").calibration("slowfit")["mean"] == pytest.approx(0.2125)
+
+
+async def test_data_screen_shows_objects_with_measured_c_and_their_grid(lab):
+    from textual.widgets import DataTable, Select, Static
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        await pilot.press("5")
+        await pilot.pause(0.1)
+        screen = app.screen
+        assert screen.query_one("#dataset", Select).value == "lab"
+        table = screen.query_one("#objects", DataTable)
+        assert [r.value for r in table.rows] == list(MEASURED)
+        assert [cell_text(table, n, "c") for n in MEASURED] == [f"{c:.3f}" for c in MEASURED.values()]
+        assert cell_text(table, "cyl80", "category") == "round"
+        table.focus()
+        table.move_cursor(row=3)
+        info = screen.query_one("#object-info", Static)
+        await wait_until(pilot, lambda: "S_perm" in plain(info) and "cyl80" in plain(info), what="object grid")
+        assert screen.query_one("#object-picture").rgb is not None
+        # an 80 mm disc in the 95 mm porous area leaves about 1 - (40 / 47.5)² of it open
+        porous = float(plain(info).split(",")[1].split("%")[0]) / 100
+        assert porous == pytest.approx(1 - (40 / 47.5) ** 2, abs=0.02)
+
+
+async def test_building_the_paper_dataset_can_be_cancelled(fresh_home):
+    from textual.widgets import ProgressBar, Static
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        await pilot.press("5")
+        await pilot.pause(0.1)
+        screen = app.screen
+        await pilot.press("ctrl+b")
+        bar = screen.query_one("#progress", ProgressBar)
+        await wait_until(pilot, lambda: (bar.progress or 0) >= 1, what="first object built")
+        total = bar.total
+        await pilot.press("escape")
+        status = screen.query_one("#status", Static)
+        await wait_until(pilot, lambda: "cancelled" in plain(status), what="cancelled")
+    with Store() as s:
+        n = len(s.list_objects("paper-training"))
+    assert 1 <= n < total

@@ -150,6 +150,10 @@ def test_a_failing_method_is_reported_not_raised(spy_registered, monkeypatch):
 
 
 def test_cli_unknown_dataset_is_one_line_error(cli, fresh_home):
+    from workbench.store import Store
+
+    with Store() as st:  # a workspace with a dataset: the shipped one is not built on first use
+        st.add_dataset("other")
     r = cli("validate", "--dataset", "no-such-dataset", "--method", "acs", "--json",
             env={"WORKBENCH_HOME": str(fresh_home)})
     assert r.returncode == 2 and "no-such-dataset" in r.stderr and "Traceback" not in r.stderr

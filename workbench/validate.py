@@ -15,6 +15,7 @@ import time
 from . import assess
 from .errors import MethodError, WorkbenchError
 from .methods import TrainingSet
+from .progress import Cancelled
 
 
 def _instantiate(names, fast: bool) -> list:
@@ -138,7 +139,7 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
     }
     loo = summarise(loo_rows)
     out.update(loo_rmse_n=loo["rmse_n"], false_positives=loo["false_positives"],
-               false_negatives=loo["false_negatives"], loo=loo)
+               false_negatives=loo["false_negatives"], rmse_by_category_n=loo["rmse_by_category_n"], loo=loo)
     out["in_sample"] = summarise(in_rows)
     if val:
         val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state)) for o in val]
@@ -168,13 +169,9 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     for k, m in enumerate(meths):
         try:
             results[m.name] = validate_method(m, gripper, train, val, progress, (k * per_method, total))
-        except (KeyboardInterrupt, GeneratorExit):
-            raise
-        except Exception as exc:
-            from .progress import Cancelled
-
-            if isinstance(exc, Cancelled):
-                raise
+        except Cancelled:
+            raise  # Ctrl-C in the TUI: stop, as KeyboardInterrupt does
+        except Exception as exc:  # noqa: BLE001 - one method's failure is its row, not the run's
             msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
             results[m.name] = {"error": msg, "rmse_n": None, "loo_rmse_n": None, "false_positives": None,
                                "false_negatives": None, "per_object": []}

@@ -61,11 +61,12 @@ def roughness_mm(height_mm: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Prepared:
-    """A grid cut to the analysis disc, with everything that does not depend on Z_grasp or Z_comb."""
+    """A grid cut to the analysis window, with everything that does not depend on Z_grasp or Z_comb."""
 
     height_mm: np.ndarray  # (ny, nx), NaN where permeable
     roughness_mm: np.ndarray
-    region: np.ndarray  # cells whose centres lie in the disc of the largest diameter
+    segmentable: np.ndarray  # cells that take part in the segmentation (steps IV-VI)
+    region: np.ndarray  # cells whose centres lie in the disc of the largest diameter (step VII counts these)
     radius_mm: np.ndarray
     diameters_mm: np.ndarray
     bin_index: np.ndarray  # per region cell: first diameter index whose disc holds it
@@ -73,27 +74,42 @@ class Prepared:
     grid: HeightGrid  # the cut grid the arrays above belong to
 
 
-def prepare(grid: HeightGrid, diameters: np.ndarray, region_diameter_mm: float | None = None) -> Prepared:
-    """Cut the grid to the disc of the largest diameter (padded by two cells so that every cell inside keeps its
-    neighbours) and count the cells of the lattice by radius once."""
+SEGMENT_REGIONS = ("disc", "part")
+
+
+def prepare(grid: HeightGrid, diameters: np.ndarray, region_diameter_mm: float | None = None,
+            segment_region: str = "disc") -> Prepared:
+    """Cut the grid to a window holding the disc of the largest diameter (padded by two cells so that every cell
+    inside keeps its neighbours) and count the lattice cells by radius once.
+
+    `segment_region` "disc": only cells inside that disc are segmented (the gripper cannot touch beyond it);
+    "part": the whole part is segmented first and the contact cut to the disc afterwards (the paper's order of
+    steps V-VII), so a higher segment outside the disc can take the contact away from the cells inside it."""
     diameters = np.asarray(diameters, float)
     region_d = float(diameters.max() if region_diameter_mm is None else region_diameter_mm)
     centre = grid.reference_centre_mm()
     d = grid.d_grid_mm
-    g = grid.cut(region_d + 4 * d, centre)
+    window_d = region_d + 4 * d
+    if segment_region == "part":
+        x, y = grid.cell_centres_mm()
+        window_d = max(window_d, 2 * float(np.hypot(x - centre[0], y - centre[1]).max()) + 4 * d)
+    elif segment_region != "disc":
+        raise ValueError(f"unknown segment region {segment_region!r} (use one of {', '.join(SEGMENT_REGIONS)})")
+    g = grid.cut(window_d, centre)
     r = g.radius_mm(centre)
     region = g.inside_mask & (r <= region_d / 2 + EPS_MM)
+    segmentable = region if segment_region == "disc" else g.inside_mask
     rough = roughness_mm(g.height_mm)
     h = np.where(g.permeable, np.nan, g.height_mm)
     bin_index = np.searchsorted(diameters / 2 + EPS_MM, r[region], side="left")
     total = np.cumsum(np.bincount(bin_index, minlength=len(diameters) + 1)[: len(diameters)])
-    return Prepared(h, rough, region, r, diameters, bin_index, total, g)
+    return Prepared(h, rough, segmentable, region, r, diameters, bin_index, total, g)
 
 
 def segments(prep: Prepared, z_grasp_mm: float, connectivity: int = 8):
-    """Steps IV-V: graspable cells (not permeable, roughness <= Z_grasp) inside the disc, labelled into connected
-    segments. Returns (labels over the region cells, 0 = not graspable; segment maxima indexed by label - 1)."""
-    graspable = prep.region & np.isfinite(prep.height_mm) & (prep.roughness_mm <= z_grasp_mm)
+    """Steps IV-V: graspable cells (not permeable, roughness <= Z_grasp) labelled into connected segments.
+    Returns (labels of the region cells, 0 = not graspable; maxima of every segment, indexed by label - 1)."""
+    graspable = prep.segmentable & np.isfinite(prep.height_mm) & (prep.roughness_mm <= z_grasp_mm)
     labels, n = ndimage.label(graspable, structure=_STRUCTURE[connectivity])
     if n == 0:
         return labels[prep.region], np.empty(0)
@@ -136,10 +152,11 @@ def s_a_extended_table(prep: Prepared, z_grasp_mm, z_comb_mm, connectivity: int 
 
 
 def contact_mask(grid: HeightGrid, z_grasp_mm: float, z_comb_mm: float, diameter_mm: float,
-                 connectivity: int = 8, combine: str = "top", region_diameter_mm: float | None = None) -> dict:
+                 connectivity: int = 8, combine: str = "top", region_diameter_mm: float | None = None,
+                 segment_region: str = "disc") -> dict:
     """The contact cells of one grid at one diameter, for pictures and checks: the cut grid it refers to, masks of
     the contact and the graspable cells inside the disc, n_contact, n_total and S_a_extended."""
-    prep = prepare(grid, np.array([diameter_mm], float), region_diameter_mm)
+    prep = prepare(grid, np.array([diameter_mm], float), region_diameter_mm, segment_region)
     labels, maxima = segments(prep, z_grasp_mm, connectivity)
     keep = np.concatenate([[False], contact_segments(maxima, z_comb_mm, combine)])
     in_disc = np.zeros(prep.region.shape, bool)

@@ -51,6 +51,7 @@ class Acs(Method):
             "connectivity": 8,
             "combine": "top",
             "builder": "raster",
+            "segment_region": "disc",
             "workers": 0,  # 0: every core
         }
 
@@ -69,7 +70,7 @@ class Acs(Method):
             return table.SearchSpace(tuple(p["d_grid_mm"]), tuple(p["z_stat"]), tuple(p["z_grasp_mm"]),
                                      tuple(p["z_comb_mm"]), float(p["diameter_min_mm"]), d_max,
                                      float(p["diameter_step_mm"]), int(p["connectivity"]), str(p["combine"]),
-                                     str(p["builder"]))
+                                     str(p["builder"]), str(p["segment_region"]))
         except ValueError as exc:
             raise MethodError(f"acs: {exc}") from None
 
@@ -83,15 +84,15 @@ class Acs(Method):
     def fit(self, training, gripper, progress=None) -> dict:
         """The calibration grid search (3.1.4) on the training set: the best parameters of each fit by RMSE in N.
         The state's top level is the fit named by the `fit` setting; `report` holds the curves and fitted values."""
-        if len(training) < 3:
-            raise MethodError(f"acs: calibration needs at least 3 training objects with measured C_combined "
+        if len(training) < 2:
+            raise MethodError(f"acs: calibration needs at least 2 training objects with measured C_combined "
                               f"(got {len(training)})")
         space = self.space(gripper)
         workers = int(self.params["workers"]) or None
         S = table.training_table(training, space, progress, workers)
         C = np.array([o.c_combined for o in training], float)
         newtons_per_c = gripper.force_n(1.0)  # RMSE in N: C x dp_max x A_tmax
-        found = fits.search(S, C, newtons_per_c)
+        found = fits.search(S, C, newtons_per_c, progress=progress)
         diameters = space.diameters_mm
         chosen = self.params["fit"]
         per_fit = {}
@@ -123,6 +124,7 @@ class Acs(Method):
             "connectivity": space.connectivity,
             "combine": space.combine,
             "builder": space.builder,
+            "segment_region": space.segment_region,
             "region_diameter_mm": space.diameter_max_mm,
             "n_objects": len(training),
             "training": training.name if hasattr(training, "name") else "",
@@ -140,7 +142,7 @@ class Acs(Method):
         region = float(state.get("region_diameter_mm", gripper.diameter_mm))
         connectivity = int(state.get("connectivity", 8))
         combine = str(state.get("combine", "top"))
-        prep = contact.prepare(grid, np.array([d]), region)
+        prep = contact.prepare(grid, np.array([d]), region, str(state.get("segment_region", "disc")))
         s = float(contact.s_a_extended_table(prep, [zg], [zc], connectivity, combine)[0, 0, 0])
         c = float(fits.predict_c(s, state["coefficients"]))
         details = {"s_a_extended": s, "n_total": int(prep.total_by_diameter[0]), "fit": state.get("fit", "linear"),

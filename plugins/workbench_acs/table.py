@@ -47,6 +47,7 @@ class SearchSpace:
     connectivity: int = 8
     combine: str = "top"
     builder: str = "raster"
+    segment_region: str = "disc"
 
     def __post_init__(self):
         for key in ("d_grid_mm", "z_stat", "z_grasp_mm", "z_comb_mm"):
@@ -58,6 +59,8 @@ class SearchSpace:
             raise ValueError("connectivity must be 4 or 8")
         if self.combine not in contact.COMBINE_MODES:
             raise ValueError(f"combine must be one of {', '.join(contact.COMBINE_MODES)}")
+        if self.segment_region not in contact.SEGMENT_REGIONS:
+            raise ValueError(f"segment_region must be one of {', '.join(contact.SEGMENT_REGIONS)}")
         if not 0 < self.diameter_min_mm <= self.diameter_max_mm or self.diameter_step_mm <= 0:
             raise ValueError("diameters must satisfy 0 < min <= max and step > 0")
 
@@ -87,7 +90,7 @@ class SearchSpace:
         """Everything besides the grid that decides a slice."""
         d = {"v": ALGORITHM_VERSION, "z_grasp_mm": self.z_grasp_mm, "z_comb_mm": self.z_comb_mm,
              "diameters": [self.diameter_min_mm, self.diameter_max_mm, self.diameter_step_mm],
-             "connectivity": self.connectivity, "combine": self.combine}
+             "connectivity": self.connectivity, "combine": self.combine, "segment_region": self.segment_region}
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def to_dict(self) -> dict:
@@ -98,7 +101,7 @@ class SearchSpace:
 # ------------------------------------------------------------------------------------------------- one slice
 def slice_for_grid(grid, space: SearchSpace) -> np.ndarray:
     """S_a_extended of one grid: (len(z_grasp), len(z_comb), n_diameters), float32."""
-    prep = contact.prepare(grid, space.diameters_mm, space.diameter_max_mm)
+    prep = contact.prepare(grid, space.diameters_mm, space.diameter_max_mm, space.segment_region)
     return contact.s_a_extended_table(prep, space.z_grasp_mm, space.z_comb_mm, space.connectivity,
                                       space.combine).astype(np.float32)
 
@@ -159,7 +162,12 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it cancels the pool
 
 
+_inherited: list = []  # the training objects a forked worker inherits (their loaders need not pickle)
+
+
 def _compute(payload, params: GridParams, space: SearchSpace) -> np.ndarray:
+    if isinstance(payload, int):
+        payload = _inherited[payload]
     grid = payload.grid(params) if hasattr(payload, "grid") else payload
     return slice_for_grid(grid, space)
 
@@ -215,16 +223,18 @@ def training_table(training, space: SearchSpace, progress=None, workers: int | N
 def _parallel(training, todo, space, out, done, total, progress, workers) -> int:
     import multiprocessing as mp
 
-    # An object whose geometry loader cannot be pickled (a closure) has its grid built here and sent instead.
-    can_send = {i: _picklable(training[i]) for i in {i for i, _, _ in todo}}
-    # fork is quick and needs no `if __name__ == "__main__"` guard in a user's script; with other threads alive
-    # (the TUI) forking is unsafe, so spawn then
-    method = "fork" if threading.active_count() == 1 and "fork" in mp.get_all_start_methods() else "spawn"
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method), initializer=_worker_init)
+    # fork is quick, needs no `if __name__ == "__main__"` guard in a user's script, and lets the workers inherit
+    # the training objects (so each builds its own grids); with other threads alive (the TUI) forking is unsafe:
+    # spawn then, sending objects that pickle and grids built here for those that do not.
+    fork = threading.active_count() == 1 and "fork" in mp.get_all_start_methods()
+    _inherited[:] = list(training) if fork else []
+    can_send = {i: fork or _picklable(training[i]) for i in {i for i, _, _ in todo}}
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork" if fork else "spawn"),
+                               initializer=_worker_init)
     futures = {}
     try:
         for i, j, params in todo:
-            payload = training[i] if can_send[i] else training[i].grid(params)
+            payload = (i if fork else training[i]) if can_send[i] else training[i].grid(params)
             futures[pool.submit(_compute, payload, params, space)] = (i, j, params)
         pending = set(futures)
         while pending:
@@ -240,5 +250,7 @@ def _parallel(training, todo, space, out, done, total, progress, workers) -> int
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
+    finally:
+        _inherited.clear()
     pool.shutdown(wait=True)
     return done

@@ -19,6 +19,9 @@ from workbench.methods import Method
 from .clouds import CloudParams, cached_cloud, make_cloud
 from .registration import CPDParams
 from .pairs import Engine, similarity
+from .selection import select_length
+
+DEFAULT_LENGTH_MM = 5.0  # the similarity length when it is not chosen by leave-one-out (see docs/cpd.md)
 
 
 class CPD(Method):
@@ -32,12 +35,13 @@ class CPD(Method):
         return {
             "k": 5,  # objects in Eq. 7 (paper: the five most similar)
             "n_rotations": 12,  # start rotations about z
-            "length_mm": 5.0,  # similarity = exp(-rms / length_mm)
-            "candidates": 10,  # objects registered after the cheap first ranking (all of them if >= pool size)
+            "length_mm": DEFAULT_LENGTH_MM,  # similarity = exp(-rms / length_mm); "loo": chosen in fit (selection.py)
+            "candidates": 8,  # objects registered in full after the screening (all of them if >= pool size)
             "coarse_rotations": 2,  # start rotations registered at the coarse resolution per object
             "refine": False,  # CPD once more at refine_mm from the best coarse pose
             "coarse_mm": 5.0,
             "refine_mm": 3.0,
+            "screen_mm": 10.0,
             "d_grid_mm": 1.0,  # the scoring grid
             "outlier_weight": 0.0,  # CPD w
             "workers": 2,  # registrations run at once (threads; rustcpd releases the GIL)
@@ -50,16 +54,23 @@ class CPD(Method):
     def cloud_params(self, gripper) -> CloudParams:
         p = self.params
         return CloudParams(float(gripper.diameter_mm), float(p["coarse_mm"]), float(p["refine_mm"]),
-                           int(p["n_rotations"]))
+                           float(p["screen_mm"]), int(p["n_rotations"]))
 
     def cpd_params(self) -> CPDParams:
         p = self.params
         return CPDParams(n_rotations=int(p["n_rotations"]), coarse_rotations=int(p["coarse_rotations"]),
                          outlier_weight=float(p["outlier_weight"]), refine=bool(p["refine"]))
 
+    pair_cache = None  # a PairCache to use instead of the workspace's (benchmarks time an empty cache with it)
+
+    @classmethod
+    def fast_params(cls) -> dict:
+        """For `workbench validate --fast`: a shorter shortlist and one start rotation per object."""
+        return {"candidates": 6, "coarse_rotations": 1}
+
     def engine(self, gripper) -> Engine:
         return Engine(self.grid_params().key(), self.cloud_params(gripper), self.cpd_params(),
-                      workers=int(self.params["workers"]))
+                      workers=int(self.params["workers"]), cache=self.pair_cache)
 
     # ------------------------------------------------------------------ fit / predict
     def fit(self, training, gripper, progress=None) -> dict:
@@ -73,14 +84,21 @@ class CPD(Method):
             clouds.append(cached_cloud(obj, gp, cp))
         if progress:
             progress(len(training), len(training), "training clouds ready")
-        return {
-            "names": [o.name for o in training],
-            "categories": [o.category for o in training],
-            "c_combined": np.array([o.c_combined for o in training], float),
-            "clouds": clouds,
-            "gripper": gripper.name,
-            "diameter_mm": float(gripper.diameter_mm),
-        }
+        names = [o.name for o in training]
+        c = np.array([o.c_combined for o in training], float)
+        state = {"names": names, "categories": [o.category for o in training], "c_combined": c,
+                 "clouds": clouds, "gripper": gripper.name, "diameter_mm": float(gripper.diameter_mm)}
+        length = self.params["length_mm"]
+        if length == "loo":
+            if len(training) > int(self.params["k"]):
+                # the object-to-object residuals: registered once, then from the pair cache (a new object: one row)
+                rms, _ = self.engine(gripper).matrix(clouds, progress)
+                length, table = select_length(rms, c, int(self.params["k"]), names=names)
+                state["length_selection"] = {"loo_rmse_c": table}
+            else:  # too few objects to hold one out and still have k: the fixed default
+                length = DEFAULT_LENGTH_MM
+        state["length_mm"] = float(length)
+        return state
 
     def neighbours(self, grid, gripper, state, progress=None) -> list[dict]:
         """Every registered training object with its similarity, most similar first (only the shortlist is
@@ -97,7 +115,7 @@ class CPD(Method):
         n_short = max(int(self.params["candidates"]), int(self.params["k"]))
         short = engine.shortlist(query, pool, n_short)
         scores = engine.scores(query, [pool[i] for i in short], progress)
-        sims = similarity([s.rms_mm for s in scores], float(self.params["length_mm"]))
+        sims = similarity([s.rms_mm for s in scores], float(state.get("length_mm", DEFAULT_LENGTH_MM)))
         rows = []
         for i, s, sim in zip(short, scores, sims):
             rows.append({"object": state["names"][i], "category": state["categories"][i],
@@ -120,6 +138,7 @@ class CPD(Method):
         details = {"neighbours": [{k: r[k] for k in ("object", "category", "similarity", "rms_mm", "c_combined",
                                                      "weight")} for r in top],
                    "top_object": top[0]["object"], "top_similarity": top[0]["similarity"],
+                   "length_mm": float(state.get("length_mm", DEFAULT_LENGTH_MM)),
                    "c_range": [float(c.min()), float(c.max())],  # how far the k objects disagree
                    "registered": sum(not r["cached"] for r in rows), "shortlist": len(rows)}
         return self.answer(c_pred, gripper, dp_bar, details)

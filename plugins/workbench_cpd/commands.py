@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import click
+import numpy as np
 
 from workbench.cli.common import echo_json, fmt, gripper_option, json_option, units_option
 
@@ -58,8 +59,9 @@ def similarity_matrix(dataset, gripper_name, csv_path, png_path, as_json):
     from workbench.errors import WorkbenchError
     from workbench.progress import rich_progress
 
-    from . import CPD
+    from . import CPD, DEFAULT_LENGTH_MM
     from .pairs import similarity
+    from .selection import select_length
 
     g = gripper_mod.get(gripper_name)
     objs = training.training_set(g, dataset)
@@ -67,20 +69,26 @@ def similarity_matrix(dataset, gripper_name, csv_path, png_path, as_json):
         raise WorkbenchError(f"dataset {dataset!r} has no objects with measured C_combined for gripper {g.name!r}")
     method = CPD()
     with rich_progress("similarity matrix", enabled=None if not as_json else False) as progress:
-        state = method.fit(objs, g, progress)
-        rms, stats = method.engine(g).matrix(state["clouds"], progress)
-    sim = similarity(rms, float(method.params["length_mm"]))
+        clouds = CPD(**{**method.get_params(), "length_mm": DEFAULT_LENGTH_MM}).fit(objs, g, progress)["clouds"]
+        rms, stats = method.engine(g).matrix(clouds, progress)
+    length = method.params["length_mm"]
+    if length == "loo":  # the length the method would choose on this dataset
+        length = select_length(rms, np.array([o.c_combined for o in objs]), int(method.params["k"]),
+                               names=[o.name for o in objs])[0] if len(objs) > int(method.params["k"]) \
+            else DEFAULT_LENGTH_MM
+    sim = similarity(rms, float(length))
+    state = {"names": [o.name for o in objs]}
     names = state["names"]
     if csv_path:
         write_csv(csv_path, names, sim)
     if png_path:
         write_png(png_path, sim)
     if as_json:
-        echo_json({"dataset": dataset, "gripper": g.name, "objects": names, "similarity": sim, "rms_mm": rms,
-                   **stats})
+        echo_json({"dataset": dataset, "gripper": g.name, "objects": names, "length_mm": float(length),
+                   "similarity": sim, "rms_mm": rms, **stats})
         return
     click.echo(f"{len(names)} objects, {stats['pairs']} pairs: {stats['computed']} registered, "
-               f"{stats['cached']} from the cache, {stats['seconds']:.1f} s")
+               f"{stats['cached']} from the cache, {stats['seconds']:.1f} s; similarity length {float(length):g} mm")
     for path in (csv_path, png_path):
         if path:
             click.echo(f"wrote {path}")

@@ -22,7 +22,7 @@ import numpy as np
 from .clouds import Cloud, CloudParams
 from .registration import CPDParams, PairResult, register_pair, screen_pair
 
-SCHEME = "coarse-to-fine-v2"  # bump when register_pair changes its answers
+SCHEME = "coarse-to-fine-v3"  # bump when register_pair changes its answers
 
 
 def similarity(rms_mm, length_mm: float):
@@ -102,6 +102,21 @@ class Engine:
     def canonical(x: Cloud, y: Cloud) -> tuple[Cloud, Cloud]:
         return (x, y) if x.key <= y.key else (y, x)
 
+    def _register(self, jobs: list[tuple[tuple[str, str], tuple[Cloud, Cloud]]], progress=None, message=""):
+        """Register the (key pair, (source, target)) jobs two at a time, store each result, yield them."""
+        def run(job):
+            k, (a, b) = job
+            r = register_pair(a, b, self.cpd_params)
+            self.cache.put(self.settings, k[0], k[1], r)
+            return k, r
+
+        with ThreadPoolExecutor(self.workers) as ex:
+            for done, (k, r) in enumerate(ex.map(run, jobs), 1):
+                self.computed += 1
+                if progress:
+                    progress(done, len(jobs), message)
+                yield k, r
+
     def scores(self, query: Cloud, pool: list[Cloud], progress=None) -> list[PairScore]:
         """Residual of the query against every cloud of the pool: from the cache, else registered (in parallel)."""
         pairs = [self.canonical(query, c) for c in pool]
@@ -116,24 +131,10 @@ class Engine:
                 out[i] = PairScore(*known[k], True)
             else:
                 todo.setdefault(k, []).append(i)
-        if todo:
-            jobs = [(k, pairs[idx[0]]) for k, idx in todo.items()]
-            done = 0
-
-            def run(job):
-                k, (a, b) = job
-                r = register_pair(a, b, self.cpd_params)
-                self.cache.put(self.settings, k[0], k[1], r)
-                return k, r
-
-            with ThreadPoolExecutor(self.workers) as ex:
-                for k, r in ex.map(run, jobs):
-                    self.computed += 1
-                    for i in todo[k]:
-                        out[i] = PairScore(r.rms_mm, r.rotation_deg, False)
-                    done += 1
-                    if progress:
-                        progress(done, len(jobs), "registering")
+        jobs = [(k, pairs[idx[0]]) for k, idx in todo.items()]
+        for k, r in self._register(jobs, progress, "registering"):
+            for i in todo[k]:
+                out[i] = PairScore(r.rms_mm, r.rotation_deg, False)
         return out
 
     def shortlist(self, query: Cloud, pool: list[Cloud], n: int) -> list[int]:
@@ -154,36 +155,17 @@ class Engine:
     def matrix(self, clouds: list[Cloud], progress=None) -> tuple[np.ndarray, dict]:
         """Symmetric matrix of residuals (mm); only pairs missing from the cache are registered."""
         n = len(clouds)
+        before, t0 = self.computed, time.perf_counter()
+        canon = {(i, j): self.canonical(clouds[i], clouds[j]) for i in range(n) for j in range(i + 1, n)}
+        uniq = {(a.key, b.key): (a, b) for a, b in canon.values() if a.key != b.key}
+        results = {k: v[0] for k, v in self.cache.get(self.settings, list(uniq)).items()}
+        jobs = [(k, ab) for k, ab in uniq.items() if k not in results]  # one batch: both cores busy across rows
+        for k, r in self._register(jobs, progress, "registering pairs"):
+            results[k] = r.rms_mm
         rms = np.zeros((n, n))
-        before = self.computed
-        t0 = time.perf_counter()
-        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-        # one batch, so the thread pool keeps both cores busy across rows
-        keys = {}
-        for i, j in pairs:
-            a, b = self.canonical(clouds[i], clouds[j])
-            keys[(i, j)] = (a, b)
-        uniq = {}
-        for (i, j), (a, b) in keys.items():
-            uniq.setdefault((a.key, b.key), (a, b))
-        known = self.cache.get(self.settings, [k for k in uniq if k[0] != k[1]])
-        jobs = [(k, ab) for k, ab in uniq.items() if k[0] != k[1] and k not in known]
-        results = {k: v[0] for k, v in known.items()}
-        if jobs:
-            def run(job):
-                k, (a, b) = job
-                r = register_pair(a, b, self.cpd_params)
-                self.cache.put(self.settings, k[0], k[1], r)
-                return k, r
-
-            with ThreadPoolExecutor(self.workers) as ex:
-                for done, (k, r) in enumerate(ex.map(run, jobs), 1):
-                    self.computed += 1
-                    results[k] = r.rms_mm
-                    if progress:
-                        progress(done, len(jobs), "registering pairs")
-        for (i, j), (a, b) in keys.items():
+        for (i, j), (a, b) in canon.items():
             rms[i, j] = rms[j, i] = 0.0 if a.key == b.key else results[(a.key, b.key)]
-        stats = {"pairs": len(pairs), "computed": self.computed - before, "cached": len(pairs) - (self.computed - before),
+        computed = self.computed - before
+        stats = {"pairs": len(canon), "computed": computed, "cached": len(canon) - computed,
                  "seconds": time.perf_counter() - t0}
         return rms, stats

@@ -6,8 +6,12 @@ resolution after the best rigid registration found over the z-rotations of the s
 * `register_reference`: the slow reference — CPD at `reference_mm` (2 mm) from every one of the n rotations.
 * `register_pair`: coarse-to-fine — skip start rotations that the clouds' symmetry makes equivalent, rank the rest
   by a registration-free distance (centroids matched) at the coarse resolution, run CPD at the coarse resolution
-  (5 mm) from the best `coarse_rotations` of them, score each pose on the full-resolution (1 mm) clouds and keep
-  the best; optionally (`refine`) run CPD once more at 3 mm from that pose and sigma^2.
+  (5 mm) from the best `coarse_rotations` of them, keep the pose with the smaller residual on the 3 mm clouds;
+  optionally (`refine`) run CPD once more at 3 mm from that pose and sigma^2.
+* `screen_pair`: one CPD of 10 mm clouds, for the first ranking of a pool (only its best objects are registered).
+
+Both end with the same `polish` (symmetric ICP on the 3 mm clouds) before scoring, so that they are scored at the
+local minimum of the residual in the basin CPD found, whatever resolution CPD ran at.
 
 Scale is fixed to 1 (rustcpd `scale=False`): all clouds are cut to the same disc, and a part's size and curvature
 are what the gripper feels — a 100 mm cylinder scaled up is a 150 mm cylinder, which grips differently.
@@ -30,8 +34,8 @@ class CPDParams:
     coarse_rotations: int = 2  # start rotations registered at the coarse resolution (fast search)
     outlier_weight: float = 0.0  # CPD w (pycpd's default)
     max_iterations: int = 100
-    tolerance: float = 1e-3  # rustcpd's relative tolerance
-    refine: bool = False  # refine the best coarse pose with CPD on the refine cloud (off: see docs/cpd.md)
+    tolerance: float = 1e-3  # rustcpd's tolerance on the change of its objective
+    refine: bool = False  # CPD once more on the 3 mm clouds from the best coarse pose (changed rms < 0.1 mm)
     reference_mm: float = 2.0  # resolution of the slow reference
 
     def key(self) -> dict:
@@ -96,6 +100,35 @@ def cheap_distances(src: Cloud, tgt: Cloud, angles: list[float], which: str = "c
     return out
 
 
+def kabsch(p_mm: np.ndarray, q_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t (row vectors) minimising sum |p R + t - q|^2 over matched pairs."""
+    pc, qc = p_mm.mean(axis=0), q_mm.mean(axis=0)
+    u, _, vt = np.linalg.svd((p_mm - pc).T @ (q_mm - qc))
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    r = u @ np.diag([1.0, 1.0, d]) @ vt
+    return r, qc - pc @ r
+
+
+def polish(src_mm: np.ndarray, tgt_mm: np.ndarray, tgt_tree, m: np.ndarray, t: np.ndarray,
+           max_iterations: int = 30, tol_mm: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric ICP from a CPD pose: nearest neighbours both ways, one rigid fit on all pairs, repeated.
+    It walks down to the local minimum of the very residual that is scored, so the score no longer depends on the
+    resolution CPD ran at (5 mm fast, 2 mm reference): CPD chooses the basin, the polish settles in it."""
+    from scipy.spatial import cKDTree
+
+    last = math.inf
+    for _ in range(max_iterations):
+        moved = src_mm @ m + t
+        d1, j1 = tgt_tree.query(moved)
+        d2, j2 = cKDTree(moved).query(tgt_mm)
+        rms = math.sqrt(0.5 * (np.mean(d1**2) + np.mean(d2**2)))
+        if last - rms < tol_mm:
+            break
+        last = rms
+        m, t = kabsch(np.concatenate([src_mm, src_mm[j2]]), np.concatenate([tgt_mm[j1], tgt_mm]))
+    return m, t
+
+
 def _compose(m1, t1, m2, t2):
     """(x @ m1 + t1) @ m2 + t2 = x @ (m1 m2) + (t1 m2 + t2)."""
     return m1 @ m2, t1 @ m2 + t2
@@ -135,33 +168,40 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
         if best is None or d < best[0]:
             best = (d, angles[i], m, t, s2)
     _, angle, m, t, s2 = best
+    m, t = polish(src.refine_mm, tgt.refine_mm, tgt.tree("refine"), m, t)
     rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
     if p.refine:  # optional: CPD again on the refine clouds, from the coarse pose and variance
         r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4))
         n_reg += 1
         m2, tt2 = _compose(m, t, r2, t2)
+        m2, tt2 = polish(src.refine_mm, tgt.refine_mm, tgt.tree("refine"), m2, tt2)
         rms2 = nn_rms(src.points_mm @ m2 + tt2, tgt.points_mm, tgt.tree())
         if rms2 < rms:  # the search looks for the best pose: a refinement is kept only when it helps
             rms, m, t = rms2, m2, tt2
     return PairResult(rms, angle, m, t, n_reg, time.perf_counter() - t0)
 
 
-def register_reference(src: Cloud, tgt: Cloud, p: CPDParams, parallel: bool = True) -> PairResult:
-    """The slow reference: CPD at p.reference_mm from every start rotation, scored like the fast search."""
+def register_reference(src: Cloud, tgt: Cloud, p: CPDParams, parallel: bool = True,
+                       use_symmetry: bool = False) -> PairResult:
+    """The slow reference: CPD at p.reference_mm from every start rotation, scored like the fast search.
+    use_symmetry: start rotations that the clouds' symmetry makes equivalent are registered once (the benchmark
+    on full grids, where one 2 mm registration takes seconds)."""
     t0 = time.perf_counter()
     a = voxel_downsample(src.points_mm, p.reference_mm)
     b = voxel_downsample(tgt.points_mm, p.reference_mm)
     if min(len(a), len(b)) < 3:
         return _empty()
     best = None
-    for i in range(p.n_rotations):
-        angle = 360.0 * i / p.n_rotations
+    angles = start_angles(src, tgt, p.n_rotations) if use_symmetry else \
+        [360.0 * i / p.n_rotations for i in range(p.n_rotations)]
+    for angle in angles:
         rz = rotation_z(angle)
         r, t, _, _ = rigid_cpd(b, a @ rz, p, parallel=parallel)
         m, t = _compose(rz, np.zeros(3), r, t)
+        m, t = polish(src.refine_mm, tgt.refine_mm, tgt.tree("refine"), m, t)
         rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
         if best is None or rms < best.rms_mm:
             best = PairResult(rms, angle, m, t, 0)
-    best.registrations = p.n_rotations
+    best.registrations = len(angles)
     best.seconds = time.perf_counter() - t0
     return best

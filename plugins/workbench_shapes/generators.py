@@ -62,7 +62,8 @@ def plate(width_mm: float = 200.0, depth_mm: float = 200.0, thickness_mm: float 
 @_pedestal
 def disc(diameter_mm: float = 100.0, thickness_mm: float = 10.0):
     """A flat round plate."""
-    return M.revolved_solid([0.0, diameter_mm / 2], [thickness_mm, thickness_mm])
+    r = np.linspace(0.0, diameter_mm / 2, M.RINGS + 1)
+    return M.revolved_solid(r, np.full(len(r), float(thickness_mm)))
 
 
 @_pedestal
@@ -92,7 +93,7 @@ def tetrahedron(base_side_mm: float = 160.0, form: str = "convex", base_mm: floa
     e = 2.0  # the cutter pokes through the top so the boolean never meets a coplanar face
     k = (h + e) / h
     cutter = M.hull(np.vstack([np.column_stack([tri * k, np.full(3, top + e)]), [[0.0, 0.0, base_mm]]]))
-    return M.difference(M.box(width, width, 0.0, top), [cutter])
+    return M.difference(M.block(width, width, 0.0, top), [cutter])
 
 
 @_pedestal
@@ -140,7 +141,7 @@ def beads(diameter_mm: float = 10.0, spacing: float = 0.0, width_mm: float = 200
     # all beads as one mesh of disjoint (or touching) solids, then one union with the plate
     v = (unit.vertices[None, :, :] + centres[:, None, :]).reshape(-1, 3)
     f = (unit.faces[None, :, :] + (np.arange(len(centres)) * len(unit.vertices))[:, None, None]).reshape(-1, 3)
-    return Parts([M.box(width_mm, width_mm, 0.0, thickness_mm), M._mesh(v, f)])
+    return Parts([M.block(width_mm, width_mm, 0.0, thickness_mm), M._mesh(v, f)])
 
 
 @_pedestal
@@ -190,11 +191,8 @@ def orb(diameter_mm: float = 150.0, form: str = "convex", base_mm: float = 10.0,
     top = base_mm + R
     e = 2.0
     # the cutter: the bowl's half-sphere with a short column above the rim, so it crosses the top face
-    cutter = M.revolved_solid(r, e + zc, z_bottom_mm=0.0)
-    mirror = np.eye(4)
-    mirror[2, 2], mirror[2, 3] = -1.0, top + e  # z -> top + e - z: the dome becomes a bowl down to base_mm
-    cutter.apply_transform(mirror)
-    return M.difference(M.box(width, width, 0.0, top), [cutter])
+    cutter = M.mirror_z(M.revolved_solid(r, e + zc, z_bottom_mm=0.0), top + e)  # the dome becomes a bowl
+    return M.difference(M.block(width, width, 0.0, top), [cutter])
 
 
 @_pedestal
@@ -204,19 +202,14 @@ def cone(angle_deg: float = 90.0, form: str = "convex", base_diameter_mm: float 
     inverse cone) in a square block."""
     R = base_diameter_mm / 2
     h = R * _slope(angle_deg)
+    r = np.linspace(0.0, R, M.RINGS + 1)
     if _form(form) == "convex":
-        return M.revolved_solid([0.0, R], [base_mm + h, base_mm])
+        return M.revolved_solid(r, base_mm + h * (1 - r / R))
     width = max(min_width_mm, base_diameter_mm + 2 * rim_mm)
     top = base_mm + h
-    e = 2.0  # the cutter pokes through the top
-    cutter = _apex_down_cone(R * (h + e) / h, base_mm, top + e)
-    return M.difference(M.box(width, width, 0.0, top), [cutter])
-
-
-def _apex_down_cone(radius_mm, z_apex_mm, z_top_mm, sections: int = M.CIRCLE_SECTIONS):
-    t = np.arange(sections) * (2 * np.pi / sections)
-    rim = np.column_stack([radius_mm * np.cos(t), radius_mm * np.sin(t), np.full(sections, z_top_mm)])
-    return M.hull(np.vstack([rim, [[0.0, 0.0, z_apex_mm]]]))
+    e = 2.0  # the cutter: the cone upside down with a short column above the rim, crossing the top face
+    cutter = M.mirror_z(M.revolved_solid(r, e + h * (1 - r / R), z_bottom_mm=0.0), top + e)
+    return M.difference(M.block(width, width, 0.0, top), [cutter])
 
 
 @_pedestal
@@ -234,7 +227,7 @@ def pyramid(angle_deg: float = 90.0, form: str = "convex", base_side_mm: float =
     top = base_mm + h
     e = 2.0
     cutter = M.hull(np.vstack([np.column_stack([sq * (h + e) / h, np.full(4, top + e)]), [[0.0, 0.0, base_mm]]]))
-    return M.difference(M.box(width, width, 0.0, top), [cutter])
+    return M.difference(M.block(width, width, 0.0, top), [cutter])
 
 
 @_pedestal
@@ -261,7 +254,7 @@ def perforated_plate(hole_diameter_mm: float = 5.0, pitch_mm: float = 15.0, regi
     unit = M.cylinder_z(r, -1.0, thickness_mm + 1.0, sections=48)
     v = (unit.vertices[None] + np.column_stack([xy, np.zeros(len(xy))])[:, None]).reshape(-1, 3)
     f = (unit.faces[None] + (np.arange(len(xy)) * len(unit.vertices))[:, None, None]).reshape(-1, 3)
-    return M.difference(M.box(width_mm, width_mm, 0.0, thickness_mm), [M._mesh(v, f)])
+    return M.difference(M.block(width_mm, width_mm, 0.0, thickness_mm), [M._mesh(v, f)])
 
 
 @_pedestal

@@ -83,6 +83,17 @@ def revolved_solid(r_mm, z_mm, z_bottom_mm: float = 0.0, sections: int = CIRCLE_
     return _mesh(np.vstack(verts), np.vstack(faces))
 
 
+def mirror_z(mesh: trimesh.Trimesh, z_sum_mm: float) -> trimesh.Trimesh:
+    """z -> z_sum - z (trimesh flips the winding with it, so the solid stays outward-oriented)."""
+    t = np.eye(4)
+    t[2, 2], t[2, 3] = -1.0, z_sum_mm
+    mesh.apply_transform(t)
+    return mesh
+
+
+RINGS = 16  # rings of a flat or conical revolved top: keeps its triangles short (cheap to rasterise)
+
+
 def hull(points_mm) -> trimesh.Trimesh:
     """The convex hull of a few exact corner points (pyramids, tetrahedra, cones)."""
     return trimesh.convex.convex_hull(np.asarray(points_mm, float))
@@ -92,6 +103,15 @@ def box(size_x_mm, size_y_mm, z0_mm, z1_mm) -> trimesh.Trimesh:
     m = trimesh.creation.box((size_x_mm, size_y_mm, z1_mm - z0_mm))
     m.apply_translation((0.0, 0.0, (z0_mm + z1_mm) / 2))
     return m
+
+
+def block(size_x_mm, size_y_mm, z0_mm, z1_mm, cell_mm: float = 10.0) -> trimesh.Trimesh:
+    """A box whose top is split into cells of about cell_mm: the base of a boolean cut. A boolean keeps the faces
+    it does not cut, so the cut top is triangulated within cells, never into plate-long slivers (which would
+    make rasterising the mesh slow: a triangle costs as much as its bounding box)."""
+    x = np.linspace(-size_x_mm / 2, size_x_mm / 2, int(np.ceil(size_x_mm / cell_mm)) + 1)
+    y = np.linspace(-size_y_mm / 2, size_y_mm / 2, int(np.ceil(size_y_mm / cell_mm)) + 1)
+    return heightfield_solid(x, y, np.full((len(y), len(x)), float(z1_mm)), z0_mm)
 
 
 def cylinder_z(radius_mm, z0_mm, z1_mm, sections: int = CIRCLE_SECTIONS, xy_mm=(0.0, 0.0)) -> trimesh.Trimesh:

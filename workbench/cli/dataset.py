@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import click
 
 from .common import echo_json, fmt, json_option
@@ -148,8 +150,12 @@ def export(name, out_dir, gripper_name, as_json):
 @click.option("--yes", "-y", is_flag=True, help="Do not ask.")
 def delete(name, yes):
     """Delete dataset NAME with its objects and their results (geometry files stay in the workspace)."""
+    from ..errors import WorkbenchError
+
     with _store() as st:
         st.get_dataset(name)
+        if not yes and not sys.stdin.isatty():
+            raise WorkbenchError("not a terminal to ask on: give --yes to delete")
         if not yes and not click.confirm(f"delete dataset {name!r} with all its objects and results?", default=False,
                                          err=True):
             raise click.exceptions.Abort()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import click
 
 from .common import echo_json, fmt, json_option
@@ -228,6 +230,8 @@ def delete(object_name, gripper_name, attempt_ids, dataset, yes):
         if not object_name or not gripper_name:
             raise WorkbenchError("give OBJECT and --gripper G, or --attempt ID")
         obj = st.get_object(object_name, dataset)
+        if not yes and not sys.stdin.isatty():
+            raise WorkbenchError("not a terminal to ask on: give --yes to delete")
         if not yes and not click.confirm(f"delete every result of {obj['name']!r} for gripper {gripper_name!r}?",
                                          default=False, err=True):
             raise click.exceptions.Abort()

@@ -12,7 +12,10 @@ def tui(file, gripper_name):
     """Start the terminal workbench (optionally assessing FILE)."""
     from ..tui.app import WorkbenchApp
 
-    WorkbenchApp(file=file, gripper_name=gripper_name).run()
+    app = WorkbenchApp(file=file, gripper_name=gripper_name)
+    app.run()
+    if app.return_code:  # the app stopped on an error (Textual has printed its traceback)
+        raise SystemExit(app.return_code)
 
 
 COMMANDS = [tui]

@@ -43,8 +43,7 @@ def _print(res, g, show_objects) -> None:
     con = console()
     t = Table(title=f"validation for {g.name}: {res['n_training']} training, {res['n_validation']} validation "
                     f"objects{' (--fast)' if res['fast'] else ''}, {res['seconds']:.1f} s", title_justify="left")
-    for c in ("method", "in-sample RMSE N", "LOO RMSE N", "LOO FP", "LOO FN", "validation RMSE N", "val FP",
-              "val FN", "s"):
+    for c in ("method", "fit RMSE N", "LOO RMSE N", "LOO FP", "LOO FN", "val RMSE N", "val FP", "val FN", "s"):
         t.add_column(c, justify="left" if c == "method" else "right")
     for name, m in res["methods"].items():
         if m.get("error"):

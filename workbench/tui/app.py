@@ -36,6 +36,18 @@ def _start_resource_tracker() -> None:
         pass
 
 
+def _no_wait_executor():
+    """The loop's default executor (where Textual runs thread workers), whose shutdown does not wait for running
+    jobs, so leaving the app never waits for a fit to finish (see `WorkbenchApp.run`)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    class NoWait(ThreadPoolExecutor):
+        def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+            super().shutdown(wait=False, cancel_futures=True)
+
+    return NoWait(thread_name_prefix="workbench-job")
+
+
 class WorkbenchApp(App):
     TITLE = "Grip Workbench"
     CSS_PATH = "app.tcss"
@@ -61,6 +73,11 @@ class WorkbenchApp(App):
         self.gripper_name = gripper_name or "default"
         self.assessed_path: str | None = None  # the part last loaded on the assess screen
 
+    def on_load(self) -> None:
+        import asyncio
+
+        asyncio.get_running_loop().set_default_executor(_no_wait_executor())
+
     def on_mount(self) -> None:
         from ..errors import WorkbenchError
         from ..gripper import get
@@ -71,6 +88,24 @@ class WorkbenchApp(App):
             self.notify(f"{exc}; using 'default'", severity="error", timeout=8)
             self.gripper_name = "default"
         self.switch_mode("assess")
+
+    def run(self, *args, **kwargs):
+        """Run until quit. Work still running in background threads then is abandoned at once: those threads
+        cannot be interrupted, the interpreter would wait for them (a first fit can take minutes), and every
+        write of the core is atomic, so stopping the process leaves nothing half-written."""
+        import os
+        import sys
+
+        from .common import busy_jobs
+
+        result = super().run(*args, **kwargs)
+        n = busy_jobs()
+        if n:
+            print(f"workbench: stopped {n} background job{'s' if n > 1 else ''}", file=sys.stderr)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(self.return_code or 0)
+        return result
 
     # ------------------------------------------------------------------ actions
     def action_help(self) -> None:

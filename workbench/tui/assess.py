@@ -9,18 +9,22 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from pathlib import Path
 
 from rich.text import Text
-from textual import on, work
+from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
-from textual.widgets import Button, DataTable, Input, Label, Select, SelectionList, Static
+from textual.widgets import Button, Checkbox, DataTable, Input, Label, Select, SelectionList, Static
 from textual.widgets.selection_list import Selection
 
-from .common import WorkbenchScreen, error_text, fmt, gripper_select, parse_float, pct, refresh_gripper_select
+from .common import (
+    WorkbenchScreen, WorkProgress, error_text, fmt, gripper_select, parse_float, pct, refresh_gripper_select,
+    thread_worker, worker_progress,
+)
 from .picture import BASE_LAYERS, GridPicture, Legend, display_grid, method_masks, picture
 
 COLUMNS = [("method", "method"), ("c", "C"), ("force", "F N"), ("grasp", "grasp"), ("s_d", "S_perm D"),
@@ -132,6 +136,8 @@ class AssessScreen(WorkbenchScreen):
         self._order: list[str] = []
         self._layer_on = {key: True for key, _ in BASE_LAYERS}
         self._shown_method: str | None = None
+        self._shown = None  # (displayed grid, its masks) of the method whose picture is shown
+        self._options = None
 
     # ------------------------------------------------------------------ layout
     def compose_body(self) -> ComposeResult:
@@ -139,15 +145,21 @@ class AssessScreen(WorkbenchScreen):
             yield Label("Part ", classes="label")
             yield Input(placeholder="path to a mesh or point cloud, Enter to assess (ctrl+o: browse)", id="path",
                         compact=True)
+            yield Label(" units ", classes="label")
+            yield Select([("mm", "mm"), ("m", "m"), ("in", "in")], value="mm", id="units", allow_blank=False,
+                         compact=True)
             yield Button("Browse", id="browse", compact=True)
         with Horizontal(classes="row"):
             yield Label("Gripper ", classes="label")
             yield gripper_select(self.app)
             yield Label(" Δp ", classes="label")
             yield Input(id="dp", compact=True, classes="number")
-            yield Label(" bar  units ", classes="label")
-            yield Select([("mm", "mm"), ("m", "m"), ("in", "in")], value="mm", id="units", allow_blank=False,
-                         compact=True)
+            yield Label(" bar ", classes="label")
+            # the verdict rules of `workbench predict --gate/--no-gate --conservative`
+            yield Checkbox("gate", True, id="gate", compact=True,
+                           tooltip="the permeability check at the porous diameter gates every method (paper 4.6)")
+            yield Checkbox("conservative", False, id="conservative", compact=True,
+                           tooltip="graspable only if the interval's lower end reaches the threshold")
             yield Button("Assess", id="run", variant="primary", compact=True)
         table = DataTable(id="methods", cursor_type="row", zebra_stripes=True)
         for key, label in COLUMNS:
@@ -161,6 +173,8 @@ class AssessScreen(WorkbenchScreen):
                 yield Legend(id="legend")
 
     def on_mount(self) -> None:
+        self._started = 0.0
+        self.set_interval(1.0, self._tick_pending)
         self.active_gripper_changed()
         self.query_one("#path", Input).focus()
         file = getattr(self.app, "file", None)
@@ -244,16 +258,32 @@ class AssessScreen(WorkbenchScreen):
         self.workers.cancel_group(self, "assess")
         self._gripper = g
         self.query_one("#detail", Static).update(Text(f"loading {path} …", style="dim"))
+        self._options = self._verdict_options()
         self._load(self._run_id, path, units, g, dp_bar)
         if isinstance(self.focused, Input):
             self.query_one("#methods", DataTable).focus()
+
+    def _verdict_options(self):
+        """The core's verdict options (gate, conservative) as checked, when this core has them."""
+        from .. import assess
+
+        options = getattr(assess, "Options", None)
+        if options is None:
+            return None
+        return options(gate=self.query_one("#gate", Checkbox).value,
+                       conservative=self.query_one("#conservative", Checkbox).value)
+
+    @on(Checkbox.Changed)
+    def _verdict_changed(self) -> None:
+        if self._order:  # a part is loaded: answer again under the new rule (grids are in memory)
+            self.action_run()
 
     def _problem(self, message: str) -> None:
         self.query_one("#detail", Static).update(Text(message, style="bold red"))
         self.notify(message, severity="error", timeout=6)
 
     # ------------------------------------------------------------------ workers
-    @work(thread=True, group="assess", exit_on_error=False)
+    @thread_worker("assess")
     def _load(self, run: int, path: str, units: str, g, dp_bar: float) -> None:
         from .. import assess, geometry
 
@@ -269,10 +299,34 @@ class AssessScreen(WorkbenchScreen):
         except Exception as exc:  # noqa: BLE001 - a bad file is a message, never a crash
             self.post_message(PartFailed(run, error_text(exc)))
             return
+        if any(m.needs_training and m.stored_state(g) is None for m in methods):
+            self._first_use_dataset()
         self._store, self._store_key = store, key
         self.post_message(PartLoaded(run, store, methods, g, dp_bar))
 
-    @work(thread=True, group="assess", exit_on_error=False)
+    def _first_use_dataset(self) -> None:
+        """A workspace without any dataset gets the shipped training dataset before a method is fitted on it (the
+        store would build it anyway); built here so its progress shows on the screen."""
+        from ..errors import WorkbenchError
+
+        try:
+            from .. import datasets
+            from .data_access import opened
+
+            with opened() as s:
+                if s.list_datasets():
+                    return
+                datasets.build_dataset("paper-training", store=s, progress=worker_progress(self, "first-use"))
+        except (ImportError, WorkbenchError, OSError) as exc:
+            self.post_message(WorkProgress("first-use", 0, 0, f"cannot build the training dataset: {exc}"))
+
+    def on_work_progress(self, message: WorkProgress) -> None:
+        if message.key == "first-use":
+            done = f" {message.done}/{message.total}" if message.total else ""
+            self.query_one("#detail", Static).update(
+                Text(f"first use: building the paper-training dataset{done} {message.text}", style="yellow"))
+
+    @thread_worker("assess")
     def _predict(self, run: int, method, store: GridStore, g, dp_bar: float) -> None:
         from textual.worker import get_current_worker
 
@@ -281,7 +335,8 @@ class AssessScreen(WorkbenchScreen):
         worker = get_current_worker()
         view = GridView(store)
         # predict_one turns any failure into this method's error and times everything, a first fit included
-        pred = assess.predict_one(method, store.geom, g, dp_bar, grids=view)
+        kwargs = {"options": self._options} if self._options is not None else {}
+        pred = assess.predict_one(method, store.geom, g, dp_bar, grids=view, **kwargs)
         if not worker.is_cancelled:
             self.post_message(MethodDone(run, method.name, pred, view.first()))
 
@@ -307,8 +362,19 @@ class AssessScreen(WorkbenchScreen):
                  f"{len(message.methods)} methods running", style="dim"))
         if not message.methods:
             self.query_one("#detail", Static).update("No methods are registered.")
+        self._started = time.monotonic()
         for m in message.methods:
             self._predict(message.run, m, message.store, message.gripper, message.dp_bar)
+
+    def _tick_pending(self) -> None:
+        """The time column of a method still running counts up, so a slow one is seen to be working."""
+        pending = [n for n in self._order if n not in self._predictions]
+        if not pending:
+            return
+        table = self.query_one("#methods", DataTable)
+        elapsed = f"{time.monotonic() - self._started:.0f}s…"
+        for name in pending:
+            table.update_cell(name, "secs", elapsed, update_width=True)
 
     def on_method_done(self, message: MethodDone) -> None:
         if message.run != self._run_id:
@@ -397,7 +463,7 @@ class AssessScreen(WorkbenchScreen):
         self._draw(name)
 
     def _draw(self, name: str) -> None:
-        if not hasattr(self, "_shown"):
+        if self._shown is None:
             return
         shown, masks = self._shown
         rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks)

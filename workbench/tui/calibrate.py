@@ -4,15 +4,17 @@ time), look at the RMSE-over-diameter curve, then accept (written to the gripper
 from __future__ import annotations
 
 from rich.text import Text
-from textual import on, work
+from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import Button, Checkbox, Label, ProgressBar, Select, Static
 
-from .common import WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, \
-    worker_progress
+from .common import (
+    WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, thread_worker,
+    worker_progress,
+)
 from .compare import ALL_DATASETS
 
 
@@ -77,7 +79,7 @@ class CalibrateScreen(WorkbenchScreen):
             yield Button("Accept", id="accept", variant="success", compact=True, disabled=True)
             yield Button("Discard", id="discard", compact=True, disabled=True)
         with Horizontal(classes="row"):
-            yield ProgressBar(id="progress", show_eta=True)
+            yield ProgressBar(total=1, id="progress", show_eta=True)
             yield Static("", id="status", classes="status")
         with Horizontal(id="result"):
             yield Vertical(Static("Start a calibration to see its RMSE-over-diameter curve.", id="curve-empty"),
@@ -143,7 +145,7 @@ class CalibrateScreen(WorkbenchScreen):
                 w.cancel()
                 self.query_one("#status", Static).update("cancelling …")
 
-    @work(thread=True, group="calibrate", exit_on_error=False)
+    @thread_worker("calibrate")
     def _calibrate(self, method: str, g, dataset, fast: bool) -> None:
         from ..calibrate import calibrate
         from ..progress import Cancelled
@@ -164,10 +166,10 @@ class CalibrateScreen(WorkbenchScreen):
 
     def on_calibration_done(self, message: CalibrationDone) -> None:
         status = self.query_one("#status", Static)
+        self.query_one("#progress", ProgressBar).update(total=1, progress=1 if message.result else 0)
         self._buttons(False, message.result is not None)
         if message.cancelled:
             status.update(Text("cancelled: nothing was written", style="yellow"))
-            self.query_one("#progress", ProgressBar).update(total=100, progress=0)
             return
         if message.problem:
             status.update(Text(message.problem, style="red"))

@@ -5,9 +5,11 @@ Nothing here imports the heavy core modules at import time: the first screen mus
 
 from __future__ import annotations
 
+import contextlib
 import math
+import threading
 import time
-from typing import Callable
+from typing import Callable, Iterator
 
 from textual.app import ComposeResult
 from textual.message import Message
@@ -151,6 +153,49 @@ def fmt(value, spec: str = ".3f", none: str = "–") -> str:
 
 def pct(value) -> str:
     return fmt(None if value is None else 100.0 * value, ".1f") + ("%" if value is not None else "")
+
+
+# ----------------------------------------------------------------------------- background jobs
+
+_jobs: set = set()
+_jobs_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def background_job() -> Iterator[None]:
+    """Wrap the body of a thread worker: the app knows at exit whether work is still running (a thread cannot be
+    stopped from outside, and a fit or a dataset build may run for minutes)."""
+    token = object()
+    with _jobs_lock:
+        _jobs.add(token)
+    try:
+        yield
+    finally:
+        with _jobs_lock:
+            _jobs.discard(token)
+
+
+def busy_jobs() -> int:
+    with _jobs_lock:
+        return len(_jobs)
+
+
+def thread_worker(group: str, exclusive: bool = False):
+    """`@work(thread=True)` for the screens' long jobs: counted as a background job while it runs, and its
+    errors are the job's to report (each body catches and posts them), never the app's crash."""
+    import functools
+
+    from textual import work
+
+    def decorate(fn):
+        @functools.wraps(fn)
+        def body(*args, **kwargs):
+            with background_job():
+                return fn(*args, **kwargs)
+
+        return work(thread=True, group=group, exclusive=exclusive, exit_on_error=False)(body)
+
+    return decorate
 
 
 # ----------------------------------------------------------------------------- progress from workers

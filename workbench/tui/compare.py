@@ -10,16 +10,17 @@ import csv
 import math
 
 from rich.text import Text
-from textual import on, work
+from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.message import Message
 from textual.widgets import Button, Checkbox, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
 
-from .common import WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, \
-    worker_progress
-
+from .common import (
+    WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, thread_worker,
+    worker_progress,
+)
 OUTCOME_STYLE = {"FP": "bold white on red", "FN": "bold black on yellow"}
 ALL_DATASETS = "__all__"
 
@@ -64,6 +65,9 @@ class CompareScreen(WorkbenchScreen):
         Binding("escape", "cancel", "Cancel", id="compare.cancel"),
         Binding("s", "sort", "Sort by column", id="compare.sort"),
         Binding("ctrl+e", "export", "Export CSV", id="compare.export"),
+        Binding("o", "tab('tab-objects')", "Objects tab", show=False, id="compare.tab-objects"),
+        Binding("r", "tab('tab-rmse')", "RMSE tab", show=False, id="compare.tab-rmse"),
+        Binding("p", "tab('tab-scatter')", "Scatter tab", show=False, id="compare.tab-scatter"),
     ]
 
     def __init__(self):
@@ -81,10 +85,10 @@ class CompareScreen(WorkbenchScreen):
             yield Label(" Gripper ", classes="label")
             yield gripper_select(self.app)
             yield Checkbox("fast", id="fast", compact=True)
+        with Horizontal(classes="row"):
             yield Button("Run", id="run", variant="primary", compact=True)
             yield Button("Cancel", id="cancel", compact=True, disabled=True)
-        with Horizontal(classes="row"):
-            yield ProgressBar(id="progress", show_eta=False)
+            yield ProgressBar(total=1, id="progress", show_eta=False)
             yield Static("", id="status", classes="status")
         with TabbedContent(id="tabs"):
             with TabPane("Objects", id="tab-objects"):
@@ -143,7 +147,7 @@ class CompareScreen(WorkbenchScreen):
                 w.cancel()
                 self.query_one("#status", Static).update("cancelling after the current step …")
 
-    @work(thread=True, group="compare", exit_on_error=False)
+    @thread_worker("compare")
     def _compare(self, g, dataset, fast: bool) -> None:
         from ..progress import Cancelled
         from ..validate import validate
@@ -164,12 +168,12 @@ class CompareScreen(WorkbenchScreen):
         self.query_one("#status", Static).update(message.text[:60])
 
     def on_compare_done(self, message: CompareDone) -> None:
+        self.query_one("#progress", ProgressBar).update(total=1, progress=1 if message.result else 0)
         self.query_one("#run", Button).disabled = False
         self.query_one("#cancel", Button).disabled = True
         status = self.query_one("#status", Static)
         if message.cancelled:
             status.update(Text("cancelled", style="yellow"))
-            self.query_one("#progress", ProgressBar).update(total=100, progress=0)
             return
         if message.problem:
             status.update(Text(message.problem, style="red"))
@@ -254,6 +258,9 @@ class CompareScreen(WorkbenchScreen):
         plt.ylabel("predicted")
         plt.xlim(0, top)
         plt.ylim(0, top)
+
+    def action_tab(self, pane: str) -> None:
+        self.query_one("#tabs", TabbedContent).active = pane
 
     def action_sort(self) -> None:
         """Sort the objects by the column under the cursor (again: the other way round)."""

@@ -5,21 +5,21 @@ as TOML to the workspace), and choose the active gripper."""
 from __future__ import annotations
 
 from rich.text import Text
-from textual import on, work
+from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import Button, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
 
-from .common import WorkProgress, WorkbenchScreen, error_text, fmt, worker_progress
+from .common import WorkProgress, WorkbenchScreen, error_text, fmt, thread_worker, worker_progress
 from .data_access import field, opened
 from .picture import GridPicture, display_grid, picture
 
 PAPER_DATASET = "paper-training"
 GRIPPER_FIELDS = [  # (key, label) of the fields an operator edits; `methods` (calibrations) is copied as it is
     ("name", "name"), ("description", "description"), ("diameter_mm", "diameter / mm"),
-    ("porous_diameter_mm", "porous diameter / mm"), ("a_tmax_mm2", "A_tmax / mm² (blank: πD²/4)"),
+    ("porous_diameter_mm", "porous diameter / mm"), ("a_tmax_mm2", "A_tmax / mm² (blank: auto)"),
     ("dp_max_bar", "Δp max / bar"), ("threshold_c", "threshold C"),
     ("gate_max_porous_permeability", "gate: max open porous"), ("membrane", "membrane"),
     ("granulate", "granulate"), ("filling", "filling"),
@@ -82,6 +82,8 @@ class DataScreen(WorkbenchScreen):
         Binding("c", "copy_gripper", "Copy gripper", id="data.copy"),
         Binding("e", "edit_gripper", "Edit gripper", id="data.edit"),
         Binding("a", "activate", "Make active", id="data.activate"),
+        Binding("d", "tab('tab-datasets')", "Datasets tab", show=False, id="data.tab-datasets"),
+        Binding("g", "tab('tab-grippers')", "Grippers tab", show=False, id="data.tab-grippers"),
     ]
 
     def __init__(self):
@@ -97,12 +99,12 @@ class DataScreen(WorkbenchScreen):
                     yield Button("Build paper dataset", id="build", compact=True)
                     yield Button("Cancel", id="cancel", compact=True, disabled=True)
                 with Horizontal(classes="row"):
-                    yield ProgressBar(id="progress", show_eta=True)
+                    yield ProgressBar(total=1, id="progress", show_eta=True)
                     yield Static("", id="status", classes="status")
                 with Horizontal(id="objects-box"):
                     table = DataTable(id="objects", cursor_type="row", zebra_stripes=True)
-                    for key, label in [("name", "object"), ("category", "category"), ("split", "split"),
-                                       ("c", "C meas."), ("n", "n"), ("r2", "R²")]:
+                    for key, label in [("name", "object"), ("c", "C meas."), ("n", "n"), ("r2", "R²"),
+                                       ("category", "category"), ("split", "split")]:
                         table.add_column(label, key=key)
                     yield table
                     with Vertical(id="object-view"):
@@ -172,9 +174,9 @@ class DataScreen(WorkbenchScreen):
         for o in objects:
             name = field(o, "name")
             r = results.get(name)
-            table.add_row(name, field(o, "category", ""), field(o, "split", ""),
-                          fmt(field(r, "c_combined") if r else None), str(field(r, "n_attempts", 0) or 0) if r else "",
-                          fmt(field(r, "r2") if r else None, ".3f"), key=name)
+            table.add_row(name, fmt(field(r, "c_combined") if r else None),
+                          str(field(r, "n_attempts", 0) or 0) if r else "", fmt(field(r, "r2") if r else None, ".3f"),
+                          field(o, "category", ""), field(o, "split", ""), key=name)
         self.query_one("#status", Static).update(f"{len(objects)} objects · C for gripper {gname}")
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
@@ -185,7 +187,7 @@ class DataScreen(WorkbenchScreen):
         elif event.data_table.id == "grippers" and event.row_key is not None:
             self._show_gripper(event.row_key.value)
 
-    @work(thread=True, group="object-grid", exclusive=True, exit_on_error=False)
+    @thread_worker("object-grid", exclusive=True)
     def _load_grid(self, dataset: str, name: str) -> None:
         from textual.worker import get_current_worker
 
@@ -242,7 +244,7 @@ class DataScreen(WorkbenchScreen):
                 w.cancel()
                 self.query_one("#status", Static).update("cancelling …")
 
-    @work(thread=True, group="build", exit_on_error=False)
+    @thread_worker("build")
     def _build(self, name: str) -> None:
         from ..progress import Cancelled
 
@@ -264,6 +266,7 @@ class DataScreen(WorkbenchScreen):
             self.query_one("#status", Static).update(message.text[:50])
 
     def on_build_done(self, message: BuildDone) -> None:
+        self.query_one("#progress", ProgressBar).update(total=1, progress=1 if message.summary else 0)
         self.query_one("#build", Button).disabled = False
         self.query_one("#cancel", Button).disabled = True
         status = self.query_one("#status", Static)
@@ -321,6 +324,10 @@ class DataScreen(WorkbenchScreen):
         if action in ("copy_gripper", "edit_gripper", "activate"):
             return self._on_grippers_tab()
         return True
+
+    def action_tab(self, pane: str) -> None:
+        self.query_one("#tabs", TabbedContent).active = pane
+        self.query_one("#grippers" if pane == "tab-grippers" else "#objects", DataTable).focus()
 
     def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
         self.refresh_bindings()

@@ -11,13 +11,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rich.text import Text
-from textual import on, work
+from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.widgets import Button, DataTable, Input, Label, Select, Static
 
-from .common import WorkbenchScreen, error_text, fmt, gripper_select, parse_float, refresh_gripper_select
+from .common import (
+    WorkbenchScreen, error_text, fmt, gripper_select, parse_float, refresh_gripper_select, thread_worker,
+)
 from .data_access import field, opened
 
 
@@ -97,7 +99,7 @@ class RegisterScreen(WorkbenchScreen):
     def compose_body(self) -> ComposeResult:
         with Horizontal(classes="row"):
             yield Label("Object ", classes="label")
-            yield Select([], id="object", compact=True, prompt="(no objects: ctrl+n adds the assessed part)")
+            yield Select([], id="object", compact=True, prompt="choose an object (ctrl+n adds the assessed part)")
             yield Label(" Gripper ", classes="label")
             yield gripper_select(self.app)
         with Horizontal(classes="row"):
@@ -112,7 +114,7 @@ class RegisterScreen(WorkbenchScreen):
         with Horizontal(id="body"):
             with Vertical(id="left"):
                 table = DataTable(id="attempts", cursor_type="row", zebra_stripes=True)
-                for key, label in [("n", "#"), ("dp", "Δp bar"), ("f", "F N"), ("state", "saved"),
+                for key, label in [("n", "#"), ("dp", "Δp bar"), ("f", "F N"), ("state", "saved at"),
                                    ("who", "by")]:
                     table.add_column(label, key=key)
                 yield table
@@ -364,7 +366,7 @@ class RegisterScreen(WorkbenchScreen):
         operator = self.query_one("#operator", Input).value.strip() or _user()
         self._save(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
 
-    @work(thread=True, group="register", exclusive=True, exit_on_error=False)
+    @thread_worker("register", exclusive=True)
     def _save(self, obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
         try:
             with opened() as s:
@@ -386,7 +388,8 @@ class RegisterScreen(WorkbenchScreen):
         row = table.cursor_row
         table.clear()
         for k, a in enumerate(self.attempts, 1):
-            state = Text("yes", style="green") if a.saved_id is not None else Text("new", style="bold yellow")
+            state = (Text(_short_time(a.timestamp) or "saved", style="green") if a.saved_id is not None
+                     else Text("new", style="bold yellow"))
             table.add_row(str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator)
         if self.attempts:
             table.move_cursor(row=min(max(row, 0), len(self.attempts) - 1))
@@ -442,6 +445,11 @@ class RegisterScreen(WorkbenchScreen):
             plt.plot([0.0, top], [0.0, g.force_n(self._fit.c_combined, top)], label="fit", color="red")
             plt.xlim(0.0, top * 1.05)
         plot.refresh()
+
+
+def _short_time(iso: str) -> str:
+    """'2026-12-14T21:30:05+00:00' -> '12-14 21:30' (the table is narrow)."""
+    return iso[5:16].replace("T", " ") if len(iso) >= 16 else iso
 
 
 def _user() -> str:

@@ -1,0 +1,121 @@
+"""The TUI's speed targets (issue 6): the first screen under 2 s after launch; re-assessing a part whose grid is
+cached under 1 s.
+
+    .venv/bin/python benchmarks/bench_tui.py [--repeat 3] [--skip-assess]
+
+1. launch → first screen: the real `workbench` in an 80 × 24 pseudo-terminal until the top bar is drawn, next to
+   `workbench --version` (the CLI and plugin imports alone, which the TUI cannot avoid).
+2. assess a part with every registered method in a fresh workspace (first use: the paper-training dataset is built
+   and methods that need training are fitted), then assess it again in a new app (the part is read again, its
+   grids come from the disk cache, fitted states from memory) and with a new Δp (grids from memory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import report  # noqa: E402
+
+
+def first_screen_s(home: Path) -> float:
+    import pexpect
+
+    env = dict(os.environ, WORKBENCH_HOME=str(home), TERM="xterm-256color")
+    t0 = time.perf_counter()
+    child = pexpect.spawn(sys.executable, ["-m", "workbench"], env=env, dimensions=(24, 80), encoding="utf-8",
+                          codec_errors="replace", timeout=60)
+    child.expect("gripper")
+    elapsed = time.perf_counter() - t0
+    child.sendcontrol("q")
+    child.expect(pexpect.EOF)
+    child.close()
+    return elapsed
+
+
+def cli_only_s(home: Path) -> float:
+    env = dict(os.environ, WORKBENCH_HOME=str(home))
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "workbench", "--version"], env=env, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, object, dict]:
+    """Seconds from pressing F5 to every method's row filled; (seconds, app, predictions)."""
+    from textual.widgets import DataTable, Input
+
+    from workbench.tui.app import WorkbenchApp
+
+    app = app or WorkbenchApp()
+    async with app.run_test(size=(80, 24)) as pilot:
+        screen = app.screen
+        screen.query_one("#path", Input).value = str(part)
+        if dp:
+            screen.query_one("#dp", Input).value = dp
+        table = screen.query_one("#methods", DataTable)
+        t0 = time.perf_counter()
+        await pilot.press("f5")
+        while not (table.row_count and len(screen._predictions) == len(screen._order)):
+            await pilot.pause(0.01)
+        elapsed = time.perf_counter() - t0
+        if dp is None:  # the same app again with another Δp: grids from memory
+            screen.query_one("#dp", Input).value = "0.3"
+            t1 = time.perf_counter()
+            await pilot.press("f5")
+            while not (len(screen._predictions) == len(screen._order)
+                       and all(p.dp_bar == 0.3 for p in screen._predictions.values())):
+                await pilot.pause(0.01)
+            screen.dp_again_s = time.perf_counter() - t1
+        return elapsed, screen, dict(screen._predictions)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--skip-assess", action="store_true", help="only the launch times")
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        home = Path(tmp) / "home"
+        home.mkdir()
+        launch = [first_screen_s(home) for _ in range(args.repeat)]
+        cli = [cli_only_s(home) for _ in range(args.repeat)]
+        rows.append({"what": "launch → first screen (pty 80×24)", "median_s": statistics.median(launch),
+                     "best_s": min(launch), "target_s": 2.0})
+        rows.append({"what": "  of which `workbench --version` (CLI + plugins)", "median_s": statistics.median(cli),
+                     "best_s": min(cli), "target_s": "-"})
+        if not args.skip_assess:
+            import trimesh
+
+            os.environ["WORKBENCH_HOME"] = str(home)
+            part = Path(tmp) / "plate.stl"
+            trimesh.creation.box((200, 200, 10)).export(part)
+            first, _, preds = asyncio.run(assess_s(part))
+            rows.append({"what": f"first assess, {len(preds)} methods (first use: dataset + fits)",
+                         "median_s": first, "best_s": first, "target_s": "-"})
+            again = []
+            dp_again = []
+            for _ in range(args.repeat):
+                s, screen, preds = asyncio.run(assess_s(part))
+                again.append(s)
+                dp_again.append(screen.dp_again_s)
+            rows.append({"what": "re-assess, new app (grids from disk cache)", "median_s": statistics.median(again),
+                         "best_s": min(again), "target_s": 1.0})
+            rows.append({"what": "re-assess, new Δp (grids in memory)", "median_s": statistics.median(dp_again),
+                         "best_s": min(dp_again), "target_s": 1.0})
+            for name, p in preds.items():
+                rows.append({"what": f"  {name}", "median_s": p.seconds, "best_s": p.seconds,
+                             "target_s": "error: " + p.error[:40] if p.error else "-"})
+    report("bench_tui", rows)
+
+
+if __name__ == "__main__":
+    main()
