@@ -171,6 +171,9 @@ def main(argv=None):
         out["agree"] = res
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
+    import shutil
+
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def clouds_grid(ts, name, m):

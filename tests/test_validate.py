@@ -58,7 +58,7 @@ def _reset_spy():
 def test_leave_one_out_never_sees_the_held_out_object(spy_registered):
     train = synthetic_training(6)
     g = gripper_mod.get("default")
-    res = validate(g, methods=["spy"], objects=train)
+    res = validate(g, methods=["spy"], objects=train, interval_folds=0, gate=False)
     m = res["methods"]["spy"]
     loo = [r for r in m["per_object"] if r["mode"] == "loo"]
     assert [r["name"] for r in loo] == train.names
@@ -157,3 +157,39 @@ def test_cli_unknown_dataset_is_one_line_error(cli, fresh_home):
     r = cli("validate", "--dataset", "no-such-dataset", "--method", "acs", "--json",
             env={"WORKBENCH_HOME": str(fresh_home)})
     assert r.returncode == 2 and "no-such-dataset" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_intervals_are_fitted_without_the_held_out_object(spy_registered):
+    """Every K-fold fit behind a held-out object's interval uses only the other objects."""
+    train = synthetic_training(8)
+    g = gripper_mod.get("default")
+    k = 3
+    res = validate(g, methods=["spy"], objects=train, interval_folds=k, level=0.9, gate=False)
+    m = res["methods"]["spy"]
+    assert len(Spy.fits) == 1 + len(train) * (1 + k)
+    for b, name in enumerate(sorted(train.names, key=train.names.index)):
+        outer = Spy.fits[1 + b * (1 + k)]
+        assert name not in outer
+        for inner in Spy.fits[2 + b * (1 + k): 2 + b * (1 + k) + k]:
+            assert name not in inner and set(inner) < set(outer)
+    for pred_hash, fitted in Spy.predictions[len(train):]:
+        assert pred_hash not in fitted
+    loo = [r for r in m["per_object"] if r["mode"] == "loo"]
+    for r in loo:
+        lo, hi = r["interval"]
+        assert 0 <= lo <= r["predicted_c"] <= hi <= 1
+        assert r["conservative_graspable"] == (lo >= g.threshold_c)
+    cons = m["conservative"]
+    assert 0 <= cons["coverage"] <= 1 and cons["folds"] == k
+    # a conservative verdict never adds a false positive
+    assert cons["false_positives"] <= m["false_positives"]
+
+
+def test_validate_applies_the_permeability_gate_like_predict(spy_registered):
+    train = synthetic_training(6)
+    g = gripper_mod.get("default")
+    rows = {r["name"]: r for r in validate(g, methods=["spy"], objects=train, interval_folds=0)
+            ["methods"]["spy"]["per_object"]}
+    small = rows["plate60"]  # a 60 mm plate leaves the 95 mm porous area half open: gated
+    assert small["predicted_c"] == 0.0 and small["predicted_graspable"] is False
+    assert rows["plate200"]["predicted_c"] > 0

@@ -48,14 +48,30 @@ def load_objects(gripper, dataset: str | None = None) -> TrainingSet:
     return TrainingSet(list(objects) + list(val), getattr(objects, "name", dataset or ""))
 
 
-def _predict(method, obj, gripper, state) -> tuple[float | None, bool | None, str | None]:
+def _predict(method, obj, gripper, state, options=None) -> tuple[float | None, bool | None, str | None]:
+    """The held-out object's prediction exactly as `workbench predict` makes it: the method's grid(s), then the
+    core's gate (paper 4.6) unless switched off."""
+    options = options or assess.Options()
     try:
-        grid = obj.grid(method.grid_params(gripper, state))
-        pred = method.predict(grid, gripper, state)
+        from .grid import GridParams
+
+        pred = method.predict(assess.grids_for(method, gripper, state, obj.grid), gripper, state)
+        porous = obj.grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
+        pred = assess.finish(pred, gripper, porous, options)
         return pred.c_combined, pred.graspable, None
     except Exception as exc:  # noqa: BLE001 - one object's failure is that row's error, not the run's
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
         return None, None, msg
+
+
+def _outcome(grasp_pred, measured_grasp):
+    if grasp_pred is None:
+        return None
+    if grasp_pred and not measured_grasp:
+        return "FP"  # predicted >= threshold, measured below: the costly error (3.3)
+    if not grasp_pred and measured_grasp:
+        return "FN"
+    return "TP" if grasp_pred else "TN"
 
 
 def _row(obj, gripper, mode, c_pred, grasp_pred, error, c_in_sample=None) -> dict:
@@ -63,14 +79,7 @@ def _row(obj, gripper, mode, c_pred, grasp_pred, error, c_in_sample=None) -> dic
     measured_grasp = obj.c_combined >= threshold
     f_meas = gripper.force_n(obj.c_combined)
     f_pred = None if c_pred is None else gripper.force_n(c_pred)
-    if grasp_pred is None:
-        outcome = None
-    elif grasp_pred and not measured_grasp:
-        outcome = "FP"  # predicted >= threshold, measured below: the costly error (3.3)
-    elif not grasp_pred and measured_grasp:
-        outcome = "FN"
-    else:
-        outcome = "TP" if grasp_pred else "TN"
+    outcome = _outcome(grasp_pred, measured_grasp)
     return {"name": obj.name, "category": obj.category, "split": getattr(obj, "split", "training"), "mode": mode,
             "measured_c": float(obj.c_combined), "predicted_c": c_pred, "in_sample_c": c_in_sample,
             "measured_force_n": f_meas, "predicted_force_n": f_pred,
@@ -100,8 +109,20 @@ def summarise(rows) -> dict:
     }
 
 
-def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progress=None, step=(0, 1)) -> dict:
-    """One method: in-sample fit, leave-one-out over `train`, and `val` predicted from a fit on `train`."""
+def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progress=None, step=(0, 1),
+                    options=None, interval_folds: int = 5, level: float = 0.9) -> dict:
+    """One method: in-sample fit, leave-one-out over `train`, and `val` predicted from a fit on `train`.
+
+    With `interval_folds` (> 1), each leave-one-out fold also gets a split-conformal interval from K-fold residuals
+    inside its own training objects (never the held-out one), and the row records the conservative verdict (the
+    interval's lower end against the threshold) beside the point verdict."""
+    from . import intervals
+
+    options = options or assess.Options()
+
+    def predict_c(m, o, st):
+        return _predict(m, o, gripper, st, options)[0]
+
     t0 = time.perf_counter()
     done, total = step
 
@@ -116,7 +137,7 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
             progress(done, total, f"{method.name}: {msg} {d}/{t}")
 
     full_state = method.fit(train, gripper, progress=inner)
-    in_sample = {o.name: _predict(method, o, gripper, full_state) for o in train}
+    in_sample = {o.name: _predict(method, o, gripper, full_state, options) for o in train}
     tick("in-sample fit")
     loo_rows = []
     for obj in train:
@@ -124,10 +145,18 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
         if len(rest) == 0:
             raise MethodError(f"{method.name}: leave-one-out needs at least two training objects")
         state = method.fit(rest, gripper, progress=inner)  # the whole fit again, never seeing `obj`
-        c, g, err = _predict(method, obj, gripper, state)
-        loo_rows.append(_row(obj, gripper, "loo", c, g, err, in_sample[obj.name][0]))
+        c, g, err = _predict(method, obj, gripper, state, options)
+        row = _row(obj, gripper, "loo", c, g, err, in_sample[obj.name][0])
+        if interval_folds and interval_folds > 1 and c is not None:
+            q = intervals.conformal_q(intervals.cv_residuals(method, rest, gripper, predict_c, interval_folds), level)
+            lo, hi = max(0.0, c - q), min(1.0, c + q)
+            row.update(interval=[lo, hi], covered=bool(lo <= obj.c_combined <= hi),
+                       conservative_graspable=bool(lo >= gripper.threshold_c))
+            row["conservative_outcome"] = _outcome(row["conservative_graspable"], row["measured_graspable"])
+        loo_rows.append(row)
         tick(f"leave-one-out {obj.name}")
     in_rows = [_row(o, gripper, "in_sample", *in_sample[o.name]) for o in train]
+    residuals = [r["predicted_c"] - r["measured_c"] for r in loo_rows if r["predicted_c"] is not None]
     out = {
         "description": method.description,
         "params": method.get_params(),
@@ -141,8 +170,23 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
     out.update(loo_rmse_n=loo["rmse_n"], false_positives=loo["false_positives"],
                false_negatives=loo["false_negatives"], rmse_by_category_n=loo["rmse_by_category_n"], loo=loo)
     out["in_sample"] = summarise(in_rows)
+    with_iv = [r for r in loo_rows if "interval" in r]
+    if with_iv:
+        out["conservative"] = {
+            "level": level, "folds": interval_folds,
+            "coverage": sum(r["covered"] for r in with_iv) / len(with_iv),
+            "false_positives": sum(r["conservative_outcome"] == "FP" for r in with_iv),
+            "false_negatives": sum(r["conservative_outcome"] == "FN" for r in with_iv),
+            "false_positive_objects": [r["name"] for r in with_iv if r["conservative_outcome"] == "FP"],
+            "false_negative_objects": [r["name"] for r in with_iv if r["conservative_outcome"] == "FN"],
+            "mean_half_width_c": sum((r["interval"][1] - r["interval"][0]) / 2 for r in with_iv) / len(with_iv),
+        }
+    if residuals:
+        # for future parts (not in training): the conformal half-width from every leave-one-out residual
+        out["interval_q_c"] = intervals.conformal_q(residuals, level)
+        out["interval_n"] = len(residuals)
     if val:
-        val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state)) for o in val]
+        val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state, options)) for o in val]
         tick("validation objects")
         out["validation"] = summarise(val_rows)
         out["validation_rmse_n"] = out["validation"]["rmse_n"]
@@ -152,8 +196,9 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
 
 
 def validate(gripper, dataset: str | None = None, methods=None, fast: bool = False, progress=None,
-             objects=None) -> dict:
-    """Every method side by side (or those named). `objects` overrides the store's training set (tests)."""
+             objects=None, gate: bool = True, interval_folds: int = 5, level: float = 0.9) -> dict:
+    """Every method side by side (or those named). `objects` overrides the store's training set (tests).
+    `gate`: the core's permeability gate on every method, as in `predict`; `interval_folds` 0 skips intervals."""
     if objects is None:
         objects = load_objects(gripper, dataset)
     train, val = split_objects(objects)
@@ -168,7 +213,8 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     t0 = time.perf_counter()
     for k, m in enumerate(meths):
         try:
-            results[m.name] = validate_method(m, gripper, train, val, progress, (k * per_method, total))
+            results[m.name] = validate_method(m, gripper, train, val, progress, (k * per_method, total),
+                                              assess.Options(gate=gate), interval_folds, level)
         except Cancelled:
             raise  # Ctrl-C in the TUI: stop, as KeyboardInterrupt does
         except Exception as exc:  # noqa: BLE001 - one method's failure is its row, not the run's
@@ -179,5 +225,6 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
         progress(total, total, "done")
     return {"gripper": gripper.name, "dataset": dataset or getattr(objects, "name", ""), "fast": fast,
             "threshold_c": gripper.threshold_c, "newtons_per_c": gripper.force_n(1.0),
-            "n_training": len(train), "n_validation": len(val), "methods": results,
+            "n_training": len(train), "n_validation": len(val), "gate": gate, "interval_folds": interval_folds,
+            "level": level, "methods": results,
             "seconds": time.perf_counter() - t0}

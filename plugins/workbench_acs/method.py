@@ -6,12 +6,13 @@ from __future__ import annotations
 import datetime as _dt
 
 import numpy as np
+from scipy import ndimage
 
 from workbench.errors import MethodError
 from workbench.grid import GridParams
-from workbench.methods import Method
+from workbench.methods import Method, Prediction
 
-from . import contact, fits, table
+from . import contact, fits, positions, table
 
 # The documented default search space (docs/methods.md): 3 x 3 x 10 x 8 = 720 combinations, each with every
 # cut-off diameter from 50 mm to the gripper's diameter in 0.1 mm steps (1001 for the 150 mm gripper).
@@ -149,3 +150,43 @@ class Acs(Method):
                    "d_grid_mm": grid.d_grid_mm, "z_stat": float(state["z_stat"]), "z_grasp_mm": zg,
                    "z_comb_mm": zc, "diameter_mm": d, "coefficients": list(state["coefficients"])}
         return self.answer(c, gripper, dp_bar, details)
+
+    # ------------------------------------------------------------------------------------------------ placement
+    def predict_positions(self, grid, gripper, state, centres_mm, dp_bar=None):
+        """Placement: the same answers as `predict(grid.cut(gripper.diameter_mm, centre))` at each centre, with the
+        roughness computed once for the whole grid (`positions.Windows`) and only steps V-VII per position."""
+        if not state or "coefficients" not in state or grid.inside is not None:
+            return super().predict_positions(grid, gripper, state, centres_mm, dp_bar)
+        zg, zc, d = float(state["z_grasp_mm"]), float(state["z_comb_mm"]), float(state["diameter_mm"])
+        region_d = float(state.get("region_diameter_mm", gripper.diameter_mm))
+        connectivity = int(state.get("connectivity", 8))
+        combine = str(state.get("combine", "top"))
+        seg_region = str(state.get("segment_region", "disc"))
+        wins = positions.Windows(grid, gripper.diameter_mm)
+        structure = contact._STRUCTURE[connectivity]
+        base = {"fit": state.get("fit", "linear"), "d_grid_mm": grid.d_grid_mm, "z_stat": float(state["z_stat"]),
+                "z_grasp_mm": zg, "z_comb_mm": zc, "diameter_mm": d, "coefficients": list(state["coefficients"])}
+        out = []
+        for centre in centres_mm:
+            try:
+                w = wins.window((float(centre[0]), float(centre[1])))
+                segmentable, region, in_d = positions.region_masks(w, region_d, d, seg_region)
+                n_total = int(in_d.sum())
+                graspable = segmentable & np.isfinite(w.h_mm) & (w.roughness_mm <= zg)
+                labels, n = ndimage.label(graspable, structure=structure)
+                n_contact = 0
+                if n:
+                    if combine == "top":  # a segment joins iff one of its cells lies within Z_comb of the top
+                        top = float(w.h_mm[graspable].max())
+                        keep = np.zeros(n + 1, bool)
+                        keep[labels[graspable & (w.h_mm >= top - zc - contact.EPS_MM)]] = True
+                    else:
+                        maxima = np.asarray(ndimage.maximum(w.h_mm, labels, index=np.arange(1, n + 1)), float)
+                        keep = np.concatenate([[False], contact.contact_segments(maxima, zc, combine)])
+                    n_contact = int((keep[labels] & in_d).sum())
+                s = float(n_contact / max(n_total, 1))  # Eq. 3: S_a_extended = n_contact / n_total
+                c = float(fits.predict_c(s, state["coefficients"]))
+                out.append(self.answer(c, gripper, dp_bar, {"s_a_extended": s, "n_total": n_total, **base}))
+            except Exception as exc:  # noqa: BLE001 - one position's failure is that position's
+                out.append(Prediction(self.name, None, dp_bar or gripper.dp_max_bar, None, None, error=str(exc)))
+        return out

@@ -14,8 +14,15 @@ from .common import echo_json, fmt, gripper_option, json_option
 @click.option("--fast", is_flag=True, help="Each method's smaller search space, where it has one.")
 @click.option("--objects/--no-objects", "show_objects", default=True, show_default=True,
               help="Show the per-object table.")
+@click.option("--gate/--no-gate", default=True, show_default=True,
+              help="Gate every method with the permeability check at the porous-area diameter, as predict does.")
+@click.option("--intervals", "interval_folds", type=int, default=5, show_default=True,
+              help="K for the K-fold conformal interval inside each leave-one-out fold (0: no intervals).")
+@click.option("--level", type=float, default=0.9, show_default=True, help="Interval coverage level.")
+@click.option("--save-intervals", is_flag=True,
+              help="Store each method's conformal half-width (from all leave-one-out residuals) in the gripper.")
 @json_option
-def validate(gripper_name, dataset, methods, fast, show_objects, as_json):
+def validate(gripper_name, dataset, methods, fast, show_objects, gate, interval_folds, level, save_intervals, as_json):
     """Leave-one-out on the training objects (every fit and parameter search redone without the held-out
     object) and, when validation objects have results, train on training and predict validation."""
     from .. import gripper as gripper_mod
@@ -24,7 +31,13 @@ def validate(gripper_name, dataset, methods, fast, show_objects, as_json):
 
     g = gripper_mod.get(gripper_name)
     with rich_progress(f"validating for {g.name}", enabled=None if not as_json else False) as progress:
-        res = val.validate(g, dataset, list(methods) or None, fast=fast, progress=progress)
+        res = val.validate(g, dataset, list(methods) or None, fast=fast, progress=progress, gate=gate,
+                           interval_folds=interval_folds, level=level)
+    if save_intervals:
+        ivs = {n: {"q_c": m["interval_q_c"], "level": level, "n": m["interval_n"]}
+               for n, m in res["methods"].items() if m.get("interval_q_c") is not None}
+        g.intervals = {**g.intervals, **ivs}
+        res["saved_intervals"] = {"path": str(gripper_mod.save(g)), "methods": sorted(ivs)}
     if as_json:
         echo_json(res)
         return
@@ -43,16 +56,20 @@ def _print(res, g, show_objects) -> None:
     con = console()
     t = Table(title=f"validation for {g.name}: {res['n_training']} training, {res['n_validation']} validation "
                     f"objects{' (--fast)' if res['fast'] else ''}, {res['seconds']:.1f} s", title_justify="left")
-    for c in ("method", "fit RMSE N", "LOO RMSE N", "LOO FP", "LOO FN", "val RMSE N", "val FP", "val FN", "s"):
+    for c in ("method", "fit RMSE N", "LOO RMSE N", "LOO FP/FN", "cons. FP/FN", "coverage", "val RMSE N",
+              "val FP/FN", "s"):
         t.add_column(c, justify="left" if c == "method" else "right")
     for name, m in res["methods"].items():
         if m.get("error"):
             t.add_row(name, f"[red]{m['error']}[/]", "", "", "", "", "", "", "")
             continue
         v = m.get("validation") or {}
-        t.add_row(name, fmt(m["rmse_n"], ".1f"), fmt(m["loo_rmse_n"], ".1f"), str(m["false_positives"]),
-                  str(m["false_negatives"]), fmt(v.get("rmse_n"), ".1f"), fmt(v.get("false_positives"), "d"),
-                  fmt(v.get("false_negatives"), "d"), fmt(m.get("seconds"), ".1f"))
+        cons = m.get("conservative") or {}
+        t.add_row(name, fmt(m["rmse_n"], ".1f"), fmt(m["loo_rmse_n"], ".1f"),
+                  f"{m['false_positives']}/{m['false_negatives']}",
+                  f"{cons['false_positives']}/{cons['false_negatives']}" if cons else "-",
+                  fmt(cons.get("coverage"), ".0%"), fmt(v.get("rmse_n"), ".1f"),
+                  f"{v['false_positives']}/{v['false_negatives']}" if v else "-", fmt(m.get("seconds"), ".1f"))
     con.print(t)
     ok = {n: m for n, m in res["methods"].items() if not m.get("error")}
     if show_objects and ok:

@@ -1,0 +1,84 @@
+"""Many gripper positions on one grid (placement, paper 2.2) without re-doing per position what does not depend on it.
+
+`Windows(grid, diameter_mm)` computes the roughness (step IV) once for the whole grid; `window(centre)` then gives,
+for one position, exactly what `contact.prepare(grid.cut(diameter_mm, centre), ...)` would see: the same lattice
+window as `HeightGrid.cut` (its index formulas), the same heights, radii and disc mask, and the same roughness. The
+roughness of the whole grid equals the cut's everywhere except on the window's outermost rows and columns, where
+the cut has no neighbour beyond; those four strips are recomputed from the window alone, so nothing differs.
+Only segmentation (steps V-VII) remains per position.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.grid import HeightGrid
+
+from .contact import EPS_MM, roughness_mm
+
+
+@dataclass
+class Window:
+    height_mm: np.ndarray  # raw heights (NaN beyond the part), as in the cut
+    h_mm: np.ndarray  # NaN where permeable (the segmentation's heights)
+    roughness_mm: np.ndarray
+    inside: np.ndarray  # the cut's disc mask
+    radius_mm: np.ndarray  # from the disc centre, computed as HeightGrid.cut does
+    origin_mm: np.ndarray
+
+
+class Windows:
+    def __init__(self, grid: HeightGrid, diameter_mm: float):
+        if grid.inside is not None:
+            raise ValueError("Windows needs an uncut grid")
+        self.grid, self.diameter_mm = grid, float(diameter_mm)
+        d = grid.d_grid_mm
+        self.pad = int(math.ceil(diameter_mm / 2 / d)) + 3
+        p = self.pad
+        ny, nx = grid.shape
+        self.height = np.full((ny + 2 * p, nx + 2 * p), np.nan)
+        self.height[p : p + ny, p : p + nx] = grid.height_mm
+        count = np.zeros(self.height.shape, grid.count.dtype)
+        count[p : p + ny, p : p + nx] = grid.count
+        self.permeable = count < grid.min_count
+        self.h = np.where(self.permeable, np.nan, self.height)
+        self.rough = roughness_mm(self.height)
+
+    def window(self, centre_mm) -> Window:
+        g, d, r = self.grid, self.grid.d_grid_mm, self.diameter_mm / 2.0
+        c = np.asarray(centre_mm, float)
+        # the index formulas of HeightGrid.cut
+        ix0 = math.floor((c[0] - r - g.origin_mm[0]) / d)
+        ix1 = math.ceil((c[0] + r - g.origin_mm[0]) / d)
+        iy0 = math.floor((c[1] - r - g.origin_mm[1]) / d)
+        iy1 = math.ceil((c[1] + r - g.origin_mm[1]) / d)
+        p = self.pad
+        if min(ix0, iy0) + p < 0 or ix1 + p >= self.height.shape[1] or iy1 + p >= self.height.shape[0]:
+            raise ValueError("centre too far beyond the grid")
+        sl = (slice(iy0 + p, iy1 + p + 1), slice(ix0 + p, ix1 + p + 1))
+        height = self.height[sl]
+        rough = self.rough[sl].copy()
+        # the outermost rows and columns: the cut has no neighbours beyond them
+        rough[0] = roughness_mm(height[:2])[0]
+        rough[-1] = roughness_mm(height[-2:])[-1]
+        rough[:, 0] = roughness_mm(height[:, :2])[:, 0]
+        rough[:, -1] = roughness_mm(height[:, -2:])[:, -1]
+        origin = g.origin_mm + np.array([ix0, iy0]) * d
+        ny, nx = height.shape
+        x = origin[0] + np.arange(nx) * d
+        y = origin[1] + np.arange(ny) * d
+        X, Y = np.meshgrid(x, y)
+        radius = np.hypot(X - c[0], Y - c[1])
+        inside = radius <= r + 1e-9
+        return Window(height, self.h[sl], rough, inside, radius, origin)
+
+
+def region_masks(w: Window, region_diameter_mm: float, diameter_mm: float, segment_region: str = "disc"):
+    """(segmentable, counted disc of `diameter_mm`) as `contact.prepare` + `s_a_extended_table` form them."""
+    region = w.inside & (w.radius_mm <= region_diameter_mm / 2 + EPS_MM)
+    segmentable = region if segment_region == "disc" else w.inside
+    in_d = region & (w.radius_mm <= diameter_mm / 2 + EPS_MM)
+    return segmentable, region, in_d
