@@ -98,14 +98,16 @@ def loo_rmse_n(names) -> float:
     return newtons_per_c * math.sqrt(np.mean((pred[keep] - c[keep]) ** 2))
 
 
-async def run_compare(pilot, app):
-    from textual.widgets import Select
+async def run_compare(pilot, app, gate: bool):
+    from textual.widgets import Checkbox, Select
 
     app.screen.query_one("#methods").focus()
     await pilot.press("3")
     await pilot.pause(0.1)
     screen = app.screen
     screen.query_one("#dataset", Select).value = "lab"
+    screen.query_one("#gate", Checkbox).value = gate
+    screen.result = None
     await pilot.press("f5")
     await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="comparison")
     return screen
@@ -118,7 +120,7 @@ async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
     install_methods(Mean)
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        screen = await run_compare(pilot, app)
+        screen = await run_compare(pilot, app, gate=False)  # the methods' own answers
         objects = screen.query_one("#objects", DataTable)
         assert [r.value for r in objects.rows] == list(MEASURED)
         # the mean of the others, leave-one-out; cyl80 (measured 0.10) predicted 0.25: a false positive
@@ -159,6 +161,22 @@ async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
     assert [(r["object"], r["method"]) for r in fp] == [("cyl80", "mean")]
     assert float(next(r for r in rows if r["object"] == "plate" and r["method"] == "mean")["predicted_c"]) == \
         pytest.approx((0.25 + 0.20 + 0.10) / 3)
+
+
+async def test_compare_with_the_gate_zeroes_parts_whose_porous_area_is_open(lab):
+    """Gated (paper 4.6), the 60 mm square and the 80 mm cylinder leave most of the 95 mm porous area open: every
+    method predicts C = 0 for them, so the mean method's false positive becomes a true negative and the square
+    that held becomes a false negative."""
+    from textual.widgets import DataTable
+
+    install_methods(Mean)
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await run_compare(pilot, app, gate=True)
+        objects = screen.query_one("#objects", DataTable)
+        assert cell_text(objects, "cyl80", "mean") == "0.000"
+        assert cell_text(objects, "square60", "mean") == "0.000 FN"
+        assert cell_text(objects, "plate", "mean") == f"{0.55 / 3:.3f}"
 
 
 async def test_calibration_can_be_cancelled_and_writes_nothing(lab):

@@ -148,7 +148,11 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
         c, g, err = _predict(method, obj, gripper, state, options)
         row = _row(obj, gripper, "loo", c, g, err, in_sample[obj.name][0])
         if interval_folds and interval_folds > 1 and c is not None:
-            q = intervals.conformal_q(intervals.cv_residuals(method, rest, gripper, predict_c, interval_folds), level)
+            # a method whose fit already made out-of-fold residuals (an ensemble's stacking) offers them
+            res_cv = state.get("cv_residuals") if isinstance(state, dict) else None
+            if res_cv is None:
+                res_cv = intervals.cv_residuals(method, rest, gripper, predict_c, interval_folds)
+            q = intervals.conformal_q(res_cv, level)
             lo, hi = max(0.0, c - q), min(1.0, c + q)
             row.update(interval=[lo, hi], covered=bool(lo <= obj.c_combined <= hi),
                        conservative_graspable=bool(lo >= gripper.threshold_c))

@@ -166,12 +166,20 @@ class Acs(Method):
         structure = contact._STRUCTURE[connectivity]
         base = {"fit": state.get("fit", "linear"), "d_grid_mm": grid.d_grid_mm, "z_stat": float(state["z_stat"]),
                 "z_grasp_mm": zg, "z_comb_mm": zc, "diameter_mm": d, "coefficients": list(state["coefficients"])}
+
+        def masks(radius, inside):
+            segmentable, _, in_d = positions.region_masks(radius, inside, region_d, d, seg_region)
+            return segmentable, in_d, int(in_d.sum())
+
         out = []
         for centre in centres_mm:
             try:
-                w = wins.window((float(centre[0]), float(centre[1])))
-                segmentable, region, in_d = positions.region_masks(w, region_d, d, seg_region)
-                n_total = int(in_d.sum())
+                w = wins.window((float(centre[0]), float(centre[1])), masks)
+                if w is None:
+                    out.append(self.predict(grid.cut(gripper.diameter_mm, (float(centre[0]), float(centre[1]))),
+                                            gripper, state, dp_bar))
+                    continue
+                segmentable, in_d, n_total = w.masks
                 graspable = segmentable & np.isfinite(w.h_mm) & (w.roughness_mm <= zg)
                 labels, n = ndimage.label(graspable, structure=structure)
                 n_contact = 0

@@ -85,6 +85,8 @@ class CompareScreen(WorkbenchScreen):
             yield Label(" Gripper ", classes="label")
             yield gripper_select(self.app)
             yield Checkbox("fast", id="fast", compact=True)
+            yield Checkbox("gate", True, id="gate", compact=True,
+                           tooltip="the permeability check at the porous diameter gates every method (paper 4.6)")
         with Horizontal(classes="row"):
             yield Button("Run", id="run", variant="primary", compact=True)
             yield Button("Cancel", id="cancel", compact=True, disabled=True)
@@ -138,7 +140,7 @@ class CompareScreen(WorkbenchScreen):
         self.query_one("#cancel", Button).disabled = False
         self.query_one("#progress", ProgressBar).update(total=None, progress=0)
         self.query_one("#status", Static).update("fitting and leaving out one object at a time …")
-        self._compare(g, dataset, self.query_one("#fast", Checkbox).value)
+        self._compare(g, dataset, self.query_one("#fast", Checkbox).value, self.query_one("#gate", Checkbox).value)
 
     @on(Button.Pressed, "#cancel")
     def action_cancel(self) -> None:
@@ -148,12 +150,15 @@ class CompareScreen(WorkbenchScreen):
                 self.query_one("#status", Static).update("cancelling after the current step …")
 
     @thread_worker("compare")
-    def _compare(self, g, dataset, fast: bool) -> None:
+    def _compare(self, g, dataset, fast: bool, gate: bool) -> None:
+        import inspect
+
         from ..progress import Cancelled
         from ..validate import validate
 
+        extra = {"gate": gate} if "gate" in inspect.signature(validate).parameters else {}
         try:
-            result = validate(g, dataset, fast=fast, progress=worker_progress(self, "compare"))
+            result = validate(g, dataset, fast=fast, progress=worker_progress(self, "compare"), **extra)
         except Cancelled:
             self.post_message(CompareDone(None, cancelled=True))
         except Exception as exc:  # noqa: BLE001 - shown on the screen

@@ -1,0 +1,132 @@
+"""An ensemble of the analytical contact score, CPD similarity and permeability (issue 7), fitted on the training
+set by stacking: each base method's out-of-fold predictions (K-fold inside the training set, so no base ever
+predicts an object it was fitted on) and the porous-area permeability are the features of a small ridge
+regression on C_combined. The bases are found by their registered names, never imported.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench.errors import MethodError
+from workbench.grid import GridParams
+from workbench.hookspecs import hookimpl
+from workbench.methods import Method
+
+BASE_GRID = "_base"  # the default grid, for the permeability feature
+
+
+class Ensemble(Method):
+    name = "ensemble"
+    description = "Stacked acs + cpd + porous permeability, weights fitted by inner cross-validation"
+    needs_training = True
+
+    @classmethod
+    def default_params(cls) -> dict:
+        return {"base": ["acs", "cpd"], "folds": 5, "ridge": 0.05, "base_fast": False}
+
+    @classmethod
+    def fast_params(cls) -> dict:
+        return {"folds": 3, "base_fast": True}
+
+    def _bases(self) -> dict:
+        from workbench.plugins import get_manager
+
+        registered = get_manager().methods()
+        missing = [n for n in self.params["base"] if n not in registered]
+        if missing:
+            raise MethodError(f"ensemble: base method(s) not registered: {', '.join(missing)}")
+        out = {}
+        for n in self.params["base"]:
+            cls = registered[n]
+            kw = cls.fast_params() if self.params["base_fast"] and hasattr(cls, "fast_params") else {}
+            out[n] = cls(**kw)
+        return out
+
+    def grid_params(self, gripper, state):
+        bases = self._bases()
+        states = (state or {}).get("states", {})
+        params = {n: m.grid_params(gripper, states.get(n)) for n, m in bases.items()}
+        params[BASE_GRID] = GridParams()
+        return params
+
+    @staticmethod
+    def _features(c_by_base: list, s_porous: float) -> np.ndarray:
+        return np.array([*c_by_base, s_porous, 1.0], float)
+
+    def _raw(self, bases, states, grids, gripper) -> list:
+        return [bases[n].predict(grids[n], gripper, states[n]).c_combined or 0.0 for n in bases]
+
+    def _cache_path(self, training, gripper):
+        import hashlib
+        import json
+
+        from workbench import workspace
+
+        key = hashlib.sha256(json.dumps([training.fingerprint(), self.get_params(), gripper.name,
+                                         gripper.a_tmax_mm2, gripper.diameter_mm], sort_keys=True).encode())
+        return workspace.subdir("cache/ensemble") / f"{key.hexdigest()[:24]}.json"
+
+    def fit(self, training, gripper, progress=None) -> dict:
+        """Stacking weights from K-fold out-of-fold base predictions; the bases refitted on all of `training`.
+        The weights are cached on disk by the training set's fingerprint (its objects and values), so a
+        leave-one-out fold, a different set, never reuses another's."""
+        import json
+
+        if len(training) < 4:
+            raise MethodError(f"ensemble: needs at least 4 training objects (got {len(training)})")
+        bases = self._bases()
+        path = self._cache_path(training, gripper)
+        if path.exists():
+            cached = json.loads(path.read_text())
+        else:
+            cached = self._stack(bases, training, gripper, progress)
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(cached))
+            tmp.replace(path)
+        states = {n: m.fit(training, gripper) for n, m in bases.items()}
+        return {**cached, "states": states}
+
+    def _stack(self, bases, training, gripper, progress) -> dict:
+        from workbench import intervals
+
+        X, y, names = [], [], []
+        pairs = intervals.folds(training, int(self.params["folds"]))
+        for k, (fit_on, held) in enumerate(pairs):
+            states = {n: m.fit(fit_on, gripper) for n, m in bases.items()}
+            for obj in held:
+                grids = {n: obj.grid(m.grid_params(gripper, states[n])) for n, m in bases.items()}
+                s_por = obj.grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm)
+                X.append(self._features(self._raw(bases, states, grids, gripper), s_por))
+                y.append(obj.c_combined)
+                names.append(obj.name)
+            if progress:
+                progress(k + 1, len(pairs) + 1, "ensemble folds")
+        X, y = np.array(X), np.array(y)
+        # ridge on the feature weights (not the intercept): 31 objects do not carry many free weights
+        lam = float(self.params["ridge"]) * len(y)
+        reg = np.eye(X.shape[1]) * lam
+        reg[-1, -1] = 0.0
+        w = np.linalg.solve(X.T @ X + reg, X.T @ y)
+        cv_pred = np.clip(X @ w, 0, 1)
+        if progress:
+            progress(len(pairs) + 1, len(pairs) + 1, "ensemble weights")
+        return {"weights": w.tolist(), "features": [*bases, "s_a_permeability_porous", "intercept"],
+                "cv_residuals": (cv_pred - y).tolist(), "cv_objects": names}
+
+    def predict(self, grids, gripper, state, dp_bar=None):
+        if not state or "weights" not in state:
+            raise MethodError("ensemble: not fitted")
+        bases = self._bases()
+        raw = self._raw(bases, state["states"], grids, gripper)
+        s_por = grids[BASE_GRID].s_a_permeability(gripper.porous_diameter_mm)
+        c = float(self._features(raw, s_por) @ np.asarray(state["weights"]))
+        details = {"weights": dict(zip(state["features"], state["weights"])),
+                   "base_c": dict(zip(bases, raw)), "s_a_permeability_porous": s_por,
+                   "summary": " ".join(f"{n}={v:.2f}" for n, v in zip(bases, raw))}
+        return self.answer(c, gripper, dp_bar, details)
+
+
+@hookimpl
+def workbench_register_methods(register):
+    register(Ensemble)

@@ -1,0 +1,50 @@
+"""The ensemble: stacking weights learnt out of fold, bases found by name, weights cached per training set."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from test_calibrate import synthetic_training
+from workbench import gripper as gripper_mod
+from workbench.plugins import get_manager
+
+
+def test_ensemble_fits_weights_out_of_fold_and_predicts(fresh_home):
+    train = synthetic_training(7)
+    g = gripper_mod.get("default")
+    ens = get_manager().methods()["ensemble"](base=["acs"], folds=3, base_fast=True)
+    state = ens.fit(train, g)
+    assert state["features"] == ["acs", "s_a_permeability_porous", "intercept"]
+    assert len(state["cv_residuals"]) == len(train) and sorted(state["cv_objects"]) == sorted(train.names)
+    # on plates whose C grows with the covered fraction, the stacked out-of-fold fit beats the mean
+    c = np.array([o.c_combined for o in train])
+    by_name = dict(zip(state["cv_objects"], state["cv_residuals"]))
+    cv_rmse = np.sqrt(np.mean([by_name[o.name] ** 2 for o in train]))
+    assert cv_rmse < np.sqrt(np.mean((c - c.mean()) ** 2))
+    assert all(np.isfinite(state["weights"]))
+    obj = train[-1]
+    grids = {k: obj.grid(p) for k, p in ens.grid_params(g, state).items()}
+    p = ens.predict(grids, g, state)
+    assert p.c_combined == pytest.approx(obj.c_combined, abs=0.08)
+    assert set(p.details["base_c"]) == {"acs"}
+
+
+def test_weights_are_cached_per_training_set(fresh_home):
+    train = synthetic_training(6)
+    g = gripper_mod.get("default")
+    ens = get_manager().methods()["ensemble"](base=["acs"], folds=3, base_fast=True)
+    a = ens.fit(train, g)
+    assert len(list((fresh_home / "cache" / "ensemble").glob("*.json"))) == 1
+    b = ens.fit(train, g)
+    assert a["weights"] == b["weights"]
+    ens.fit(train.without(train.names[0]), g)  # another set: its own weights
+    assert len(list((fresh_home / "cache" / "ensemble").glob("*.json"))) == 2
+
+
+def test_unknown_base_is_our_error():
+    from workbench.errors import MethodError
+
+    ens = get_manager().methods()["ensemble"](base=["nope"])
+    with pytest.raises(MethodError):
+        ens.fit(synthetic_training(5), gripper_mod.get("default"))
