@@ -80,7 +80,7 @@ def test_method_conforms(name, training, queries, fresh_home):
     g = gripper.get("default")
     state = m.fit(training, g) if m.needs_training else m.stored_state(g)
     if m.stores_state:
-        json.dumps(state, default=float)  # small enough to live in a TOML table
+        json.dumps(m.storable(state), default=float)  # small enough to live in a TOML table
     for qname, geom in queries.items():
         params = m.grid_params(g, state)
         grid = cache.grid_for(geom, params)

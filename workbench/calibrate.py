@@ -62,8 +62,9 @@ def calibrate(method_name: str, gripper, dataset: str | None = None, progress=No
                              + (f" in dataset {dataset!r}" if dataset else "")
                              + " (run `workbench dataset build paper-training`)")
     t0 = time.perf_counter()
-    state = copy.deepcopy(method.fit(train, gripper, progress=progress))
-    report = state.pop("report", {}) if isinstance(state, dict) else {}
+    fitted = method.fit(train, gripper, progress=progress)
+    report = copy.deepcopy(fitted.get("report", {})) if isinstance(fitted, dict) else {}
+    state = copy.deepcopy(method.storable(fitted))
     return CalibrationResult(method.name, gripper.name, state, report, len(train), train.names,
                              dataset or getattr(objects, "name", ""), time.perf_counter() - t0)
 

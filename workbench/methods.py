@@ -122,6 +122,11 @@ class Method:
     def stored_state(self, gripper) -> dict | None:
         return gripper.calibration(self.name) if self.stores_state else None
 
+    def storable(self, state: dict) -> dict:
+        """The part of a fitted state that `calibrate` writes to the gripper's [methods.NAME] table (small,
+        TOML-able); the default is all of it but the "report" diagnostics."""
+        return {k: v for k, v in state.items() if k != "report"}
+
     def fit(self, training: TrainingSet, gripper, progress=None) -> dict:
         return {}
 

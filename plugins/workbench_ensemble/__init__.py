@@ -20,6 +20,7 @@ class Ensemble(Method):
     name = "ensemble"
     description = "Stacked acs + cpd + porous permeability, weights fitted by inner cross-validation"
     needs_training = True
+    stores_state = True  # the weights; the bases' states come from the core (their own calibration or fit)
 
     @classmethod
     def default_params(cls) -> dict:
@@ -45,7 +46,7 @@ class Ensemble(Method):
 
     def grid_params(self, gripper, state):
         bases = self._bases()
-        states = (state or {}).get("states", {})
+        states = self._states(bases, state or {}, gripper) if state else {}
         params = {n: m.grid_params(gripper, states.get(n)) for n, m in bases.items()}
         params[BASE_GRID] = GridParams()
         return params
@@ -56,6 +57,17 @@ class Ensemble(Method):
 
     def _raw(self, bases, states, grids, gripper) -> list:
         return [bases[n].predict(grids[n], gripper, states[n]).c_combined or 0.0 for n in bases]
+
+    def storable(self, state: dict) -> dict:
+        return {k: v for k, v in state.items() if k not in ("states", "report", "cv_objects")}
+
+    def _states(self, bases, state, gripper) -> dict:
+        """The bases' states: fitted with the weights (validation), else the core's (stored or fitted)."""
+        if state.get("states"):
+            return state["states"]
+        from workbench import assess
+
+        return {n: assess.state_for(m, gripper) for n, m in bases.items()}
 
     def _cache_path(self, training, gripper):
         import hashlib
@@ -118,7 +130,7 @@ class Ensemble(Method):
         if not state or "weights" not in state:
             raise MethodError("ensemble: not fitted")
         bases = self._bases()
-        raw = self._raw(bases, state["states"], grids, gripper)
+        raw = self._raw(bases, self._states(bases, state, gripper), grids, gripper)
         s_por = grids[BASE_GRID].s_a_permeability(gripper.porous_diameter_mm)
         c = float(self._features(raw, s_por) @ np.asarray(state["weights"]))
         details = {"weights": dict(zip(state["features"], state["weights"])),
