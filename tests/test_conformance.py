@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from workbench import cache, gripper
+from workbench import assess, cache, gripper
 from workbench.errors import WorkbenchError
 from workbench.geometry import Geometry
 from workbench.methods import Method, Prediction, TrainingObject, TrainingSet
@@ -82,8 +82,7 @@ def test_method_conforms(name, training, queries, fresh_home):
     if m.stores_state:
         json.dumps(m.storable(state), default=float)  # small enough to live in a TOML table
     for qname, geom in queries.items():
-        params = m.grid_params(g, state)
-        grid = cache.grid_for(geom, params)
+        grid = assess.grids_for(m, g, state, lambda p, geom=geom: cache.grid_for(geom, p))
         try:
             p = m.predict(grid, g, state, dp_bar=0.3)
         except WorkbenchError:
@@ -100,7 +99,7 @@ def test_method_handles_an_empty_grid(name, training, fresh_home):
     m = get_manager().methods()[name]()
     g = gripper.get("default")
     state = m.fit(training, g) if m.needs_training else m.stored_state(g)
-    empty = from_heights(np.full((20, 20), np.nan), d_grid_mm=m.grid_params(g, state).d_grid_mm)
+    empty = assess.grids_for(m, g, state, lambda p: from_heights(np.full((20, 20), np.nan), d_grid_mm=p.d_grid_mm))
     try:
         p = m.predict(empty, g, state)
     except WorkbenchError:
@@ -137,7 +136,8 @@ def test_random_grids_give_valid_predictions_or_our_error(name, fitted, h, d):
 
     m, state = fitted[name]
     g = gripper.get("default")
-    grid = from_heights(h, d_grid_mm=d, origin_mm=(-h.shape[1] * d / 2, -h.shape[0] * d / 2))
+    grid = assess.grids_for(m, g, state, lambda p: from_heights(h, d_grid_mm=d, origin_mm=(-h.shape[1] * d / 2,
+                                                                                        -h.shape[0] * d / 2)))
     try:
         p = m.predict(grid, g, state)
     except WorkbenchError:
