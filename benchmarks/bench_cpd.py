@@ -56,7 +56,8 @@ def main(argv=None):
     ap.add_argument("--json", dest="json_out")
     args = ap.parse_args(argv)
     stages = set(args.stages.split(","))
-    os.environ.setdefault("WORKBENCH_HOME", tempfile.mkdtemp(prefix="bench-cpd-"))
+    if not os.environ.get("WORKBENCH_HOME"):
+        os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="bench-cpd-")
 
     from workbench import gripper as gripper_mod, store
     from workbench_cpd import CPD

@@ -51,7 +51,7 @@ def check(repair: bool = False, progress=None) -> dict:
             st.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     cache_dir = home / "cache"
     for p in cache_dir.rglob("*") if cache_dir.exists() else []:
-        if p.is_file() and (p.suffix == ".tmp" or p.name.endswith(".npz.tmp")):
+        if p.is_file() and p.suffix == ".tmp":
             problem(f"left-over temporary file {p}", _unlink(p) if repair else None)
         elif p.is_file() and p.suffix == ".npz":
             try:

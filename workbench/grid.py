@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
+import threading
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -225,7 +227,7 @@ class HeightGrid:
 
     def save(self, path: str | Path) -> None:
         path = Path(path)
-        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # unique: threads build at once
         tmp.write_bytes(self.to_bytes())
         tmp.replace(path)  # atomic: a killed process never leaves half a cache file
 

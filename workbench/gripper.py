@@ -8,6 +8,8 @@ stored without writing into the installed package.
 from __future__ import annotations
 
 import math
+import os
+import threading
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -137,7 +139,7 @@ def save(gripper: Gripper) -> Path:
 
     gripper.validate()
     path = user_dir() / f"{gripper.name}.toml"
-    tmp = path.with_suffix(".toml.tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     tmp.write_text(tomli_w.dumps(_clean(gripper.to_dict())))
     tmp.replace(path)
     gripper.path = str(path)

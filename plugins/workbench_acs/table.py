@@ -146,7 +146,7 @@ def _store(geometry_hash: str, params: GridParams, space: SearchSpace, s: np.nda
     _remember(_memo_key(geometry_hash, params, space), s)
     path = _cache_path(geometry_hash, params, space)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # threads of one process too
     with open(tmp, "wb") as fh:
         np.savez_compressed(fh, s_a_extended=s)
     tmp.replace(path)  # atomic: a killed calibration leaves whole cache files or none

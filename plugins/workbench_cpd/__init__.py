@@ -2,9 +2,11 @@
 
 Each grid is cut to the gripper diameter, centred in x-y and its minimum height moved to 0; the part's cloud is
 turned about z (12 start rotations) and registered onto each training object's cloud with rigid CPD (scale fixed to
-1); the similarity to an object is the best over the rotations, exp(-rms / length_mm) of the symmetric
-nearest-neighbour residual after registration; the prediction is the similarity-weighted mean of C_combined over
-the k most similar objects (Eq. 7). See docs/cpd.md for the score, the scale and the coarse-to-fine search.
+1) and a short ICP polish; the similarity to an object is the best over the rotations, exp(-rms / length_mm) of the
+symmetric nearest-neighbour residual after registration; the prediction is the similarity-weighted mean of
+C_combined over the k most similar objects (Eq. 7). A cheap screening (10 mm CPD) picks the `candidates` objects
+that are registered in full; pair residuals are cached on disk. See docs/cpd.md for the score, the scale and the
+coarse-to-fine search.
 """
 
 from __future__ import annotations

@@ -6,6 +6,9 @@ regression on C_combined. The bases are found by their registered names, never i
 
 from __future__ import annotations
 
+import os
+import threading
+
 import numpy as np
 
 from workbench.errors import MethodError
@@ -93,7 +96,7 @@ class Ensemble(Method):
             cached = json.loads(path.read_text())
         else:
             cached = self._stack(bases, training, gripper, progress)
-            tmp = path.with_suffix(".json.tmp")
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
             tmp.write_text(json.dumps(cached))
             tmp.replace(path)
         states = {n: m.fit(training, gripper) for n, m in bases.items()}
