@@ -48,3 +48,14 @@ def test_unknown_base_is_our_error():
     ens = get_manager().methods()["ensemble"](base=["nope"])
     with pytest.raises(MethodError):
         ens.fit(synthetic_training(5), gripper_mod.get("default"))
+
+
+def test_ridge_recovers_exact_weights_and_picks_a_small_penalty():
+    from workbench_ensemble import _ridge_loo
+
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.random(30), rng.random(30), np.ones(30)])
+    y = 0.6 * X[:, 0] - 0.2 * X[:, 1] + 0.05
+    w, lam = _ridge_loo(X, y, [0.001, 1.0, 100.0])
+    assert lam == 0.001
+    assert w == pytest.approx([0.6, -0.2, 0.05], abs=0.01)

@@ -27,7 +27,9 @@ class Ensemble(Method):
 
     @classmethod
     def default_params(cls) -> dict:
-        return {"base": ["acs", "cpd"], "folds": 5, "ridge": 0.05, "base_fast": False}
+        # ridge: the candidate penalties (on standardised features); the one with the least leave-one-out error
+        # over the stacking rows is chosen inside `fit`
+        return {"base": ["acs", "cpd"], "folds": 5, "ridge": [0.001, 0.01, 0.1, 1.0, 10.0], "base_fast": False}
 
     @classmethod
     def fast_params(cls) -> dict:
@@ -118,15 +120,11 @@ class Ensemble(Method):
             if progress:
                 progress(k + 1, len(pairs) + 1, "ensemble folds")
         X, y = np.array(X), np.array(y)
-        # ridge on the feature weights (not the intercept): 31 objects do not carry many free weights
-        lam = float(self.params["ridge"]) * len(y)
-        reg = np.eye(X.shape[1]) * lam
-        reg[-1, -1] = 0.0
-        w = np.linalg.solve(X.T @ X + reg, X.T @ y)
+        w, lam = _ridge_loo(X, y, self.params["ridge"])
         cv_pred = np.clip(X @ w, 0, 1)
         if progress:
             progress(len(pairs) + 1, len(pairs) + 1, "ensemble weights")
-        return {"weights": w.tolist(), "features": [*bases, "s_a_permeability_porous", "intercept"],
+        return {"weights": w.tolist(), "ridge": lam, "features": [*bases, "s_a_permeability_porous", "intercept"],
                 "cv_residuals": (cv_pred - y).tolist(), "cv_objects": names}
 
     def predict(self, grids, gripper, state, dp_bar=None):
@@ -140,6 +138,32 @@ class Ensemble(Method):
                    "base_c": dict(zip(bases, raw)), "s_a_permeability_porous": s_por,
                    "summary": " ".join(f"{n}={v:.2f}" for n, v in zip(bases, raw))}
         return self.answer(c, gripper, dp_bar, details)
+
+
+def _ridge_loo(X: np.ndarray, y: np.ndarray, penalties) -> tuple[np.ndarray, float]:
+    """Ridge on standardised features (the intercept unpenalised), the penalty chosen by leave-one-out over the
+    rows; returns the weights in the original feature units and the chosen penalty."""
+    feats = X[:, :-1]
+    mu, sd = feats.mean(axis=0), feats.std(axis=0)
+    sd = np.where(sd > 1e-12, sd, 1.0)
+    Z = np.column_stack([(feats - mu) / sd, np.ones(len(X))])
+    penalties = [float(p) for p in (penalties if isinstance(penalties, (list, tuple)) else [penalties])]
+
+    def solve(Zf, yf, lam):
+        reg = np.eye(Z.shape[1]) * lam
+        reg[-1, -1] = 0.0
+        return np.linalg.solve(Zf.T @ Zf + reg, Zf.T @ yf)
+
+    best = None
+    for lam in penalties:
+        err = [float(Z[i] @ solve(np.delete(Z, i, 0), np.delete(y, i), lam) - y[i]) for i in range(len(y))]
+        score = float(np.mean(np.square(err)))
+        if best is None or score < best[0] - 1e-15:
+            best = (score, lam)
+    lam = best[1]
+    beta = solve(Z, y, lam)
+    w = np.append(beta[:-1] / sd, beta[-1] - float(np.sum(beta[:-1] * mu / sd)))
+    return w, lam
 
 
 @hookimpl
