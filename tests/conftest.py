@@ -48,3 +48,14 @@ def shapes_dir(tmp_path_factory) -> Path:
     trimesh.creation.box((200, 200, 10)).export(d / "plate.stl")
     trimesh.creation.box((60, 60, 10)).export(d / "square60.stl")
     return d
+
+
+def install_plugin(where: Path, module: str, source: str) -> dict:
+    """'Install' a plugin as a separate package would be: a module plus a dist-info with a `workbench` entry
+    point, on a PYTHONPATH the returned env extends."""
+    (where / f"{module}.py").write_text(source)
+    dist = where / f"{module}-1.0.dist-info"
+    dist.mkdir(exist_ok=True)
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {module.replace('_', '-')}\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(f"[workbench]\n{module} = {module}\n")
+    return {"PYTHONPATH": str(where) + os.pathsep + os.environ.get("PYTHONPATH", "")}

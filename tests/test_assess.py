@@ -58,19 +58,15 @@ def test_gate_leaves_classifiers_and_errors_alone():
 def test_cli_shows_the_gate_in_json(cli, shapes_dir, tmp_path):
     """A throwaway plugin method that always says C = 0.5 is gated on the 60 mm square, not on the plate."""
     import json
-    import os
 
-    (tmp_path / "half_wb.py").write_text(
+    from conftest import install_plugin
+
+    env = install_plugin(tmp_path, "half_wb",
         "from workbench.hookspecs import hookimpl\nfrom workbench.methods import Method\n"
         "class Half(Method):\n    name = 'half'\n    description = 'C = 0.5'\n"
         "    def predict(self, grid, gripper, state=None, dp_bar=None):\n"
         "        return self.answer(0.5, gripper, dp_bar)\n"
         "@hookimpl\ndef workbench_register_methods(register):\n    register(Half)\n")
-    dist = tmp_path / "half_wb-1.0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: half-wb\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text("[workbench]\nhalf = half_wb\n")
-    env = {"PYTHONPATH": str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     out = json.loads(cli("predict", shapes_dir / "square60.stl", shapes_dir / "plate.stl", "-m", "half", "--json",
                          env=env).stdout)
     sq, plate = out[0]["predictions"]["half"], out[1]["predictions"]["half"]
@@ -82,19 +78,15 @@ def test_cli_shows_the_gate_in_json(cli, shapes_dir, tmp_path):
 
 def test_a_plugin_that_raises_is_that_methods_error_only(cli, shapes_dir, tmp_path):
     import json
-    import os
 
-    (tmp_path / "boom_wb.py").write_text(
+    from conftest import install_plugin
+
+    env = install_plugin(tmp_path, "boom_wb",
         "from workbench.hookspecs import hookimpl\nfrom workbench.methods import Method\n"
         "class Boom(Method):\n    name = 'boom'\n    description = 'always fails'\n"
         "    def predict(self, grid, gripper, state=None, dp_bar=None):\n"
         "        raise ZeroDivisionError('division by zero in plugin')\n"
         "@hookimpl\ndef workbench_register_methods(register):\n    register(Boom)\n")
-    dist = tmp_path / "boom_wb-1.0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: boom-wb\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text("[workbench]\nboom = boom_wb\n")
-    env = {"PYTHONPATH": str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", "--json", env=env)
     assert r.returncode == 0, r.stderr
     preds = json.loads(r.stdout)[0]["predictions"]

@@ -32,7 +32,9 @@ def test_builtin_plugins_load_through_entry_points():
 @pytest.fixture
 def throwaway_plugin(tmp_path):
     """A separately 'installed' package: a module plus a dist-info with a `workbench` entry point."""
-    (tmp_path / "throwaway_wb.py").write_text(textwrap.dedent('''
+    from conftest import install_plugin
+
+    install_plugin(tmp_path, "throwaway_wb", textwrap.dedent('''
         import click
         from workbench.hookspecs import hookimpl
         from workbench.methods import Method
@@ -56,10 +58,6 @@ def throwaway_plugin(tmp_path):
         def workbench_register_commands(cli):
             cli.add_command(hello)
     '''))
-    dist = tmp_path / "throwaway_wb-1.0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: throwaway-wb\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text("[workbench]\nthrowaway = throwaway_wb\n")
     return tmp_path
 
 
