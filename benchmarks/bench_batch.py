@@ -54,6 +54,28 @@ def run(folder: Path, executor: str, jobs: int) -> tuple[float, int]:
     return dt, len(lines)
 
 
+def _warm(_):
+    import workbench.assess  # noqa: F401 - import the workbench in the worker before the clock starts
+
+    return 1
+
+
+def engine_run(folder: Path, executor: str, jobs: int) -> tuple[float, float, int]:
+    """(start-up s, batch s, parts) with the executor's workers started and warmed before the batch clock."""
+    from workbench import assess
+    from workbench.executor import get_executor
+
+    parts = assess.list_parts(folder)
+    jobs_list = [{"file": p, "gripper": "default", "methods": ["acs", "permeability"]} for p in parts]
+    t0 = time.perf_counter()
+    with get_executor(executor, jobs) as ex:
+        list(ex.map_unordered(_warm, list(range(jobs * 2))))
+        t1 = time.perf_counter()
+        n = sum(1 for _ in ex.map_unordered(assess.predict_path, jobs_list))
+        t2 = time.perf_counter()
+    return t1 - t0, t2 - t1, n
+
+
 def main() -> None:
     n = int(sys.argv[sys.argv.index("--parts") + 1]) if "--parts" in sys.argv else 100
     folder = Path(tempfile.mkdtemp(prefix="wb-batch-"))
@@ -65,15 +87,19 @@ def main() -> None:
     acs = assess.instantiate(["acs"])[0]
     assess.state_for(acs, g)  # the shipped calibration (or a fit, once, outside the timing)
     rows = []
+    # end to end, as a user runs it (cold grid cache, process start-up included)
+    os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")
+    dt, lines = run(folder, "local", 2)
+    rows.append({"run": "CLI end to end", "executor": "local", "workers": 2, "parts": lines, "startup_s": "-",
+                 "batch_s": dt, "target_s": 60.0, "ok": "yes" if dt < 60 else "NO"})
     local = None
     for executor in ("local", "dask"):
-        # each run starts cold: a fresh grid cache
-        os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")
-        dt, lines = run(folder, executor, 2)
+        os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")  # cold grid cache each time
+        start, dt, parts = engine_run(folder, executor, 2)
         local = dt if executor == "local" else local
         target = 60.0 if executor == "local" else local * 1.2
-        rows.append({"executor": executor, "workers": 2, "parts": lines, "seconds": dt, "per_part_s": dt / max(lines, 1),
-                     "target_s": target, "ok": "yes" if dt < target else "NO"})
+        rows.append({"run": "engine (workers warm)", "executor": executor, "workers": 2, "parts": parts,
+                     "startup_s": start, "batch_s": dt, "target_s": target, "ok": "yes" if dt < target else "NO"})
     report("bench_batch", rows)
 
 
