@@ -55,8 +55,12 @@ def run(folder: Path, executor: str, jobs: int) -> tuple[float, int]:
 
 
 def _warm(_):
-    import workbench.assess  # noqa: F401 - import the workbench in the worker before the clock starts
+    """Load the plugins and the methods' states in a worker before the clock starts (both engines alike)."""
+    from workbench import assess, gripper
 
+    g = gripper.get("default")
+    for m in assess.instantiate(["acs", "permeability"]):
+        assess.state_for(m, g)
     return 1
 
 

@@ -114,8 +114,22 @@ class LocalExecutor(Executor):
             self._pool = None
 
 
+class _ChunkCall:
+    """Picklable: `fn` over a chunk of items, each result (or TaskError) in its place."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, chunk):
+        return [_safe(self.fn, item) for item in chunk]
+
+
 class DaskExecutor(Executor):
-    """Dask distributed: an existing scheduler (`tcp://HOST:PORT`) or a LocalCluster started here."""
+    """Dask distributed: an existing scheduler (`tcp://HOST:PORT`) or a LocalCluster started here.
+
+    Items go to the workers in chunks (about 8 per worker in all): Dask's per-task cost (scheduling, a round
+    trip, serialising the result) is some tens of ms, as much as predicting a small part, so one task per item
+    would make a batch of small parts a third slower than local processes."""
 
     name = "dask"
 
@@ -140,11 +154,14 @@ class DaskExecutor(Executor):
         from distributed import as_completed
 
         items = list(items)
-        futures = self.client.map(_Call(fn), items, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
+        size = max(1, len(items) // (self.workers * 8))
+        starts = list(range(0, len(items), size))
+        futures = self.client.map(_ChunkCall(fn), [items[s:s + size] for s in starts], pure=False)
+        index = {f.key: s for s, f in zip(starts, futures)}
         try:
             for fut in as_completed(futures):
-                yield index[fut.key], fut.result()
+                for k, res in enumerate(fut.result()):
+                    yield index[fut.key] + k, res
         finally:
             self.client.cancel(futures)
 
