@@ -143,13 +143,25 @@ class Engine:
         if n >= len(pool):
             return list(range(len(pool)))
 
-        def screen(c):
-            if c.key == query.key:
+        # the screening distances are cached like the pairs (their own settings key): re-assessing a part, or a
+        # second method that asks for the same neighbours, does not screen again
+        settings = self.settings + ":screen"
+        canon = [self.canonical(query, c) for c in pool]
+        keys = [(a.key, b.key) for a, b in canon]
+        known = self.cache.get(settings, [k for k in keys if k[0] != k[1]])
+
+        def screen(i):
+            a, b = canon[i]
+            if a.key == b.key:
                 return -1.0
-            return screen_pair(*self.canonical(query, c), self.cpd_params)
+            if keys[i] in known:
+                return float(known[keys[i]][0])
+            d = float(screen_pair(a, b, self.cpd_params))
+            self.cache.put(settings, a.key, b.key, PairResult(d, 0.0, np.eye(3), np.zeros(3), 1))
+            return d
 
         with ThreadPoolExecutor(self.workers) as ex:
-            d = np.array(list(ex.map(screen, pool)))
+            d = np.array(list(ex.map(screen, range(len(pool)))))
         return sorted(np.argsort(d, kind="stable")[:n].tolist())
 
     def matrix(self, clouds: list[Cloud], progress=None) -> tuple[np.ndarray, dict]:
