@@ -94,14 +94,9 @@ class CalibrateScreen(WorkbenchScreen):
         self._fill_datasets()
 
     def _fill_datasets(self) -> None:
-        from .data_access import dataset_names
+        from .common import fill_dataset_select
 
-        select = self.query_one("#dataset", Select)
-        current = select.value
-        names, _ = dataset_names()
-        options = [("all", ALL_DATASETS)] + [(n, n) for n in names]
-        select.set_options(options)
-        select.value = current if current in [v for _, v in options] else ALL_DATASETS
+        fill_dataset_select(self.query_one("#dataset", Select), ALL_DATASETS, "all")
 
     def _calibrating(self) -> bool:
         return any(w.group == "calibrate" and not w.is_finished for w in self.workers)

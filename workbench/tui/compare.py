@@ -109,14 +109,9 @@ class CompareScreen(WorkbenchScreen):
         self._fill_datasets()
 
     def _fill_datasets(self) -> None:
-        from .data_access import dataset_names
+        from .common import fill_dataset_select
 
-        select = self.query_one("#dataset", Select)
-        current = select.value
-        names, problem = dataset_names()
-        options = [("all training objects", ALL_DATASETS)] + [(n, n) for n in names]
-        select.set_options(options)
-        select.value = current if current in [v for _, v in options] else ALL_DATASETS
+        problem = fill_dataset_select(self.query_one("#dataset", Select), ALL_DATASETS, "all training objects")
         if problem:
             self.query_one("#status", Static).update(Text(problem, style="red"))
 
