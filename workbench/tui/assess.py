@@ -158,7 +158,7 @@ class AssessScreen(WorkbenchScreen):
             # the verdict rules of `workbench predict --gate/--no-gate --conservative`
             yield Checkbox("gate", True, id="gate", compact=True,
                            tooltip="the permeability check at the porous diameter gates every method (paper 4.6)")
-            yield Checkbox("conservative", False, id="conservative", compact=True,
+            yield Checkbox("conservative", True, id="conservative", compact=True,  # the TUI default (issue 7)
                            tooltip="graspable only if the interval's lower end reaches the threshold")
             yield Button("Assess", id="run", variant="primary", compact=True)
         table = DataTable(id="methods", cursor_type="row", zebra_stripes=True)
