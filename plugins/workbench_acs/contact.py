@@ -53,6 +53,12 @@ def roughness_mm(height_mm: np.ndarray) -> np.ndarray:
         ok = np.isfinite(diff)
         total += np.where(ok, diff, 0.0)
         n += ok
+    return scale_to_8(total, n, h)
+
+
+def scale_to_8(total: np.ndarray, n: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The sum of |dz| over the neighbours with a height, scaled to 8 neighbours; a permeable cell is never
+    graspable (infinite roughness)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(n > 0, total * 8.0 / np.maximum(n, 1), 0.0)
     out[~np.isfinite(h)] = np.inf  # a permeable cell has no height: never graspable

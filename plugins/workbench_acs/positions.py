@@ -17,7 +17,7 @@ import numpy as np
 
 from workbench.grid import HeightGrid
 
-from .contact import _NEIGHBOURS_8, EPS_MM, roughness_mm
+from .contact import _NEIGHBOURS_8, EPS_MM, roughness_mm, scale_to_8
 
 
 @dataclass
@@ -113,7 +113,4 @@ def _roughness_at(height: np.ndarray, iy: np.ndarray, ix: np.ndarray) -> np.ndar
         ok = np.isfinite(diff)
         total += np.where(ok, diff, 0.0)
         n += ok
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(n > 0, total * 8.0 / np.maximum(n, 1), 0.0)
-    out[~np.isfinite(h)] = np.inf
-    return out
+    return scale_to_8(total, n, h)
