@@ -1,12 +1,13 @@
 """Batch prediction of 100 parts with `acs` and the permeability pre-filter (issue 8: under 60 s on 2 cores), on
 the local executor and on a 2-worker Dask LocalCluster (target: within 20 % of local).
 
-    .venv/bin/python benchmarks/bench_batch.py [--parts 100]
+    .venv/bin/python benchmarks/bench_batch.py [--parts 100] [--rounds 5]
 """
 
 from __future__ import annotations
 
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -82,6 +83,7 @@ def engine_run(folder: Path, executor: str, jobs: int) -> tuple[float, float, in
 
 def main() -> None:
     n = int(sys.argv[sys.argv.index("--parts") + 1]) if "--parts" in sys.argv else 100
+    rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 5
     folder = Path(tempfile.mkdtemp(prefix="wb-batch-"))
     make_parts(folder, n)
     os.environ.setdefault("WORKBENCH_HOME", tempfile.mkdtemp(prefix="wb-bench-"))
@@ -95,15 +97,29 @@ def main() -> None:
     os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")
     dt, lines = run(folder, "local", 2)
     rows.append({"run": "CLI end to end", "executor": "local", "workers": 2, "parts": lines, "startup_s": "-",
-                 "batch_s": dt, "target_s": 60.0, "ok": "yes" if dt < 60 else "NO"})
-    local = None
+                 "batch_s": dt, "all_s": f"{dt:.1f}", "target_s": 60.0, "ok": "yes" if dt < 60 else "NO"})
+    # The machine's noise (a shared VM: the same run varies by +-25 %) is larger than the difference measured,
+    # so the engines run in alternating rounds, each on a cold grid cache, and the medians are compared.
+    times: dict[str, list[float]] = {"local": [], "dask": []}
+    starts: dict[str, list[float]] = {"local": [], "dask": []}
+    for _ in range(rounds):
+        for executor in ("local", "dask"):
+            os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")  # cold grid cache each time
+            start, dt, parts = engine_run(folder, executor, 2)
+            times[executor].append(dt)
+            starts[executor].append(start)
+    local = statistics.median(times["local"])
     for executor in ("local", "dask"):
-        os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="wb-bench-")  # cold grid cache each time
-        start, dt, parts = engine_run(folder, executor, 2)
-        local = dt if executor == "local" else local
+        dt = statistics.median(times[executor])
         target = 60.0 if executor == "local" else local * 1.2
-        rows.append({"run": "engine (workers warm)", "executor": executor, "workers": 2, "parts": parts,
-                     "startup_s": start, "batch_s": dt, "target_s": target, "ok": "yes" if dt < target else "NO"})
+        rows.append({"run": f"engine (workers warm), median of {rounds}", "executor": executor, "workers": 2,
+                     "parts": parts, "startup_s": statistics.median(starts[executor]), "batch_s": dt,
+                     "all_s": " ".join(f"{t:.1f}" for t in times[executor]), "target_s": target,
+                     "ok": "yes" if dt < target else "NO"})
+    rows.append({"run": "dask / local, per round", "executor": "-", "workers": 2, "parts": parts,
+                 "startup_s": "-", "batch_s": dt / local,
+                 "all_s": " ".join(f"{d / l:.2f}" for d, l in zip(times["dask"], times["local"])),
+                 "target_s": 1.2, "ok": "yes" if dt / local < 1.2 else "NO"})
     report("bench_batch", rows)
 
 

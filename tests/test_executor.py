@@ -60,3 +60,17 @@ def test_batch_prediction_streams_lines_and_reports_bad_files(tmp_path, cli, sha
     assert "error" in by_name["broken.stl"] and "broken.stl" in by_name["broken.stl"]["error"]
     assert by_name["plate.stl"]["predictions"]["permeability"]["graspable"] is True
     assert by_name["square60.stl"]["predictions"]["permeability"]["graspable"] is False
+
+
+def _worker_settings(dask_worker):
+    import os
+
+    return "profile" in dask_worker.periodic_callbacks, os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+
+def test_dask_local_cluster_workers_run_without_the_profiler():
+    """The profiler and the nanny's tiny malloc trim threshold made tasks ~40 % slower (bench_batch.py)."""
+    pytest.importorskip("distributed")
+    with get_executor("dask", jobs=1) as ex:
+        settings = ex.client.run(_worker_settings)
+    assert settings and all(s == (False, str(128 * 1024 * 1024)) for s in settings.values())

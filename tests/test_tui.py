@@ -279,6 +279,18 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
         await pilot.pause(0.1)
         assert app.screen.query_one("#gripper").value == "soft-membrane"
         assert "soft-membrane" in str(app.screen.query_one("#topbar", Static).render())
+    # the next session starts with the gripper made active last
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.1)
+        assert app.gripper_name == "soft-membrane"
+        assert app.screen.query_one("#gripper").value == "soft-membrane"
+    # ... unless it has gone since: then `default`, with a message
+    path.unlink()
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.1)
+        assert app.gripper_name == "default"
 
 
 async def test_file_browser_is_rooted_at_the_working_directory(shapes_dir, tmp_path, monkeypatch, no_training):

@@ -124,6 +124,17 @@ class _ChunkCall:
         return [_safe(self.fn, item) for item in chunk]
 
 
+# Measured on the 100-part batch (benchmarks/bench_batch.py, 2 cores): with Dask's defaults the same tasks took
+# about 40 % more time in a worker than in a local process. Most of it is the worker's statistical profiler (a
+# thread that takes the GIL every 10 ms to walk the stack); the rest is the 64 KiB MALLOC_TRIM_THRESHOLD_ the
+# nanny sets, which returns freed numpy buffers to the OS and faults them back in on the next part. Neither
+# changes a result. For workers started by hand: `DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False` does the same.
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 128 * 1024 * 1024,
+}
+
+
 class DaskExecutor(Executor):
     """Dask distributed: an existing scheduler (`tcp://HOST:PORT`) or a LocalCluster started here.
 
@@ -144,9 +155,12 @@ class DaskExecutor(Executor):
         if scheduler:
             self.client = Client(scheduler, timeout="20s")
         else:
+            import dask
+
             n = max(1, workers or os.cpu_count() or 1)
-            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         host="127.0.0.1", dashboard_address=None)
+            with dask.config.set(WORKER_CONFIG):
+                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                             host="127.0.0.1", dashboard_address=None)
             self.client = Client(self._cluster)
         self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
 

@@ -22,3 +22,29 @@ def subdir(name: str) -> Path:
     path = home() / name
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+SETTINGS_FILE = "settings.json"
+
+
+def settings() -> dict:
+    """The workspace's small remembered choices (e.g. the TUI's active gripper); {} if none or unreadable."""
+    import json
+
+    try:
+        data = json.loads((home() / SETTINGS_FILE).read_text())
+    except (OSError, ValueError):
+        return {}  # a damaged settings file only loses the remembered choices, never stops the workbench
+    return data if isinstance(data, dict) else {}
+
+
+def save_setting(key: str, value) -> None:
+    """Remember one choice, written atomically (a killed process leaves the old file or the new one)."""
+    import json
+
+    data = settings()
+    data[key] = value
+    path = home() / SETTINGS_FILE
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)

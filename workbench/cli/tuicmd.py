@@ -7,7 +7,7 @@ import click
 
 @click.command()
 @click.argument("file", required=False, type=click.Path())
-@click.option("--gripper", "-g", "gripper_name", default=None, help="Active gripper.")
+@click.option("--gripper", "-g", "gripper_name", default=None, help="Active gripper (default: the one last made active in the TUI, else default).")
 def tui(file, gripper_name):
     """Start the terminal workbench (optionally assessing FILE)."""
     from ..tui.app import WorkbenchApp

@@ -70,7 +70,10 @@ class WorkbenchApp(App):
         super().__init__()
         _start_resource_tracker()
         self.file = file
-        self.gripper_name = gripper_name or "default"
+        from ..workspace import settings
+
+        # the gripper given on the command line, else the one last made active here, else `default`
+        self.gripper_name = gripper_name or settings().get("tui.gripper") or "default"
         self.assessed_path: str | None = None  # the part last loaded on the assess screen
 
     def on_load(self) -> None:
@@ -115,7 +118,10 @@ class WorkbenchApp(App):
             self.push_screen(HelpScreen())
 
     def set_active_gripper(self, name: str) -> None:
+        from ..workspace import save_setting
+
         self.gripper_name = name
+        save_setting("tui.gripper", name)  # the next session starts with it
         self.notify(f"active gripper: {name}", timeout=3)
         from .common import WorkbenchScreen
 
