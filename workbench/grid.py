@@ -10,8 +10,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import threading
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -227,9 +225,9 @@ class HeightGrid:
 
     def save(self, path: str | Path) -> None:
         path = Path(path)
-        tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # unique: threads build at once
-        tmp.write_bytes(self.to_bytes())
-        tmp.replace(path)  # atomic: a killed process never leaves half a cache file
+        from .atomic import write_bytes
+
+        write_bytes(path, self.to_bytes())
 
     @classmethod
     def load(cls, path: str | Path) -> "HeightGrid":

@@ -8,13 +8,12 @@ stored without writing into the installed package.
 from __future__ import annotations
 
 import math
-import os
-import threading
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from . import forces, workspace
+from .atomic import write_text
 from .errors import ConfigError
 
 SHIPPED_DIR = Path(__file__).parent / "grippers"
@@ -139,9 +138,7 @@ def save(gripper: Gripper) -> Path:
 
     gripper.validate()
     path = user_dir() / f"{gripper.name}.toml"
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    tmp.write_text(tomli_w.dumps(_clean(gripper.to_dict())))
-    tmp.replace(path)
+    write_text(path, tomli_w.dumps(_clean(gripper.to_dict())))
     gripper.path = str(path)
     return path
 

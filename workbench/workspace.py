@@ -44,7 +44,6 @@ def save_setting(key: str, value) -> None:
 
     data = settings()
     data[key] = value
-    path = home() / SETTINGS_FILE
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    from .atomic import write_text
+
+    write_text(home() / SETTINGS_FILE, json.dumps(data, indent=2, sort_keys=True) + "\n")

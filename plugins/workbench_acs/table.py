@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench import workspace
+from workbench.atomic import atomic_path
 from workbench.grid import GridParams
 
 from . import contact
@@ -146,10 +147,8 @@ def _store(geometry_hash: str, params: GridParams, space: SearchSpace, s: np.nda
     _remember(_memo_key(geometry_hash, params, space), s)
     path = _cache_path(geometry_hash, params, space)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # threads of one process too
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # a killed calibration leaves whole files or none
         np.savez_compressed(fh, s_a_extended=s)
-    tmp.replace(path)  # atomic: a killed calibration leaves whole cache files or none
 
 
 def clear_memo() -> None:

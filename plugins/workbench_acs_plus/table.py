@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import threading
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -19,6 +18,7 @@ from itertools import product
 import numpy as np
 
 from workbench import workspace
+from workbench.atomic import atomic_path
 from workbench.grid import GridParams
 from workbench_acs import contact
 from workbench_acs.table import default_workers
@@ -119,10 +119,8 @@ def _store(h, params, space, zg, w, block):
         _memo[key] = block
     path = _path(h, params, key[2])
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # threads of one process too
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **block)
-    tmp.replace(path)
 
 
 _inherited: list = []

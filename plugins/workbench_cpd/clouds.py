@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.atomic import atomic_path
+
 CLOUD_VERSION = 2  # bump when the way a cloud is made changes: old cache files are then ignored
 JITTER_MM = 1e-6  # rustcpd's k-d tree (kiddo) panics when > 32 points share one coordinate, as every lattice does
 
@@ -149,8 +151,7 @@ def cached_cloud(obj, grid_params, p: CloudParams) -> Cloud:
         except Exception:  # a damaged cache file is rebuilt, never trusted
             path.unlink(missing_ok=True)
     cloud = make_cloud(obj.grid(grid_params), p, key=obj.geometry_hash)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, points=cloud.points_mm, coarse=cloud.coarse_mm, refine=cloud.refine_mm, screen=cloud.screen_mm,
-             symmetry=np.array(cloud.symmetry))
-    tmp.replace(path)  # atomic: a killed process never leaves half a cache file
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, points=cloud.points_mm, coarse=cloud.coarse_mm, refine=cloud.refine_mm,
+                 screen=cloud.screen_mm, symmetry=np.array(cloud.symmetry))
     return cloud

@@ -6,11 +6,9 @@ regression on C_combined. The bases are found by their registered names, never i
 
 from __future__ import annotations
 
-import os
-import threading
-
 import numpy as np
 
+from workbench.atomic import write_text
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.hookspecs import hookimpl
@@ -98,9 +96,7 @@ class Ensemble(Method):
             cached = json.loads(path.read_text())
         else:
             cached = self._stack(bases, training, gripper, progress)
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-            tmp.write_text(json.dumps(cached))
-            tmp.replace(path)
+            write_text(path, json.dumps(cached))
         states = {n: m.fit(training, gripper) for n, m in bases.items()}
         return {**cached, "states": states}
 
