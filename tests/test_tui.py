@@ -173,6 +173,29 @@ async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes
         assert screen._predictions["permeability"].dp_bar == 0.2
 
 
+async def test_zoom_hides_the_table_and_keys_still_reach_the_screen(shapes_dir, no_training):
+    """Zooming hid the focused table and the part path: typed keys went on into the hidden path."""
+    from textual.widgets import DataTable, Input
+
+    app = WorkbenchApp(file=str(shapes_dir / "plate.stl"))
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        table = screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
+                         what="permeability")
+        path = screen.query_one("#path", Input).value
+        table.focus()
+        await pilot.press("z")
+        assert screen.has_class("-zoom") and not table.display
+        assert app.focused is not None and app.focused.id == "layers" and app.focused.display
+        await pilot.press("z")  # back
+        assert not screen.has_class("-zoom") and app.focused is table
+        await pilot.press("z", "3")  # from the zoomed picture straight to another screen
+        await pilot.pause(0.2)
+        assert app.current_mode == "compare"
+        assert screen.query_one("#path", Input).value == path  # nothing typed into the hidden path
+
+
 async def test_a_bad_file_gives_a_message_not_a_crash(tmp_path, no_training):
     from textual.widgets import Static
 

@@ -234,6 +234,8 @@ class AssessScreen(WorkbenchScreen):
 
     def action_zoom(self) -> None:
         self.toggle_class("-zoom")
+        # a hidden widget must not keep the focus: keys would go on into a part path nobody can see
+        self.query_one("#layers" if self.has_class("-zoom") else "#methods").focus()
 
     def action_register(self) -> None:
         self.app.switch_mode("register")
