@@ -94,3 +94,33 @@ def test_a_plugin_that_raises_is_that_methods_error_only(cli, shapes_dir, tmp_pa
     assert preds["permeability"]["error"] is None and preds["permeability"]["graspable"] is True
     r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", env={**env, "COLUMNS": "200"})
     assert r.returncode == 0 and "division by zero in plugin" in r.stdout
+
+
+def test_two_threads_wanting_the_same_fit_share_one():
+    """The TUI runs every method in its own thread and `ensemble` fits `cpd` too: one fit, not two at once."""
+    import threading
+    import time
+
+    from test_calibrate import synthetic_training
+    from workbench.methods import Method
+
+    calls = []
+
+    class Slow(Method):
+        name = "slow-fit"
+        needs_training = True
+
+        def fit(self, training, gripper, progress=None):
+            calls.append(threading.get_ident())
+            time.sleep(0.3)
+            return {"mean": 0.2}
+
+    training = synthetic_training()
+    g, results = gripper.get("default"), []
+    threads = [threading.Thread(target=lambda: results.append(assess.state_for(Slow(), g, lambda _g: training)))
+               for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1 and results == [{"mean": 0.2}] * 3

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -14,6 +15,8 @@ from .methods import Prediction, TrainingSet
 from .plugins import get_manager
 
 _fitted: dict[tuple, dict] = {}
+_fit_locks: dict[tuple, threading.Lock] = {}
+_fit_locks_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -82,8 +85,13 @@ def state_for(method, gripper, training_provider: Callable | None = None, progre
         raise MethodError(f"{method.name}: no training objects with measured C_combined for gripper "
                           f"{gripper.name!r} (run `workbench dataset build paper-training`)")
     key = (method.name, repr(sorted(method.get_params().items())), gripper.name, training.fingerprint())
-    if key not in _fitted:
-        _fitted[key] = method.fit(training, gripper, progress=progress)
+    with _fit_locks_lock:
+        lock = _fit_locks.setdefault(key, threading.Lock())
+    # one fit per key: the TUI runs each method in its own thread and `ensemble` fits `cpd` and `acs` as well,
+    # so without the lock a first assessment fitted cpd twice at once on the same cores
+    with lock:
+        if key not in _fitted:
+            _fitted[key] = method.fit(training, gripper, progress=progress)
     return _fitted[key]
 
 
