@@ -253,3 +253,24 @@ def test_cli_validate_json(cli, tiny_dataset):
     assert out["methods"]["permeability"]["rmse_n"] is None
     r = cli("validate", "--dataset", "tiny", "--method", "acs", "--fast", env=env)
     assert r.returncode == 0 and "LOO" in r.stdout and "leave-one-out predicted vs measured" in r.stdout
+
+
+def test_cli_calibrate_shows_any_methods_own_settings(cli, tiny_dataset, tmp_path):
+    """The table is built from what the method's fit holds, not from acs's parameter names."""
+    from conftest import install_plugin
+
+    env = install_plugin(tmp_path, "mean_wb",
+        "from workbench.hookspecs import hookimpl\nfrom workbench.methods import Method\n"
+        "class Mean(Method):\n    name = 'mean-c'\n    description = 'the mean C'\n"
+        "    needs_training = True\n    stores_state = True\n"
+        "    def fit(self, training, gripper, progress=None):\n"
+        "        cs = [o.c_combined for o in training]\n"
+        "        return {'bandwidth_mm': 7.5, 'kernel': 'flat', 'coefficients': [sum(cs) / len(cs)], 'rmse_n': 12.0}\n"
+        "    def predict(self, grid, gripper, state=None, dp_bar=None):\n"
+        "        return self.answer(state['coefficients'][0], gripper, dp_bar)\n"
+        "@hookimpl\ndef workbench_register_methods(register):\n    register(Mean)\n")
+    env["WORKBENCH_HOME"] = str(tiny_dataset)
+    r = cli("calibrate", "--dataset", "tiny", "--method", "mean-c", "--dry-run", env={**env, "COLUMNS": "80"})
+    assert r.returncode == 0, r.stderr
+    assert "bandwidth mm" in r.stdout and "7.5" in r.stdout and "flat" in r.stdout
+    assert "Z_grasp" not in r.stdout and "z_grasp" not in r.stdout

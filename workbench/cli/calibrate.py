@@ -49,14 +49,22 @@ def _print(result, g, path) -> None:
                     f"{report.get('n_combinations', '?')} combinations x {report.get('n_diameters', '?')} diameters, "
                     f"{result.seconds:.1f} s", title_justify="left")
     fits = state.get("fits") or {state.get("fit", "fit"): state}
-    cols = ["fit", "RMSE N", "diameter mm", "d_grid mm", "z_stat", "Z_grasp mm", "Z_comb mm", "coefficients"]
-    for c in cols:
-        t.add_column(c, justify="left" if c in ("fit", "coefficients") else "right")
-    for name, f in fits.items():
-        mark = " *" if name == state.get("fit") else ""
-        t.add_row(name + mark, fmt(f.get("rmse_n"), ".1f"), fmt(f.get("diameter_mm"), ".1f"),
-                  fmt(f.get("d_grid_mm"), "g"), fmt(f.get("z_stat"), "g"), fmt(f.get("z_grasp_mm"), "g"),
-                  fmt(f.get("z_comb_mm"), "g"), ", ".join(f"{c:.4g}" for c in f.get("coefficients", [])))
+    settings = _setting_keys(fits.values())
+    if len(fits) == 1:  # one answer: its settings one per row, readable at 80 columns whatever the method
+        (name, f), = fits.items()
+        t.add_column("setting")
+        t.add_column(name, justify="right")
+        t.add_row("RMSE N (in-sample)", fmt(f.get("rmse_n"), ".1f"))
+        for k in settings:
+            t.add_row(_label(k), _cell(f.get(k)))
+        t.add_row("coefficients", ", ".join(f"{c:.4g}" for c in f.get("coefficients", [])))
+    else:  # several fits of one search (acs: unmodified, linear, quadratic) side by side
+        for c in ["fit", "RMSE N", *map(_label, settings), "coefficients"]:
+            t.add_column(c, justify="left" if c in ("fit", "coefficients") else "right")
+        for name, f in fits.items():
+            mark = " *" if name == state.get("fit") else ""
+            t.add_row(name + mark, fmt(f.get("rmse_n"), ".1f"), *[_cell(f.get(k)) for k in settings],
+                      ", ".join(f"{c:.4g}" for c in f.get("coefficients", [])))
     con.print(t)
     if "diameter_mm" in report and "best_rmse_by_diameter_n" in report:
         text = plots.rmse_curve_text(report["diameter_mm"], report["best_rmse_by_diameter_n"],
@@ -67,12 +75,36 @@ def _print(result, g, path) -> None:
     if objs and "fitted_c" in objs[0]:
         text = plots.scatter_text([o["measured_c"] for o in objs], [o["fitted_c"] for o in objs],
                                   threshold=g.threshold_c, width=min(width, 80), height=26, color=colour,
-                                  title=f"fitted vs measured C_combined, {state.get('fit', '')} fit (Fig. 14)")
+                                  title=f"fitted vs measured C_combined{', ' + state['fit'] + ' fit' if state.get('fit') else ''}"
+                                        " (Fig. 14)")
         con.print(Text.from_ansi(text))
         worst = sorted(objs, key=lambda o: -abs(o["fitted_c"] - o["measured_c"]))[:5]
         con.print("largest in-sample errors: " + "; ".join(
             f"{o['name']} {g.force_n(o['fitted_c']) - g.force_n(o['measured_c']):+.0f} N" for o in worst))
     con.print(f"stored in {path}" if path else "[yellow]dry run: nothing stored[/]")
+
+
+# bookkeeping of a stored calibration, not settings of the method
+NOT_SETTINGS = {"fit", "rmse_n", "coefficients", "n_objects", "training", "training_fingerprint", "calibrated_at"}
+
+
+def _setting_keys(fits) -> list[str]:
+    """The scalar settings the fits hold (whatever the method calls them), in their first-seen order."""
+    keys: list[str] = []
+    for f in fits:
+        keys += [k for k, v in f.items() if k not in NOT_SETTINGS and k not in keys
+                 and isinstance(v, (int, float, str)) and not isinstance(v, bool)]
+    return keys
+
+
+def _label(key: str) -> str:
+    import re
+
+    return re.sub(r"_n$", " N", re.sub(r"_(mm|deg)$", r" \1", key))
+
+
+def _cell(v) -> str:
+    return fmt(v, "g") if isinstance(v, (int, float)) else ("-" if v is None else str(v))
 
 
 COMMANDS = [calibrate]
