@@ -29,6 +29,15 @@ def test_builtin_plugins_load_through_entry_points():
     assert "permeability" in names  # the entry-point name, as for a third-party plugin
 
 
+def test_methods_are_listed_in_a_fixed_order_whatever_the_install_order():
+    """Pre-filter first, the paper's methods, those beyond it, combiners last; ties by name."""
+    methods = Manager().methods()
+    names = list(methods)
+    assert names[:3] == ["permeability", "acs", "cpd"] and names[-1] == "ensemble"
+    keys = [(cls.order, name) for name, cls in methods.items()]
+    assert keys == sorted(keys)
+
+
 @pytest.fixture
 def throwaway_plugin(tmp_path):
     """A separately 'installed' package: a module plus a dist-info with a `workbench` entry point."""

@@ -101,6 +101,9 @@ class Method:
     description: str = ""
     needs_training: bool = False  # True: predict needs a state from fit (or the gripper's stored calibration)
     stores_state: bool = False  # True: the fitted state is small and lives in the gripper's calibration table
+    # where it is listed (CLI tables, the TUI), ties by name: 0 pre-filters, 10 the paper's methods, 20 methods
+    # beyond it, 90 methods that combine others. Entry-point order is an accident of how plugins were installed.
+    order: int = 50
 
     def __init__(self, **params):
         unknown = set(params) - set(self.default_params())

@@ -58,7 +58,9 @@ class Manager:
         return found
 
     def methods(self) -> dict:
-        return self._collect("workbench_register_methods", 1)
+        """name -> Method class, in listing order (`Method.order`, then name)."""
+        found = self._collect("workbench_register_methods", 1)
+        return dict(sorted(found.items(), key=lambda kv: (getattr(kv[1], "order", 50), kv[0])))
 
     def formats(self) -> dict:
         return self._collect("workbench_register_formats", 2)

@@ -37,6 +37,7 @@ def _fitted(S, i, res) -> float:
 
 class Acs(Method):
     name = "acs"
+    order = 10  # the paper's first method
     description = "Analytical contact score: contact fraction S_a_extended (Eq. 3) with a calibrated fit (Eq. 4-6)"
     needs_training = True
     stores_state = True

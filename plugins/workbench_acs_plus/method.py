@@ -53,6 +53,7 @@ def _broadcast(counts: dict) -> dict:
 
 class AcsPlus(Method):
     name = "acs-plus"
+    order = 20  # beyond the paper
     description = ("acs with enclosed pockets (4.3), porous-area vs rim weighting (4.4) and graded borders (4.5), "
                    "ridge-fitted, settings ranked by leave-one-out inside the training set")
     needs_training = True

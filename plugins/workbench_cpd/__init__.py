@@ -28,6 +28,7 @@ DEFAULT_LENGTH_MM = 5.0  # the similarity length when it is not chosen by leave-
 
 class CPD(Method):
     name = "cpd"
+    order = 10  # the paper's second method
     description = "CPD similarity to the training objects, weighted top-k (paper 3.2, Eq. 7)"
     needs_training = True
     stores_state = False  # the state is the training clouds: large, rebuilt from the cache in well under a second

@@ -36,6 +36,7 @@ KEYS = ("rho_mm", "depth_mm", "tol_mm", "slope_max_deg")
 
 class Cushion(Method):
     name = "cushion"
+    order = 20  # beyond the paper
     description = ("cushion reach (rolling ball of radius rho, indentation depth, slip-off angle) and seal "
                    "(contact + enclosed pockets over the porous area), ridge-fitted, settings ranked by PRESS")
     needs_training = True

@@ -19,6 +19,7 @@ BASE_GRID = "_base"  # the default grid, for the permeability feature
 
 class Ensemble(Method):
     name = "ensemble"
+    order = 90  # combines other methods
     description = "Stacked acs + cpd + porous permeability, weights fitted by inner cross-validation"
     needs_training = True
     stores_state = True  # the weights; the bases' states come from the core (their own calibration or fit)

@@ -14,6 +14,7 @@ from workbench.methods import Method
 
 class Permeability(Method):
     name = "permeability"
+    order = 0  # a pre-filter
     description = "Air-permeability pre-filter: open fraction of the porous area (Eq. 2)"
 
     @classmethod
