@@ -65,6 +65,24 @@ def test_units_convert_and_tiny_parts_warn(files):
     assert geometry.load(files / "box.stl", units="in").extent_mm[0] == pytest.approx(80 * 25.4)
 
 
+def test_the_same_file_in_other_units_is_another_part_to_the_caches(files, cli, tmp_path):
+    """The grid cache keys on the content hash: read in metres after mm (or the reverse), the part must not get
+    the other reading's cached grid (an 80 mm square in metres covers most of the 95 mm porous area; read as mm it
+    is a speck)."""
+    env = {"WORKBENCH_HOME": str(tmp_path / "home")}
+
+    def open_fraction(*units):
+        r = cli("predict", files / "metres.stl", "-m", "permeability", "--json", *units, env=env)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)[0]["grid"]["s_a_permeability_porous"]
+
+    assert open_fraction() == pytest.approx(1.0, abs=0.01)       # mm first: nearly all open
+    assert open_fraction("--units", "m") < 0.2
+    assert open_fraction() == pytest.approx(1.0, abs=0.01)
+    mm, m = geometry.load(files / "box.stl"), geometry.load(files / "box.stl", units="m")
+    assert mm.content_hash == geometry.file_hash(files / "box.stl") and m.content_hash != mm.content_hash
+
+
 BAD = {
     "missing.stl": "does not exist",
     "empty.stl": "empty",

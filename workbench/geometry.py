@@ -133,6 +133,8 @@ def load(path: str | Path, units: str = "mm") -> Geometry:
     if units not in UNITS_TO_MM:
         raise GeometryError(path, f"unknown units {units!r} (use one of {', '.join(UNITS_TO_MM)})")
     geom.source = str(path)
-    geom.content_hash = file_hash(path)
+    # the caches key on this hash: the same file read in other units is another part (mm keeps the file's hash)
+    h = file_hash(path)
+    geom.content_hash = h if UNITS_TO_MM[units] == 1.0 else hashlib.sha256(f"{h}|{units}".encode()).hexdigest()
     geom = scale_to_mm(geom, units)
     return validate(geom, path, units)
