@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -66,3 +67,27 @@ def test_broken_toml_is_a_config_error(fresh_home):
     with pytest.raises(ConfigError) as exc:
         gripper.get("broken")
     assert "broken.toml" in str(exc.value)
+
+
+def test_an_invalid_gripper_file_says_what_is_wrong_not_unknown(fresh_home, cli):
+    (fresh_home / "grippers").mkdir(exist_ok=True)
+    (fresh_home / "grippers" / "neg.toml").write_text('name = "neg"\ndiameter_mm = -100\n')
+    with pytest.raises(ConfigError) as exc:
+        gripper.get("neg")
+    assert "neg.toml" in str(exc.value) and "diameter_mm must be a positive number" in str(exc.value)
+    r = cli("grippers", "--json", env={"WORKBENCH_HOME": str(fresh_home)})
+    assert r.returncode == 0 and "neg" not in [g["name"] for g in json.loads(r.stdout)]
+    assert "skipped" in r.stderr and "neg.toml" in r.stderr  # left out, but not silently
+
+
+def test_a_new_gripper_without_results_is_told_to_register_some():
+    from workbench import assess
+    from workbench.errors import MethodError
+    from workbench.methods import TrainingSet
+
+    small = gripper.Gripper.from_dict({"name": "small", "diameter_mm": 120, "porous_diameter_mm": 80})
+    acs = assess.instantiate(["acs"])[0]
+    with pytest.raises(MethodError) as exc:
+        assess.state_for(acs, small, lambda g: TrainingSet())
+    assert "workbench results add OBJECT --gripper small" in str(exc.value)
+    assert "dataset build paper-training" in gripper.training_hint("default")  # the paper's values are default's

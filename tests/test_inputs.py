@@ -155,3 +155,16 @@ def test_grid_png(files, cli, tmp_path):
     img = Image.open(out)
     assert img.width > 100
     assert json.loads(r.stdout)["s_a_permeability"] > 0.5
+
+
+def test_cli_mistakes_are_one_line_errors_not_tracebacks_or_a_screen(cli, files, tmp_path):
+    r = cli("nosuchcmd")  # a mistyped command is not a part to open in the TUI
+    assert r.returncode == 2 and "No such command 'nosuchcmd'" in r.stderr
+    r = cli(files / "box.stl")  # a part, but no terminal to show the TUI on (the tests have no tty)
+    assert r.returncode == 2 and "needs a terminal" in r.stderr and "workbench predict" in r.stderr
+    r = cli("grid", files / "box.stl", "--png", tmp_path / "no" / "such" / "dir" / "x.png")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    missing = tmp_path / "no" / "such" / "dir" / "x.png"
+    assert r.stderr.strip().splitlines() == [f"workbench: error: No such file or directory: {missing}"]
+    r = cli("grid", files / "box.stl", "--z-stat", "2")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "--z-stat" in r.stderr

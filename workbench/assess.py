@@ -9,6 +9,7 @@ from typing import Callable
 
 from . import cache
 from .errors import MethodError, WorkbenchError
+from .gripper import training_hint
 from .geometry import Geometry
 from .grid import GridParams
 from .methods import Prediction, TrainingSet
@@ -83,7 +84,7 @@ def state_for(method, gripper, training_provider: Callable | None = None, progre
     training = (training_provider or default_training)(gripper)
     if not training:
         raise MethodError(f"{method.name}: no training objects with measured C_combined for gripper "
-                          f"{gripper.name!r} (run `workbench dataset build paper-training`)")
+                          f"{gripper.name!r} ({training_hint(gripper.name)})")
     key = (method.name, repr(sorted(method.get_params().items())), gripper.name, training.fingerprint())
     with _fit_locks_lock:
         lock = _fit_locks.setdefault(key, threading.Lock())

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from . import assess, gripper as gripper_mod
 from .errors import MethodError, WorkbenchError
+from .gripper import training_hint
 
 
 @dataclass
@@ -60,7 +61,7 @@ def calibrate(method_name: str, gripper, dataset: str | None = None, progress=No
     if not train:
         raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"
                              + (f" in dataset {dataset!r}" if dataset else "")
-                             + " (run `workbench dataset build paper-training`)")
+                             + f" ({training_hint(gripper.name)})")
     t0 = time.perf_counter()
     fitted = method.fit(train, gripper, progress=progress)
     report = copy.deepcopy(fitted.get("report", {})) if isinstance(fitted, dict) else {}

@@ -153,7 +153,12 @@ class DaskExecutor(Executor):
             raise WorkbenchError("Dask distributed is not installed (pip install 'dask[distributed]')") from exc
         self._cluster = None
         if scheduler:
-            self.client = Client(scheduler, timeout="20s")
+            try:
+                self.client = Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                from .errors import WorkbenchError
+
+                raise WorkbenchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         else:
             import dask
 

@@ -98,7 +98,12 @@ def load_file(path: str | Path) -> Gripper:
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read gripper configuration: {exc}") from None
     data.setdefault("name", path.stem)
-    return Gripper.from_dict(data, str(path))
+    try:
+        return Gripper.from_dict(data, str(path))
+    except ConfigError as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ConfigError(f"{path}: {exc}") from None  # which file is wrong, whatever the problem
 
 
 def user_dir() -> Path:
@@ -114,6 +119,7 @@ def available(errors: list | None = None) -> dict[str, Gripper]:
             try:
                 g = load_file(p)
             except ConfigError as exc:
+                exc.path = p
                 if errors is not None:
                     errors.append(exc)
                 continue
@@ -126,10 +132,18 @@ def get(name: str = "default") -> Gripper:
     grippers = available(errors)
     if name in grippers:
         return grippers[name]
-    for exc in errors:
-        if Path(str(exc).split(":")[0]).stem == name:
+    for exc in errors:  # the file that would be `name` is broken: say what is wrong with it, not "unknown"
+        if getattr(exc, "path", None) is not None and exc.path.stem == name:
             raise exc
     raise ConfigError(f"unknown gripper {name!r} (available: {', '.join(sorted(grippers))})")
+
+
+def training_hint(name: str) -> str:
+    """What to do when a gripper has no training objects with measured C_combined (for error messages)."""
+    if name == "default":  # the shipped paper-training dataset holds the paper's values for this gripper
+        return "run `workbench dataset build paper-training`"
+    return (f"register measured results for it: `workbench results add OBJECT --gripper {name} --dp BAR "
+            f"--force N`, or the TUI's Register screen")
 
 
 def save(gripper: Gripper) -> Path:

@@ -14,6 +14,7 @@ import time
 
 from . import assess
 from .errors import MethodError, WorkbenchError
+from .gripper import training_hint
 from .methods import TrainingSet
 from .progress import Cancelled
 
@@ -209,7 +210,7 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     if not train:
         raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"
                              + (f" in dataset {dataset!r}" if dataset else "")
-                             + " (run `workbench dataset build paper-training`)")
+                             + f" ({training_hint(gripper.name)})")
     meths = _instantiate(methods, fast)
     per_method = 1 + len(train) + (1 if val else 0)
     total = per_method * len(meths)

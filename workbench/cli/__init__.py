@@ -16,10 +16,16 @@ from ..errors import WorkbenchError
 
 
 
+def _looks_like_a_file(arg: str) -> bool:
+    from pathlib import Path
+
+    return Path(arg).exists() or bool(Path(arg).suffix) or "/" in arg or "\\" in arg
+
+
 class WorkbenchGroup(click.Group):
     def parse_args(self, ctx, args):
-        # `workbench part.stl` is `workbench tui part.stl`
-        if args and not args[0].startswith("-") and args[0] not in self.commands:
+        # `workbench part.stl` is `workbench tui part.stl`; a mistyped command stays a mistyped command
+        if args and not args[0].startswith("-") and args[0] not in self.commands and _looks_like_a_file(args[0]):
             args = ["tui", *args]
         return super().parse_args(ctx, args)
 
@@ -67,8 +73,11 @@ def main(argv=None) -> None:
         sys.exit(exc.exit_code)
     except WorkbenchError as exc:
         fail(str(exc))
+    except BrokenPipeError:
+        sys.exit(0)
+    except OSError as exc:  # e.g. an output path in a folder that does not exist: the user's to fix, one line
+        where = f": {exc.filename}" if exc.filename else ""
+        fail(f"{exc.strerror or exc}{where}")
     except KeyboardInterrupt:
         click.echo("workbench: interrupted", err=True)
         sys.exit(130)
-    except BrokenPipeError:
-        sys.exit(0)

@@ -11,8 +11,10 @@ from .common import echo_json, gripper_option, json_option, units_option
 @click.argument("file", type=click.Path())
 @gripper_option
 @click.option("--png", "png", type=click.Path(dir_okay=False), help="Write the picture to a PNG file.")
-@click.option("--d-grid", "d_grid_mm", type=float, default=1.0, show_default=True, help="Cell size in mm.")
-@click.option("--z-stat", type=float, default=0.2, show_default=True, help="Height quantile per cell.")
+@click.option("--d-grid", "d_grid_mm", type=click.FloatRange(0, min_open=True), default=1.0, show_default=True,
+              help="Cell size in mm.")
+@click.option("--z-stat", type=click.FloatRange(0, 1), default=0.2, show_default=True,
+              help="Height quantile per cell, 0 to 1.")
 @click.option("--builder", type=click.Choice(["raster", "sampled"]), default="raster", show_default=True)
 @click.option("--sampler", type=click.Choice(["uniform", "poisson"]), default="uniform", show_default=True)
 @click.option("--cut/--no-cut", default=True, show_default=True, help="Cut to the gripper's diameter.")

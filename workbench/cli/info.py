@@ -36,12 +36,14 @@ def grippers(as_json):
     """List the gripper configurations."""
     from .. import gripper as gripper_mod
 
-    rows = []
-    for g in gripper_mod.available().values():
+    rows, broken = [], []
+    for g in gripper_mod.available(broken).values():
         d = g.to_dict()
         d["calibrated_methods"] = sorted(d.pop("methods", {}))
         d["path"] = g.path
         rows.append(d)
+    for exc in broken:  # a file that cannot be used is not listed; say so rather than leave it out silently
+        click.echo(f"workbench: warning: skipped {exc}", err=True)
     if as_json:
         echo_json(rows)
         return

@@ -10,6 +10,13 @@ import click
 @click.option("--gripper", "-g", "gripper_name", default=None, help="Active gripper (default: the one last made active in the TUI, else default).")
 def tui(file, gripper_name):
     """Start the terminal workbench (optionally assessing FILE)."""
+    import sys
+
+    from ..errors import WorkbenchError
+
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):  # a script or a pipe would wait on a screen nobody sees
+        hint = f"; for a script use `workbench predict {file}`" if file else "; `workbench --help` lists the commands"
+        raise WorkbenchError(f"the terminal workbench needs a terminal{hint}")
     from ..tui.app import WorkbenchApp
 
     app = WorkbenchApp(file=file, gripper_name=gripper_name)
