@@ -168,3 +168,19 @@ def test_cli_mistakes_are_one_line_errors_not_tracebacks_or_a_screen(cli, files,
     assert r.stderr.strip().splitlines() == [f"workbench: error: No such file or directory: {missing}"]
     r = cli("grid", files / "box.stl", "--z-stat", "2")
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--z-stat" in r.stderr
+
+
+def test_a_stereo_cloud_with_nan_points_loads_without_them(tmp_path):
+    x, y = np.meshgrid(np.arange(-40, 40, 0.5), np.arange(-40, 40, 0.5))
+    pts = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 5.0)])
+    pts[::7] = np.nan  # pixels without depth
+    np.savetxt(tmp_path / "stereo.xyz", pts, fmt="%.3f")
+    with pytest.warns(geometry.InputWarning, match="left out"):
+        g = geometry.load(tmp_path / "stereo.xyz")
+    assert len(g.vertices) == int(np.isfinite(pts).all(axis=1).sum()) and np.isfinite(g.vertices).all()
+
+
+def test_predict_on_a_folder_without_parts_says_so(cli, tmp_path):
+    (tmp_path / "notes.txt.md").write_text("not a part")
+    r = cli("predict", tmp_path, "--json")
+    assert r.returncode == 2 and "no parts in" in r.stderr and ".stl" in r.stderr

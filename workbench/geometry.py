@@ -22,6 +22,10 @@ class UnitsWarning(UserWarning):
     """The geometry is suspiciously small for the units it was read in."""
 
 
+class InputWarning(UserWarning):
+    """Something in the input was left out (e.g. a stereo camera's NaN points)."""
+
+
 @dataclass
 class Geometry:
     """Vertices (N, 3) in mm and, for a mesh, faces (M, 3); `faces is None` means a point cloud."""
@@ -67,7 +71,16 @@ def validate(geom: Geometry, path: str | Path, units: str = "mm") -> Geometry:
     v = np.asarray(geom.vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
         raise GeometryError(path, "no vertices or points")
-    if not np.all(np.isfinite(v)):
+    finite = np.isfinite(v).all(axis=1)
+    if geom.faces is None and not finite.all():
+        # a stereo camera marks pixels without depth as NaN: those points are not there, the rest is the cloud
+        n_bad, v = int((~finite).sum()), v[finite]
+        if len(v) < 3:
+            raise GeometryError(path, f"point cloud has fewer than 3 points with finite coordinates "
+                                      f"({n_bad} with NaN or infinite values)")
+        warnings.warn(f"{path}: left out {n_bad} of {n_bad + len(v)} points with NaN or infinite coordinates",
+                      InputWarning, stacklevel=2)
+    elif not finite.all():  # a mesh's faces refer to its vertices: one bad vertex spoils its triangles
         raise GeometryError(path, "coordinates contain NaN or infinite values")
     geom.vertices = v
     if geom.faces is not None:

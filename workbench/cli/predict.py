@@ -78,6 +78,12 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
     parts = []
     for p in paths:
         parts.extend(assess.list_parts(p) if Path(p).is_dir() else [p])
+    if not parts:
+        from ..errors import WorkbenchError
+        from ..plugins import get_manager
+
+        exts = ", ".join(f".{e}" for e in sorted(get_manager().formats()))
+        raise WorkbenchError(f"no parts in {', '.join(map(str, paths))} (looked for {exts})")
     # fit every method once here, so that workers find the training grids and states cached on disk
     jobs_list = [{"file": p, "gripper": g.name, "methods": methods, "dp_bar": dp_bar, "units": units,
                   "gate": options.gate, "conservative": options.conservative} for p in parts]
