@@ -98,6 +98,7 @@ def test_doctor_finds_and_repairs(workspace_with_part):
     geom_path.unlink()
     rep = doctor.check(repair=True)
     assert not rep["ok"] and "missing" in rep["problems"][0]
+    assert "--repair cannot rebuild it" in rep["problems"][0] and "import its dataset again" in rep["problems"][0]
 
 
 def test_doctor_rebuilds_generated_geometry(fresh_home):

@@ -46,7 +46,9 @@ def check(repair: bool = False, progress=None) -> dict:
             fixed = None
             if repair and obj.get("recipe"):
                 fixed = _rebuild(obj, path)
-            problem(f"object {obj['dataset']}/{obj['name']}: geometry file {bad}: {path}", fixed)
+            how = "" if obj.get("recipe") else (" (imported, not generated, so --repair cannot rebuild it: restore "
+                                                "the file or import its dataset again)")
+            problem(f"object {obj['dataset']}/{obj['name']}: geometry file {bad}: {path}{how}", fixed)
         if repair:
             st.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     cache_dir = home / "cache"

@@ -25,7 +25,8 @@ def doctor(repair, as_json):
             click.echo(f"  problem: {p}")
         for r in rep["repaired"]:
             click.echo(f"  repaired: {r}")
-        click.echo("ok" if not rep["problems"] else ("repaired" if rep["ok"] else "problems remain (try --repair)"))
+        left = "problems remain" + (" that --repair cannot fix (see above)" if repair else " (try --repair)")
+        click.echo("ok" if not rep["problems"] else ("repaired" if rep["ok"] else left))
     if not rep["ok"]:
         raise SystemExit(1)
 
