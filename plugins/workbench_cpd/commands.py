@@ -37,7 +37,8 @@ def similar(file, k, gripper_name, units, as_json):
 
     from workbench.cli.common import console
 
-    t = Table(title=f"{file}  ·  gripper {g.name}  ·  predicted C_combined {fmt(pred.c_combined)} "
+    # the weighted mean of the k listed (Eq. 7): the same as `predict`'s cpd only at cpd's own k
+    t = Table(title=f"{file}  ·  gripper {g.name}  ·  C_combined from these {len(rows)} {fmt(pred.c_combined)} "
                     f"({fmt(pred.force_n, '.1f')} N at {g.dp_max_bar:g} bar)", title_justify="left")
     for col in ("object", "category", "similarity", "rms mm", "c_combined", "weight"):
         t.add_column(col, justify="left" if col in ("object", "category") else "right")
