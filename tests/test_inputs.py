@@ -184,3 +184,10 @@ def test_predict_on_a_folder_without_parts_says_so(cli, tmp_path):
     (tmp_path / "notes.txt.md").write_text("not a part")
     r = cli("predict", tmp_path, "--json")
     assert r.returncode == 2 and "no parts in" in r.stderr and ".stl" in r.stderr
+
+
+def test_a_warning_is_on_stderr_and_in_the_json_for_one_file_as_for_a_batch(cli, files, tmp_path):
+    r = cli("predict", files / "metres.stl", "-m", "permeability", "--json",
+            env={"WORKBENCH_HOME": str(tmp_path / "home")})
+    assert r.returncode == 0 and "probably in metres" in r.stderr
+    assert any("probably in metres" in w for w in json.loads(r.stdout)[0]["warnings"])
