@@ -269,3 +269,53 @@ def test_dataset_commands(cli, paper_built, tmp_path):
     assert (tmp_path / "out" / "results.csv").is_file() and (tmp_path / "out" / "objects.csv").is_file()
     r = cli("dataset", "show", "nope")
     assert r.returncode == 2 and "unknown dataset 'nope'" in r.stderr
+
+
+def test_import_is_all_or_nothing(fresh_home, shapes_dir, tmp_path, cli):
+    d = tmp_path / "f"
+    d.mkdir()
+    (d / "sphA.stl").write_bytes((shapes_dir / "square60.stl").read_bytes())
+    (d / "results.csv").write_text("object,c_combined\nsphA,0.2\nghost,0.2\n")
+    r = cli("dataset", "import", d, env={"WORKBENCH_HOME": str(fresh_home)})
+    assert r.returncode == 2 and "row 3: unknown object 'ghost'" in r.stderr
+    with Store() as st:
+        assert st.list_datasets() == [] and st.list_objects() == []
+    geometry = fresh_home / "geometry"
+    assert not geometry.exists() or not [p for p in geometry.rglob("*") if p.is_file()]  # no orphan file
+
+
+def test_round_trip_import_keeps_one_copy_per_geometry(fresh_home, lab_dir, tmp_path, cli):
+    from workbench import gripper, training
+
+    env = {"WORKBENCH_HOME": str(fresh_home)}
+    assert cli("dataset", "import", lab_dir, env=env).returncode == 0
+    assert cli("dataset", "export", "lab", "--out", tmp_path / "exp1", env=env).returncode == 0
+    r = cli("dataset", "import", tmp_path / "exp1", "--name", "rt", env=env)
+    assert r.returncode == 0, r.stderr
+    ts = training.training_set(gripper.get("default"))
+    assert sorted(ts.names) == ["plate", "square60"]  # once each, the first registered copy
+    assert len({o.geometry_hash for o in ts}) == len(ts)
+    assert sorted(training.training_set(gripper.get("default"), "rt").names) == ["plate", "square60"]
+    assert "rt/plate has the same geometry as lab/plate" in r.stderr
+
+
+def test_export_refuses_a_folder_that_is_not_empty(fresh_home, lab_dir, tmp_path, cli):
+    env = {"WORKBENCH_HOME": str(fresh_home)}
+    assert cli("dataset", "import", lab_dir, env=env).returncode == 0
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    r = cli("dataset", "export", "lab", "--out", out, env=env)
+    assert r.returncode == 2 and "not empty" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+    (out / "notes.txt").unlink()
+    assert cli("dataset", "export", "lab", "--out", out, env=env).returncode == 0  # an empty folder is fine
+    (out / "stale.stl").write_bytes(b"x")  # as if an earlier export of another dataset had written it ...
+    with open(out / "objects.csv", "a") as fh:  # ... and listed it
+        fh.write("stale.stl,stale,,,\n")
+    with Store() as st:
+        st.delete_object("square60", "lab")
+    r = cli("dataset", "export", "lab", "--out", out, "--force", env=env)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["cloud.xyz", "dataset.json", "objects.csv", "plate.stl",
+                                                      "results.csv"]

@@ -1,7 +1,8 @@
-"""Eq. 1 fit of C_combined and the results CSV reader."""
+"""Eq. 1 fit of C_combined, the results CSV reader, and the results commands (delete, re-import, filters)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -82,3 +83,112 @@ def test_read_csv_rejects_unknown_columns_and_missing_values(tmp_path):
     p.write_text("object,operator\nplate,bob\n")
     with pytest.raises(WorkbenchError, match="dp_bar and force_n, or c_combined"):
         read_results_csv(p)
+
+
+# -- the results commands: delete, re-import, filters --------------------------------------------------------
+
+
+@pytest.fixture
+def two_objects(fresh_home, shapes_dir, tmp_path, cli):
+    """A workspace with dataset `lab`: `box` (2 attempts) and `sphere` (3 attempts, two with equal values)."""
+    d = tmp_path / "lab"
+    d.mkdir()
+    (d / "box.stl").write_bytes((shapes_dir / "plate.stl").read_bytes())
+    (d / "sphere.stl").write_bytes((shapes_dir / "square60.stl").read_bytes())
+    (d / "results.csv").write_text("object,dp_bar,force_n,operator\nbox,0.21,140,erin\nbox,0.42,280,erin\n"
+                                   "sphere,0.21,50,erin\nsphere,0.3,70,erin\nsphere,0.3,70,erin\n")
+    env = {"WORKBENCH_HOME": str(fresh_home)}
+    r = cli("dataset", "import", d, env=env)
+    assert r.returncode == 0, r.stderr
+    return d, env
+
+
+def _attempts(cli, env, obj, *extra):
+    r = cli("results", "attempts", obj, "--json", *extra, env=env)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def _n_attempts(cli, env):
+    r = cli("results", "list", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    return {(x["dataset"], x["object"]): x["n_attempts"] for x in json.loads(r.stdout)}
+
+
+def test_delete_attempt_of_another_object_is_refused(two_objects, cli):
+    _, env = two_objects
+    sphere_id = _attempts(cli, env, "sphere")[0]["id"]
+    r = cli("results", "delete", "box", "--attempt", sphere_id, "-y", env=env)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert f"attempt {sphere_id} belongs to lab/sphere, not lab/box" in r.stderr
+    assert _n_attempts(cli, env) == {("lab", "box"): 2, ("lab", "sphere"): 3}
+
+
+def test_delete_attempts_is_all_or_nothing(two_objects, cli):
+    _, env = two_objects
+    ids = [a["id"] for a in _attempts(cli, env, "sphere")]
+    r = cli("results", "delete", "sphere", "--attempt", ids[0], "--attempt", 999, "-y", env=env)
+    assert r.returncode == 2 and "no attempt with id 999" in r.stderr
+    assert [a["id"] for a in _attempts(cli, env, "sphere")] == ids  # the valid one was not deleted either
+    r = cli("results", "delete", "sphere", "--attempt", ids[0], "--attempt", ids[1], "-y", env=env)
+    assert r.returncode == 0, r.stderr
+    assert [a["id"] for a in _attempts(cli, env, "sphere")] == ids[2:]
+    assert _n_attempts(cli, env)[("lab", "sphere")] == 1  # refitted
+
+
+def test_delete_attempt_asks_unless_yes(two_objects, cli):
+    _, env = two_objects
+    aid = _attempts(cli, env, "box")[0]["id"]
+    r = cli("results", "delete", "box", "--attempt", aid, env=env, input="")  # no terminal to ask on
+    assert r.returncode == 2 and "give --yes" in r.stderr
+    assert len(_attempts(cli, env, "box")) == 2
+    r = cli("results", "delete", "--attempt", aid, "--yes", env=env)  # OBJECT stays optional
+    assert r.returncode == 0 and "lab/box" in r.stdout
+    assert len(_attempts(cli, env, "box")) == 1
+
+
+def test_repeated_imports_do_not_duplicate_attempts(two_objects, cli, tmp_path):
+    d, env = two_objects
+    before = _n_attempts(cli, env)
+    r = cli("dataset", "import", d, env=env)  # the same folder again
+    assert r.returncode == 0, r.stderr
+    assert "skipped 5 already stored" in r.stdout
+    assert _n_attempts(cli, env) == before  # the equal sphere rows are two measurements: both kept, once
+    out = tmp_path / "r.csv"
+    assert cli("results", "export", "-d", "lab", "--out", out, env=env).returncode == 0
+    r = cli("results", "import", out, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "skipped 5 already stored" in r.stdout
+    assert _n_attempts(cli, env) == before
+    # a new measurement at the same setting with another time is a new attempt
+    text = out.read_text().splitlines()
+    row = text[1].split(",")
+    row[text[0].split(",").index("timestamp")] = "2030-01-01T00:00:00+00:00"
+    out.write_text(text[0] + "\n" + ",".join(row) + "\n")
+    r = cli("results", "import", out, env=env)
+    assert r.returncode == 0, r.stderr
+    assert sum(_n_attempts(cli, env).values()) == sum(before.values()) + 1
+
+
+def test_export_of_everything_reimports(two_objects, cli, tmp_path):
+    d, env = two_objects
+    r = cli("dataset", "import", d, "--name", "copy", env=env)  # the same names in a second dataset
+    assert r.returncode == 0, r.stderr
+    before = _n_attempts(cli, env)
+    out = tmp_path / "all.csv"
+    assert cli("results", "export", "--out", out, env=env).returncode == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert "dataset" in header
+    r = cli("results", "import", out, env=env)
+    assert r.returncode == 0, r.stderr
+    assert _n_attempts(cli, env) == before
+
+
+def test_unknown_filters_are_errors(two_objects, cli):
+    _, env = two_objects
+    for args, message in ((("-d", "nosuch"), "unknown dataset 'nosuch'"), (("-g", "nosuch"), "unknown gripper"),
+                          (("--object", "boxx"), "unknown object 'boxx'")):
+        r = cli("results", "list", *args, env=env)
+        assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, args
+    r = cli("results", "list", "-g", "default", "-d", "lab", "--json", env=env)
+    assert r.returncode == 0 and len(json.loads(r.stdout)) == 2

@@ -250,3 +250,51 @@ def test_cli_result_visible_to_next_process(cli, fresh_home, shapes_dir, tmp_pat
         (row,) = st.results(object="plate")
         assert row["n_attempts"] == 3
         assert [a["operator"] for a in st.attempts("plate")] == ["carol", "carol", "dave"]
+
+
+def test_nested_transaction_is_one_and_removes_its_new_geometry(st, tmp_path):
+    import trimesh
+
+    part = tmp_path / "new.stl"
+    trimesh.creation.box((30, 30, 30)).export(part)
+    with pytest.raises(RuntimeError), st.transaction():
+        st.add_dataset("other")
+        obj = st.add_object("other", "cube", part)
+        assert (st.root / obj["geometry_file"]).is_file()
+        raise RuntimeError("a later step fails")
+    assert [d["name"] for d in st.list_datasets()] == ["lab"]
+    assert not (st.root / obj["geometry_file"]).exists()  # written inside the transaction: removed with it
+    assert st.geometry_path("plate").is_file()  # files of committed objects stay
+
+
+def test_skip_stored_identity_rule(st):
+    ts = "2026-01-01T00:00:00+00:00"
+    row = {"object": "plate", "dp_bar": "0.3", "force_n": "100", "operator": "ann", "timestamp": ts}
+    stats = {}
+    st.add_entries([row, dict(row)], skip_stored=True, stats=stats)  # equal rows of one file: two attempts
+    assert (stats["added"], stats["skipped"]) == (2, 0)
+    st.add_entries([row, dict(row), dict(row)], skip_stored=True, stats=stats)  # one to one: a third copy is new
+    assert (stats["added"], stats["skipped"]) == (1, 2)
+    st.add_entries([dict(row, timestamp="2026-01-02T00:00:00+00:00")], skip_stored=True, stats=stats)
+    assert stats["added"] == 1  # another time: another measurement
+    st.add_entries([dict(row, operator="bob")], skip_stored=True, stats=stats)
+    assert stats["added"] == 1  # another operator
+    st.add_entries([{"object": "plate", "dp_bar": "0.3", "force_n": "100"}], skip_stored=True, stats=stats)
+    assert stats["skipped"] == 1  # no time or operator given: matches on Δp and force
+    assert len(st.attempts("plate")) == 5
+    st.add_entries([{"object": "plate", "dp_bar": "0.3", "force_n": "100"}])  # `results add`: always stored
+    assert len(st.attempts("plate")) == 6
+
+
+def test_delete_attempts_all_or_nothing(st):
+    st.add_attempts("plate", "default", [(0.3, 100.0), (0.4, 130.0)])
+    st.add_attempts("square", "default", [(0.3, 10.0)])
+    a, _ = (x["id"] for x in st.attempts("plate"))
+    (s,) = (x["id"] for x in st.attempts("square"))
+    with pytest.raises(WorkbenchError, match="no attempt with id 999"):
+        st.delete_attempts([a, 999])
+    with pytest.raises(WorkbenchError, match=f"attempt {s} belongs to lab/square, not lab/plate"):
+        st.delete_attempts([a, s], object_id=st.get_object("plate")["id"])
+    assert len(st.attempts("plate")) == 2 and len(st.attempts("square")) == 1
+    assert st.delete_attempts([a, s]) == 2
+    assert st.results(object="plate")[0]["n_attempts"] == 1 and st.results(object="square") == []

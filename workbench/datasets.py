@@ -190,21 +190,32 @@ def import_dir(directory, name: str | None = None, results_csv=None, store: Stor
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise WorkbenchError(f"{d}: several files give the object name(s) {', '.join(dupes)}")
-    store.add_dataset(dsname, f"imported from {d.resolve()}")
     objects = []
-    for p, oname, m in loaded:
-        sp = split or m.get("split") or ("training" if oname in with_results else "unlabelled")
-        objects.append(store.add_object(dsname, oname, p, category=m.get("category", ""), split=sp,
-                                        notes=m.get("notes", ""), replace=True, validate=False))
-    n_rows = 0
-    if rows:
-        for r in rows:
-            r.setdefault("gripper", "")
-        store.add_entries([{k: v for k, v in r.items()} for r in rows], dataset=dsname, gripper_default=gripper)
-        n_rows = len(rows)
+    stats: dict = {"added": 0, "skipped": 0}
+    # one transaction: a bad results row (or any other failure) leaves no dataset, object or geometry file behind
+    with store.transaction():
+        store.add_dataset(dsname, f"imported from {d.resolve()}")
+        for p, oname, m in loaded:
+            sp = split or m.get("split") or ("training" if oname in with_results else "unlabelled")
+            objects.append(store.add_object(dsname, oname, p, category=m.get("category", ""), split=sp,
+                                            notes=m.get("notes", ""), replace=True, validate=False))
+        if rows:
+            for r in rows:
+                r.setdefault("gripper", "")
+            # the folder's rows are this dataset's, whatever dataset an export wrote in them
+            store.add_entries([{k: v for k, v in r.items()} for r in rows], dataset=dsname, gripper_default=gripper,
+                              skip_stored=True, stats=stats)
+    # the same geometry in another object (an exported dataset imported again): training sets keep one copy
+    same = []
+    for o in objects:
+        others = [x for x in store.same_geometry(o["geometry_hash"]) if x["id"] != o["id"]]
+        if others:
+            same.append({"object": o["name"], "same_as": [f"{x['dataset']}/{x['name']}" for x in others]})
     if progress:
         progress(len(files), len(files), "done")
-    return {"dataset": dsname, "imported": [o["name"] for o in objects], "skipped": skipped, "result_rows": n_rows}
+    return {"dataset": dsname, "imported": [o["name"] for o in objects], "skipped": skipped,
+            "result_rows": len(rows), "results_added": stats["added"], "results_already_stored": stats["skipped"],
+            "same_geometry": same}
 
 
 def _read_objects_csv(path: Path) -> dict:
@@ -230,19 +241,28 @@ def dataset_summary(name: str, store: Store, gripper: str = "default") -> dict:
             "objects": objects}
 
 
-def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper: str = "default") -> dict:
+def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper: str = "default",
+                   force: bool = False) -> dict:
     """A dataset's objects with their geometry paths; with `out_dir`, a self-contained folder that
     `import_dir` reads back: the geometry files, objects.csv, results.csv (every attempt and direct value of
-    every gripper) and dataset.json."""
+    every gripper) and dataset.json. A folder that is not empty is refused (as `workbench backup` does) unless
+    `force`, which first removes the files of the export already there (those its objects.csv names, and the
+    three metadata files); any other file stays."""
     if store is None:
         with Store() as st:
-            return export_dataset(name, out_dir, st, gripper)
+            return export_dataset(name, out_dir, st, gripper, force)
     summary = dataset_summary(name, store, gripper)
     if out_dir is None:
         return summary
     import shutil
 
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise WorkbenchError(f"{out}: exists and is not empty (give --force to replace an export there)")
+        _remove_export(out)
     out.mkdir(parents=True, exist_ok=True)
     used: set[str] = set()
     obj_rows = []
@@ -267,6 +287,20 @@ def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper:
     return summary
 
 
+def _remove_export(out: Path) -> None:
+    """The files an earlier export wrote in `out` (so a forced export leaves no stale geometry behind)."""
+    old = []
+    if (out / OBJECTS_CSV).is_file():
+        try:
+            old = list(_read_objects_csv(out / OBJECTS_CSV))
+        except (OSError, UnicodeDecodeError, WorkbenchError, csv.Error):
+            old = []
+    for f in [*old, OBJECTS_CSV, RESULTS_CSV, DATASET_JSON]:
+        p = out / f
+        if Path(f).name == f and p.is_file():  # a bare file name of this folder, never a path elsewhere
+            p.unlink()
+
+
 def write_results_csv(path, store: Store, dataset: str | None = None, object: str | None = None,
                       gripper: str | None = None) -> int:
     """Every attempt and every direct C_combined, in the layout `read_results_csv` reads; returns the row count."""
@@ -274,17 +308,17 @@ def write_results_csv(path, store: Store, dataset: str | None = None, object: st
     for a in store.all_attempts(dataset):
         if (object and a["object"] != object) or (gripper and a["gripper"] != gripper):
             continue
-        rows.append({"object": a["object"], "gripper": a["gripper"], "dp_bar": repr(a["dp_bar"]),
-                     "force_n": repr(a["force_n"]), "c_combined": "", "operator": a["operator"],
-                     "timestamp": a["timestamp"], "source": ""})
+        rows.append({"object": a["object"], "dataset": a["dataset"], "gripper": a["gripper"],
+                     "dp_bar": repr(a["dp_bar"]), "force_n": repr(a["force_n"]), "c_combined": "",
+                     "operator": a["operator"], "timestamp": a["timestamp"], "source": ""})
     for r in store.results(object=object, gripper=gripper, dataset=dataset):
         if r["c_direct"] is not None:
-            rows.append({"object": r["object"], "gripper": r["gripper"], "dp_bar": "", "force_n": "",
-                         "c_combined": repr(r["c_direct"]), "operator": "", "timestamp": r["updated"],
-                         "source": r["direct_source"] or "direct"})
+            rows.append({"object": r["object"], "dataset": r["dataset"], "gripper": r["gripper"], "dp_bar": "",
+                         "force_n": "", "c_combined": repr(r["c_direct"]), "operator": "",
+                         "timestamp": r["updated"], "source": r["direct_source"] or "direct"})
     with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, ["object", "gripper", "dp_bar", "force_n", "c_combined", "operator", "timestamp",
-                                "source"])
+        w = csv.DictWriter(fh, ["object", "dataset", "gripper", "dp_bar", "force_n", "c_combined", "operator",
+                                "timestamp", "source"])
         w.writeheader()
         w.writerows(rows)
     return len(rows)

@@ -55,6 +55,7 @@ def fit_c_combined(dp_bar, force_n, a_tmax_mm2: float) -> FitResult:
 # -- CSV files of results ------------------------------------------------------------------------------------
 # One header line, then one row per attempt or per directly known value. Columns (case-insensitive; order free):
 #   object      object name (optional when the command names the object)
+#   dataset     the object's dataset (optional; an export writes it; the command's --dataset overrides it)
 #   gripper     gripper name (optional; default: the command's --gripper, else "default")
 #   dp_bar      pressure difference in bar (alias: dp)       } a raw attempt
 #   force_n     maximum pull-off force in N (alias: force)   }
@@ -65,7 +66,7 @@ def fit_c_combined(dp_bar, force_n, a_tmax_mm2: float) -> FitResult:
 # Blank lines and lines starting with '#' are skipped. Row numbers in messages are the file's line numbers.
 
 CSV_ALIASES = {"dp": "dp_bar", "force": "force_n", "c": "c_combined", "name": "object"}
-CSV_COLUMNS = ("object", "gripper", "dp_bar", "force_n", "c_combined", "operator", "timestamp", "source")
+CSV_COLUMNS = ("object", "dataset", "gripper", "dp_bar", "force_n", "c_combined", "operator", "timestamp", "source")
 
 
 def read_results_csv(path) -> list[dict]:

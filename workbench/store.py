@@ -119,6 +119,8 @@ class Store:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.root = self.path.parent
         self._lock = threading.RLock()
+        self._depth = 0  # nesting of transaction()
+        self._new_geometry: list[str] = []  # geometry files written inside the open transaction
         self.conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
         self.conn.row_factory = sqlite3.Row
         self.conn.execute("PRAGMA journal_mode=WAL")
@@ -142,15 +144,31 @@ class Store:
 
     @contextlib.contextmanager
     def transaction(self):
-        """One write transaction; everything in it is committed together or not at all."""
+        """One write transaction; everything in it is committed together or not at all. Nested inside another
+        (e.g. `dataset import` wrapping its objects and results), it is a savepoint of the outer one: the outer
+        transaction still commits or rolls back everything. Geometry files written inside a transaction that is
+        rolled back are removed again (no row can refer to them: they did not exist when it began)."""
         with self._lock:
-            self.conn.execute("BEGIN IMMEDIATE")
+            outer = self._depth == 0
+            sp = f"sp{self._depth}"
+            self.conn.execute("BEGIN IMMEDIATE" if outer else f"SAVEPOINT {sp}")
+            mark = len(self._new_geometry)
+            self._depth += 1
             try:
                 yield self.conn
             except BaseException:
-                self.conn.execute("ROLLBACK")
+                self._depth -= 1
+                for rel in self._new_geometry[mark:]:
+                    (self.root / rel).unlink(missing_ok=True)
+                del self._new_geometry[mark:]
+                self.conn.execute("ROLLBACK" if outer else f"ROLLBACK TO {sp}")
+                if not outer:
+                    self.conn.execute(f"RELEASE {sp}")
                 raise
-            self.conn.execute("COMMIT")
+            self._depth -= 1
+            self.conn.execute("COMMIT" if outer else f"RELEASE {sp}")
+            if outer:
+                self._new_geometry.clear()
 
     def _q(self, sql: str, args=()) -> list[sqlite3.Row]:
         with self._lock:
@@ -234,6 +252,8 @@ class Store:
                 with open(tmp, "rb") as fh:
                     os.fsync(fh.fileno())
                 os.replace(tmp, dest)
+                if self._depth:
+                    self._new_geometry.append(rel.as_posix())
             finally:
                 if os.path.exists(tmp):
                     os.unlink(tmp)
@@ -259,9 +279,11 @@ class Store:
         elif not src.is_file():
             raise WorkbenchError(f"{src}: file does not exist")
         ds = self.get_dataset(dataset)
-        h, rel = self._store_geometry(src, move=_move)
         recipe_json = json.dumps(recipe, sort_keys=True) if recipe is not None else None
         with self.transaction() as c:
+            # inside the transaction: a refused write removes the file it brought, and no other writer can
+            # start using a file that a rollback here is about to remove
+            h, rel = self._store_geometry(src, move=_move)
             row = c.execute("SELECT id, geometry_hash FROM objects WHERE dataset_id = ? AND name = ?",
                             (ds["id"], name)).fetchone()
             if row is None:
@@ -313,6 +335,10 @@ class Store:
                                  f"({', '.join(r['dataset'] for r in rows)}): name the dataset")
         return self._object_dict(rows[0])
 
+    def find_objects(self, name: str, dataset: str | None = None) -> list[dict]:
+        """Every object of this name (in `dataset`, if given); empty when there is none."""
+        return [self._object_dict(r) for r in self._object_rows(name, dataset)]
+
     def list_objects(self, dataset: str | None = None) -> list[dict]:
         if dataset is not None:
             self.get_dataset(dataset)
@@ -355,10 +381,18 @@ class Store:
         return next(iter(fits.values()))
 
     def add_entries(self, entries: list[dict], dataset: str | None = None, gripper_default="default",
-                    operator: str | None = None) -> dict:
+                    operator: str | None = None, skip_stored: bool = False, stats: dict | None = None) -> dict:
         """Register many rows at once, all or nothing: each a dict with `object`, `gripper`, and either
-        `dp_bar` + `force_n` (an attempt) or `c_combined` (a direct value), optional `operator` and `line` (its
-        row number for messages). Returns {(object, gripper): FitResult or the direct value}."""
+        `dp_bar` + `force_n` (an attempt) or `c_combined` (a direct value), optional `dataset`, `operator`,
+        `timestamp`, `source` and `line` (its row number for messages). `dataset` (the argument) overrides the
+        rows' own. Returns {(object, gripper): FitResult or the direct value}.
+
+        `skip_stored` (file imports): an attempt already stored for its (object, gripper) is skipped, not stored
+        twice. Identity: the same Δp and force (exact floats; an export writes them with repr) and, when the
+        row gives them, the same timestamp and operator. Matching is one to one, so a file whose rows repeat a
+        value stores as many copies as it holds, minus the copies already stored. A direct value equal to the
+        stored one (value and source) is skipped too. `stats`, if given, receives `added`, `skipped` (rows) and
+        `pairs` (sorted (dataset, object, gripper) of every row)."""
         objs: dict = {}
         grips: dict = {}
         attempts: list = []
@@ -368,16 +402,17 @@ class Store:
             oname = e.get("object")
             if not oname:
                 raise WorkbenchError(f"row {label}: no object named")
+            dsname = dataset or e.get("dataset") or None
             try:
-                if oname not in objs:
-                    objs[oname] = self.get_object(oname, dataset)
+                if (dsname, oname) not in objs:
+                    objs[(dsname, oname)] = self.get_object(oname, dsname)
                 gname = e.get("gripper") or gripper_default
                 gkey = _gripper_name(gname)
                 if gkey not in grips:
                     grips[gkey] = _gripper(gname)
             except WorkbenchError as exc:
                 raise WorkbenchError(f"row {label}: {exc}") from None
-            obj, g = objs[oname], grips[gkey]
+            obj, g = objs[(dsname, oname)], grips[gkey]
             c = e.get("c_combined")
             has_attempt = e.get("dp_bar") not in (None, "") or e.get("force_n") not in (None, "")
             if c not in (None, "") and has_attempt:
@@ -393,25 +428,60 @@ class Store:
                 continue
             raw = e.get("_raw", (e.get("dp_bar"), e.get("force_n")))
             dp, force = self._check_attempt(label, raw, g)
-            op = e.get("operator") or operator or default_operator()
-            attempts.append((obj["id"], g, dp, force, op, e.get("timestamp") or None))
+            given_op = e.get("operator") or None
+            attempts.append((obj["id"], g, dp, force, given_op or operator or default_operator(),
+                             e.get("timestamp") or None, given_op))
         now = _now()
         out = {}
-        names = {o["id"]: o["name"] for o in objs.values()}
+        names = {o["id"]: (o["dataset"], o["name"]) for o in objs.values()}
         with self.transaction() as c:
+            new = self._unstored(c, attempts) if skip_stored else attempts
             c.executemany("""INSERT INTO attempts (object_id, gripper, dp_bar, force_n, timestamp, operator)
                              VALUES (?, ?, ?, ?, ?, ?)""", [(oid, g.name, dp, f, ts or now, op)
-                                                            for oid, g, dp, f, op, ts in attempts])
+                                                            for oid, g, dp, f, op, ts, _ in new])
+            n_same = 0
             for oid, gname, cval, source in directs:
+                out[(names[oid][1], gname)] = cval
+                if skip_stored and tuple(c.execute(
+                        "SELECT c_direct, direct_source FROM results WHERE object_id = ? AND gripper = ?",
+                        (oid, gname)).fetchone() or ()) == (cval, source):
+                    n_same += 1  # the same direct value is already stored: nothing to write
+                    continue
                 c.execute("""INSERT INTO results (object_id, gripper, c_direct, direct_source, updated)
                              VALUES (?, ?, ?, ?, ?)
                              ON CONFLICT (object_id, gripper) DO UPDATE SET c_direct = excluded.c_direct,
                              direct_source = excluded.direct_source, updated = excluded.updated""",
                           (oid, gname, cval, source, now))
-                out[(names[oid], gname)] = cval
             for oid, g in {(a[0], a[1].name): (a[0], a[1]) for a in attempts}.values():
-                out[(names[oid], g.name)] = self._refit(c, oid, g)
+                out[(names[oid][1], g.name)] = self._refit(c, oid, g)
+        if stats is not None:
+            stats["added"] = len(new) + len(directs) - n_same
+            stats["skipped"] = len(attempts) - len(new) + n_same
+            stats["pairs"] = sorted({(*names[a[0]], a[1].name) for a in attempts}
+                                    | {(*names[d[0]], d[1]) for d in directs})
         return out
+
+    @staticmethod
+    def _unstored(c, attempts: list) -> list:
+        """The attempts not already stored (see `add_entries`), in their order; inside the caller's transaction."""
+        stored: dict = {}
+        for oid, gname in {(a[0], a[1].name) for a in attempts}:
+            stored[(oid, gname)] = [tuple(r) for r in c.execute(
+                "SELECT id, dp_bar, force_n, timestamp, operator FROM attempts WHERE object_id = ? AND gripper = ?",
+                (oid, gname)).fetchall()]
+        used: set = set()
+        keep = [True] * len(attempts)
+        # rows that name their timestamp and operator are matched first, so a vaguer row cannot take their match
+        order = sorted(range(len(attempts)), key=lambda i: (attempts[i][5] is None) + (attempts[i][6] is None))
+        for i in order:
+            oid, g, dp, f, _, ts, op = attempts[i]
+            for sid, sdp, sf, sts, sop in stored[(oid, g.name)]:
+                if (sid not in used and sdp == dp and sf == f and (ts is None or ts == sts)
+                        and (op is None or op == sop)):
+                    used.add(sid)
+                    keep[i] = False
+                    break
+        return [a for a, k in zip(attempts, keep) if k]
 
     def _refit(self, c, object_id: int, g) -> FitResult | None:
         """Recompute the fit of a pair from all its attempts, inside the caller's transaction."""
@@ -453,7 +523,8 @@ class Store:
 
     def results(self, object: str | None = None, gripper=None, dataset: str | None = None) -> list[dict]:
         """One row per (object, gripper) with a C_combined."""
-        sql = """SELECT o.name AS object, r.gripper, d.name AS dataset, o.category, o.split, o.geometry_hash, o.geometry_file,
+        sql = """SELECT o.name AS object, r.gripper, d.name AS dataset, o.category, o.split, o.geometry_hash,
+                        o.geometry_file, o.id AS object_id, d.id AS dataset_id,
                         r.c_direct, r.direct_source, r.c_fit, r.r2, r.se, r.n_attempts, r.updated
                  FROM results r JOIN objects o ON o.id = r.object_id JOIN datasets d ON d.id = o.dataset_id"""
         cond, args = [], []
@@ -498,14 +569,37 @@ class Store:
         return [dict(r) for r in self._q(sql + " ORDER BY a.id", args)]
 
     def delete_attempt(self, attempt_id: int) -> None:
-        rows = self._q("SELECT object_id, gripper FROM attempts WHERE id = ?", (int(attempt_id),))
-        if not rows:
-            raise WorkbenchError(f"no attempt with id {attempt_id}")
-        oid, gname = rows[0]["object_id"], rows[0]["gripper"]
-        _gripper(gname)  # its A_tmax refits the rest; an unknown gripper fails before anything changes
+        self.delete_attempts([attempt_id])
+
+    def get_attempts(self, attempt_ids) -> list[dict]:
+        """The attempts with these ids (with object, dataset, gripper); an unknown id is an error."""
+        ids = list(dict.fromkeys(int(a) for a in attempt_ids))
+        rows = {r["id"]: dict(r) for r in self._q(
+            f"""SELECT a.id, a.object_id, o.name AS object, d.name AS dataset, a.gripper, a.dp_bar, a.force_n,
+                       a.timestamp, a.operator FROM attempts a JOIN objects o ON o.id = a.object_id
+                JOIN datasets d ON d.id = o.dataset_id WHERE a.id IN ({','.join('?' * len(ids))})""", ids)}
+        missing = [str(a) for a in ids if a not in rows]
+        if missing:
+            raise WorkbenchError(f"no attempt with id {', '.join(missing)}")
+        return [rows[a] for a in ids]
+
+    def delete_attempts(self, attempt_ids, object_id: int | None = None) -> int:
+        """Delete attempts by id and refit their pairs, all or nothing: every id must exist (and, with
+        `object_id`, belong to that object) before anything is deleted. Returns the number deleted."""
         with self.transaction() as c:
-            c.execute("DELETE FROM attempts WHERE id = ?", (int(attempt_id),))
-            self._refit(c, oid, _gripper(gname))
+            rows = self.get_attempts(attempt_ids)
+            if object_id is not None:
+                obj = c.execute("""SELECT o.name, d.name FROM objects o JOIN datasets d ON d.id = o.dataset_id
+                                   WHERE o.id = ?""", (object_id,)).fetchone()
+                for r in rows:
+                    if r["object_id"] != object_id:
+                        raise WorkbenchError(f"attempt {r['id']} belongs to {r['dataset']}/{r['object']}, not "
+                                             f"{obj[1]}/{obj[0]}: nothing deleted")
+            grips = {r["gripper"]: _gripper(r["gripper"]) for r in rows}  # A_tmax refits the rest
+            c.executemany("DELETE FROM attempts WHERE id = ?", [(r["id"],) for r in rows])
+            for oid, gname in {(r["object_id"], r["gripper"]) for r in rows}:
+                self._refit(c, oid, grips[gname])
+        return len(rows)
 
     def delete_results(self, object_name: str, gripper_name, dataset: str | None = None) -> int:
         """Delete every attempt and the C_combined of a pair; returns the number of attempts deleted."""
@@ -520,17 +614,31 @@ class Store:
 
     # -- training sets -------------------------------------------------------------------------------------
     def training_objects(self, gripper, dataset: str | None = None, split: str = "training") -> TrainingSet:
+        """The objects of `split` with a C_combined for the gripper, one per geometry: objects with the same
+        geometry hash (an exported dataset imported again, a part registered twice) are one object, the first
+        registered (oldest dataset, then oldest object) with a C_combined; the copies are dropped, not averaged,
+        so a round trip never weighs a geometry twice."""
         from . import geometry
 
         gname = _gripper_name(gripper)
-        items = []
-        for r in self.results(gripper=gname, dataset=dataset):
-            if r["split"] != split or r["c_combined"] is None:
+        rows = [r for r in self.results(gripper=gname, dataset=dataset)
+                if r["split"] == split and r["c_combined"] is not None]
+        rows.sort(key=lambda r: (r["dataset_id"], r["object_id"]))
+        items, seen = [], set()
+        for r in rows:
+            if r["geometry_hash"] in seen:
                 continue
+            seen.add(r["geometry_hash"])
             path = self.root / r["geometry_file"]
             items.append(TrainingObject(r["object"], r["category"], float(r["c_combined"]), r["geometry_hash"],
                                         (lambda p=path: geometry.load(p)), split))
         return TrainingSet(items, dataset or "all")
+
+    def same_geometry(self, geometry_hash: str) -> list[dict]:
+        """Objects (dataset, name, id) whose geometry has this content hash, oldest first."""
+        return [dict(r) for r in self._q("""SELECT o.id, o.name, d.name AS dataset FROM objects o
+                                           JOIN datasets d ON d.id = o.dataset_id WHERE o.geometry_hash = ?
+                                           ORDER BY d.id, o.id""", (geometry_hash,))]
 
 
 def open_store(path: str | Path | None = None) -> Store:

@@ -120,8 +120,17 @@ def import_(directory, name, results_csv, split, gripper_name, as_json):
         return
     for s in out["skipped"]:
         click.echo(f"workbench: skipped {s['file']}: {s['error']}", err=True)
+    same = out["same_geometry"]
+    for s in same[:5]:
+        click.echo(f"workbench: warning: {out['dataset']}/{s['object']} has the same geometry as "
+                   f"{', '.join(s['same_as'])}", err=True)
+    if same:
+        more = f" ({len(same) - 5} more not shown)" if len(same) > 5 else ""
+        click.echo(f"workbench: warning: {len(same)} imported object(s) repeat a stored geometry{more}; a training "
+                   "set keeps only the first registered copy of each", err=True)
+    already = out["results_already_stored"]
     click.echo(f"{out['dataset']}: imported {len(out['imported'])} objects, skipped {len(out['skipped'])} files, "
-               f"{out['result_rows']} result rows")
+               f"{out['result_rows']} result rows" + (f" (skipped {already} already stored)" if already else ""))
 
 
 @dataset.command("export")
@@ -129,13 +138,16 @@ def import_(directory, name, results_csv, split, gripper_name, as_json):
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Write a self-contained folder (geometry files, objects.csv, results.csv, dataset.json).")
 @click.option("--gripper", "-g", "gripper_name", default="default", show_default=True)
+@click.option("--force", is_flag=True,
+              help="Write into a folder that is not empty, replacing the files of an export already there.")
 @json_option
-def export(name, out_dir, gripper_name, as_json):
-    """The objects of NAME with each one's geometry file; with --out, a folder `dataset import` reads back."""
+def export(name, out_dir, gripper_name, force, as_json):
+    """The objects of NAME with each one's geometry file; with --out, a folder `dataset import` reads back
+    (a folder that is not empty is refused unless --force)."""
     from .. import datasets
 
     with _store() as st:
-        out = datasets.export_dataset(name, out_dir, st, gripper_name)
+        out = datasets.export_dataset(name, out_dir, st, gripper_name, force=force)
     if as_json:
         echo_json(out)
         return

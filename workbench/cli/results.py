@@ -10,8 +10,9 @@ from .common import echo_json, fmt, json_option
 
 CSV_HELP = """CSV layout (header line required, columns in any order, case-insensitive):
 object, gripper (optional here: they default to OBJECT and --gripper), dp_bar (alias dp) and force_n (alias
-force) for a raw attempt, or c_combined (alias c) for a directly known value; optional operator, timestamp,
-source. Lines starting with # are skipped."""
+force) for a raw attempt, or c_combined (alias c) for a directly known value; optional dataset, operator,
+timestamp, source. Lines starting with # are skipped. An attempt already stored (same dp and force, and the
+same timestamp and operator when the row gives them) is skipped and counted, so a file imports once."""
 
 
 def _store():
@@ -65,9 +66,16 @@ def add(object_name, gripper_name, dp_bar, force_n, csv_file, c_combined, source
                 if r.get("object") and r["object"] != obj["name"]:
                     raise WorkbenchError(f"{csv_file}: row {r['line']}: object {r['object']!r} is not {obj['name']!r}"
                                          " (use `workbench results import` for a file of several objects)")
+                if r.get("dataset") and r["dataset"] != obj["dataset"]:
+                    raise WorkbenchError(f"{csv_file}: row {r['line']}: dataset {r['dataset']!r} is not "
+                                         f"{obj['dataset']!r} (give --dataset)")
                 r["object"] = obj["name"]
                 r["gripper"] = r.get("gripper") or gripper_name
-            st.add_entries(rows, dataset=obj["dataset"], gripper_default=gripper_name, operator=operator)
+            stats: dict = {}
+            st.add_entries(rows, dataset=obj["dataset"], gripper_default=gripper_name, operator=operator,
+                           skip_stored=True, stats=stats)
+            if stats["skipped"]:
+                click.echo(f"workbench: skipped {stats['skipped']} row(s) already stored", err=True)
         else:
             if len(dp_bar) != len(force_n):
                 raise WorkbenchError(f"{len(dp_bar)} --dp but {len(force_n)} --force: give them in pairs")
@@ -88,12 +96,26 @@ def add(object_name, gripper_name, dp_bar, force_n, csv_file, c_combined, source
 def list_(object_name, gripper_name, dataset, as_json):
     """C_combined per (object, gripper) with R², standard error and number of attempts."""
     with _store() as st:
+        _check_filters(st, object_name, gripper_name, dataset)
         rows = st.results(object=object_name, gripper=gripper_name, dataset=dataset)
     rows = [_public(r) for r in rows]
     if as_json:
         echo_json(rows)
         return
     _print_results(rows)
+
+
+def _check_filters(st, object_name, gripper_name, dataset) -> None:
+    """An unknown dataset, object or gripper in a filter is an error, not an empty list (a typo looks like
+    "no results" otherwise). A gripper whose file is gone still filters the results stored for it."""
+    if dataset is not None:
+        st.get_dataset(dataset)
+    if object_name is not None and not st.find_objects(object_name, dataset):
+        st.get_object(object_name, dataset)  # raises, with "did you mean"
+    if gripper_name is not None and not st.results(gripper=gripper_name):
+        from ..gripper import get
+
+        get(gripper_name)  # raises for an unknown gripper
 
 
 def _public(r: dict) -> dict:
@@ -161,6 +183,7 @@ def export(out_file, fmt_, object_name, gripper_name, dataset):
 
     fmt_ = fmt_ or ("json" if out_file and out_file.lower().endswith(".json") else "csv")
     with _store() as st:
+        _check_filters(st, object_name, gripper_name, dataset)
         if fmt_ == "json":
             rows = [_public(r) for r in st.results(object=object_name, gripper=gripper_name, dataset=dataset)]
             for r in rows:
@@ -187,11 +210,13 @@ def export(out_file, fmt_, object_name, gripper_name, dataset):
 @click.argument("csv_file", type=click.Path(dir_okay=False, exists=True))
 @click.option("--gripper", "-g", "gripper_name", default="default", show_default=True,
               help="Gripper of rows without a gripper column.")
-@click.option("--dataset", "-d", default=None, help="Dataset of the objects (needed when names are ambiguous).")
+@click.option("--dataset", "-d", default=None,
+              help="Dataset of the objects (needed when names are ambiguous; overrides a dataset column).")
 @click.option("--operator", default=None, help="Operator of rows without one (default: the login name).")
 @json_option
 def import_(csv_file, gripper_name, dataset, operator, as_json):
-    """Register a CSV of results for several objects, all rows or none."""
+    """Register a CSV of results for several objects, all rows or none (attempts already stored are skipped;
+    a `results export` file re-imports unchanged)."""
     from ..errors import WorkbenchError
     from ..results import read_results_csv
 
@@ -200,43 +225,73 @@ def import_(csv_file, gripper_name, dataset, operator, as_json):
         raise WorkbenchError(f"{csv_file}: no data rows")
     if "object" not in rows[0]:
         raise WorkbenchError(f"{csv_file}: needs an 'object' column (or use `workbench results add OBJECT --csv`)")
+    stats: dict = {}
     with _store() as st:
-        fits = st.add_entries(rows, dataset=dataset, gripper_default=gripper_name, operator=operator)
-        pairs = sorted(fits)
-        out = [r for o, g in pairs for r in st.results(object=o, gripper=g, dataset=dataset)]
+        st.add_entries(rows, dataset=dataset, gripper_default=gripper_name, operator=operator, skip_stored=True,
+                       stats=stats)
+        pairs = stats["pairs"]
+        out = [r for d, o, g in pairs for r in st.results(object=o, gripper=g, dataset=d)]
     if as_json:
         echo_json([_public(r) for r in out])
         return
-    click.echo(f"registered {len(rows)} rows for {len(pairs)} (object, gripper) pairs")
+    click.echo(f"registered {stats['added']} rows for {len(pairs)} (object, gripper) pairs"
+               + _skipped_note(stats))
     _print_results(out)
+
+
+def _skipped_note(stats: dict) -> str:
+    n = stats.get("skipped", 0)
+    return f", skipped {n} already stored" if n else ""
 
 
 @results.command("delete")
 @click.argument("object_name", metavar="OBJECT", required=False)
 @click.option("--gripper", "-g", "gripper_name", default=None, help="Delete every result of OBJECT for this gripper.")
-@click.option("--attempt", "attempt_ids", type=int, multiple=True, help="Delete one attempt by id (repeatable).")
+@click.option("--attempt", "attempt_ids", type=int, multiple=True,
+              help="Delete one attempt by id (repeatable; ids from `results attempts OBJECT`).")
 @click.option("--dataset", "-d", default=None)
 @click.option("--yes", "-y", is_flag=True, help="Do not ask.")
 def delete(object_name, gripper_name, attempt_ids, dataset, yes):
-    """Delete attempts by id (`--attempt ID`), or all results of OBJECT for `--gripper G`."""
+    """Delete attempts by id (`[OBJECT] --attempt ID ...`), or all results of OBJECT for `--gripper G`.
+
+    Asks first unless --yes. With OBJECT (and --gripper), every attempt must be OBJECT's (for that gripper);
+    an unknown id or another object's attempt deletes nothing.
+    """
     from ..errors import WorkbenchError
 
     with _store() as st:
+        obj = st.get_object(object_name, dataset) if object_name else None
         if attempt_ids:
-            for aid in attempt_ids:
-                st.delete_attempt(aid)
-            click.echo(f"deleted {len(attempt_ids)} attempt(s)")
+            rows = st.get_attempts(attempt_ids)  # every id exists, or nothing happens
+            for r in rows:
+                if obj is not None and r["object_id"] != obj["id"]:
+                    raise WorkbenchError(f"attempt {r['id']} belongs to {r['dataset']}/{r['object']}, not "
+                                         f"{obj['dataset']}/{obj['name']}: nothing deleted")
+                if gripper_name is not None and r["gripper"] != gripper_name:
+                    raise WorkbenchError(f"attempt {r['id']} is for gripper {r['gripper']!r}, not "
+                                         f"{gripper_name!r}: nothing deleted")
+            owners = sorted({f"{r['dataset']}/{r['object']} ({r['gripper']})" for r in rows})
+            _confirm(yes, f"delete {len(rows)} attempt(s) of {', '.join(owners)}?")
+            n = st.delete_attempts([r["id"] for r in rows], obj["id"] if obj is not None else None)
+            click.echo(f"deleted {n} attempt(s) of {', '.join(owners)}")
             return
-        if not object_name or not gripper_name:
+        if obj is None or not gripper_name:
             raise WorkbenchError("give OBJECT and --gripper G, or --attempt ID")
-        obj = st.get_object(object_name, dataset)
-        if not yes and not sys.stdin.isatty():
-            raise WorkbenchError("not a terminal to ask on: give --yes to delete")
-        if not yes and not click.confirm(f"delete every result of {obj['name']!r} for gripper {gripper_name!r}?",
-                                         default=False, err=True):
-            raise click.exceptions.Abort()
+        _confirm(yes, f"delete every result of {obj['name']!r} for gripper {gripper_name!r}?")
         n = st.delete_results(obj["name"], gripper_name, obj["dataset"])
         click.echo(f"deleted the results of {obj['name']!r} for {gripper_name!r} ({n} attempts)")
+
+
+def _confirm(yes: bool, question: str) -> None:
+    """Ask on the terminal unless --yes; without a terminal, refuse (a script must say --yes)."""
+    from ..errors import WorkbenchError
+
+    if yes:
+        return
+    if not sys.stdin.isatty():
+        raise WorkbenchError("not a terminal to ask on: give --yes to delete")
+    if not click.confirm(question, default=False, err=True):
+        raise click.exceptions.Abort()
 
 
 COMMANDS = [results]
