@@ -322,7 +322,7 @@ def test_commands_similar_and_matrix(geoms, training, fresh_home, tmp_path, monk
     r = CliRunner().invoke(wcli.cli, ["similarity-matrix", "--dataset", "test-shapes", "--csv", str(csv_path),
                                       "--png", str(png_path)], catch_exceptions=False)
     assert r.exit_code == 0, r.output
-    rows = list(csv.reader(open(csv_path)))
+    rows = list(csv.reader(csv_path.read_text().splitlines()))
     n = len(small)
     assert len(rows) == n + 1 and rows[0][1:] == small.names
     m = np.array([[float(v) for v in row[1:]] for row in rows[1:]])
@@ -332,3 +332,46 @@ def test_commands_similar_and_matrix(geoms, training, fresh_home, tmp_path, monk
 
 
 _DEFAULTS = CPD.default_params()
+
+
+def strip_part() -> Geometry:
+    """120 x 40 mm: flat for x < 0, corrugated (3 mm, 10 mm period) for x > 0; the test's 40 mm disc at x = -30 sees
+    only the flat half, at x = +30 only the corrugation."""
+    x, y = np.linspace(-60, 60, 121), np.linspace(-20, 20, 41)
+    X, Y = np.meshgrid(x, y)
+    Z = 5.0 + np.where(X < 0, 0.0, 3 * (1 + np.sin(2 * np.pi * X / 10)))
+    v = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    idx = np.arange(X.size).reshape(X.shape)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    return Geometry(v, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]))
+
+
+def test_placement_windows_are_queries_of_their_own(training, tmp_path, monkeypatch):
+    """`place -m cpd` once gave every position the whole part's cached answer (a cut kept the part's key), and a
+    later `predict` then got the first window's. Now the order does not matter and each window is itself."""
+    from workbench import placement
+    from workbench.assess import Options
+
+    m, g = method(), gripper()
+    state = m.fit(training, g)
+    grid = cache.grid_for(strip_part(), m.grid_params())
+    no_gate = Options(gate=False)
+    monkeypatch.setenv("WORKBENCH_HOME", str(tmp_path / "place-first"))  # a pair cache of its own
+    placed_first = placement.place(grid, m, g, state, step_mm=30, options=no_gate)
+    whole_after = m.predict(grid, g, state)
+    monkeypatch.setenv("WORKBENCH_HOME", str(tmp_path / "predict-first"))
+    whole_first = m.predict(grid, g, state)
+    placed_after = placement.place(grid, m, g, state, step_mm=30, options=no_gate)
+    assert whole_after.c_combined == whole_first.c_combined
+    assert whole_after.details["neighbours"] == whole_first.details["neighbours"]
+    assert np.array_equal(placed_first.c_combined, placed_after.c_combined)
+    xs = list(placed_first.x_mm)
+    assert xs == [-60, -30, 0, 30, 60] and list(placed_first.y_mm) == [0]
+    # the flat window's nearest object is the plate, the corrugated window's the corrugation
+    flat = m.predict(grid.cut(DISC_MM, (-30.0, 0.0)), g, state)
+    wavy = m.predict(grid.cut(DISC_MM, (30.0, 0.0)), g, state)
+    assert flat.details["top_object"] == "plate" and flat.details["top_similarity"] > 0.99
+    assert wavy.details["top_object"] == "corrugated"
+    assert placed_first.c_combined[0, xs.index(-30)] == flat.c_combined
+    assert placed_first.c_combined[0, xs.index(30)] == wavy.c_combined
+    assert flat.c_combined != wavy.c_combined

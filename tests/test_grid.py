@@ -182,3 +182,33 @@ def test_sampling_is_reproducible():
     a = builders.build(geom, SAMPLED.with_(n_points=20_000))
     b = builders.build(geom, SAMPLED.with_(n_points=20_000))
     assert np.array_equal(a.count, b.count)
+
+
+def test_a_cut_never_carries_the_key_of_the_whole_grid():
+    """Caches key on meta["source_hash"] (CPD's pair cache): a cut, a rotation or a shift must name its own
+    content, stably, or every placement window shares the whole part's cached answer."""
+    h = np.full((81, 121), 10.0)
+    h[:, 60:] += 5.0  # two different halves: the windows differ
+    whole = from_heights(h, 1.0, (-60, -40), meta={"source_hash": "part-abc"})
+    left, right = whole.cut(40, (-30, 0)), whole.cut(40, (30, 0))
+    keys = {whole.meta["source_hash"], left.meta["source_hash"], right.meta["source_hash"],
+            whole.cut(30, (-30, 0)).meta["source_hash"], whole.cut(40, (-30.5, 0)).meta["source_hash"],
+            whole.rotated(90).meta["source_hash"], whole.normalised().meta["source_hash"]}
+    assert len(keys) == 7 and "part-abc" in keys
+    assert left.meta["part_hash"] == right.meta["part_hash"] == "part-abc"
+    # a pure function of the parent's key and the window: the same in another run, through a cut of a cut
+    again = from_heights(h.copy(), 1.0, (-60, -40), meta={"source_hash": "part-abc"})
+    assert again.cut(40, (-30, 0)).meta["source_hash"] == left.meta["source_hash"]
+    assert left.cut(20).meta["source_hash"] == again.cut(40, (-30, 0)).cut(20).meta["source_hash"]
+    assert left.cut(20).meta["source_hash"] != left.meta["source_hash"]
+    assert HeightGrid.from_bytes(left.to_bytes()).meta["source_hash"] == left.meta["source_hash"]
+    # a hand-made grid has no key, and a cut does not invent one
+    assert "source_hash" not in from_heights(h).cut(40).meta
+
+
+def test_cached_grid_keeps_the_content_hash_and_its_cut_derives_one(fresh_home):
+    geom = geom_of(trimesh.creation.box((200, 100, 5)))
+    g = cache.grid_for(geom, RASTER)
+    assert g.meta["source_hash"] == cache.geometry_hash(geom)
+    assert cache.grid_for(geom, RASTER).meta["source_hash"] == g.meta["source_hash"]  # from the disk cache
+    assert g.cut(150).meta["source_hash"] not in (g.meta["source_hash"], g.cut(150, (10, 0)).meta["source_hash"])

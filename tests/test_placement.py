@@ -76,3 +76,114 @@ def test_min_dp_for_best_position():
     assert dp == pytest.approx(5 * 9.81 * 2 / (0.3 * 0.1 * math.pi * 75**2))
     assert placement.min_dp_for(best, g, 500.0, 2.0) is None  # more than dp_max can hold
     assert placement.min_dp_for({"c_combined": 0.0}, g, 1.0, 1.0) is None
+
+
+class Constant(Method):
+    """Test method: the same C wherever it is put, holes or not (as a method blind to permeability would be)."""
+
+    name = "constant"
+    description = "test"
+    c = 0.3
+
+    def predict(self, grid, gripper, state=None, dp_bar=None):
+        return self.answer(self.c, gripper, dp_bar)
+
+
+def plate_with_hole(d=2.0, hole_mm=60.0):
+    """300 x 120 mm flat plate with a round through-hole in the middle."""
+    x = np.arange(-150, 150 + d, d)
+    y = np.arange(-60, 60 + d, d)
+    X, Y = np.meshgrid(x, y)
+    return from_heights(np.where(np.hypot(X, Y) <= hole_mm / 2, np.nan, 10.0), d, (x[0], y[0]))
+
+
+def test_porous_permeability_at_each_centre_is_the_cuts():
+    rng = np.random.default_rng(3)
+    h = np.where(rng.random((70, 90)) < 0.3, np.nan, 5.0)
+    grid = from_heights(h, 1.5, (-40.25, 10.0))
+    centres = np.column_stack([rng.uniform(-80, 130, 300), rng.uniform(-30, 150, 300)])
+    centres[:4] = [(-40.25, 10.0), (0.0, 50.0), (500.0, 500.0), (-300.0, 20.0)]  # on a cell, far beyond
+    got = placement.porous_permeability(grid, 95.0, centres)
+    want = [grid.s_a_permeability(95.0, (float(x), float(y))) for x, y in centres]
+    assert np.array_equal(got, want)
+
+
+def test_each_position_passes_the_permeability_gate_as_predict_does():
+    """A method that ignores the hole once put the porous area half over it (C 0.3); the core's gate now closes
+    every position where the porous area is more than gate_max open, exactly as `predict` gates a part."""
+    from workbench.assess import Options
+
+    g = gripper.get("default")
+    grid = plate_with_hole()
+    pm = placement.place(grid, Constant(), g, None, step_mm=10)
+    X, Y = np.meshgrid(pm.x_mm, pm.y_mm)
+    done = np.isfinite(pm.c_combined)
+    s = np.array([grid.s_a_permeability(g.porous_diameter_mm, (x, y)) for x, y in zip(X[done], Y[done])])
+    closed = s > g.gate_max_porous_permeability
+    assert closed.any() and (~closed).any()
+    assert np.array_equal(pm.gated[done], closed)
+    assert np.array_equal(pm.c_combined[done], np.where(closed, 0.0, 0.3))
+    assert np.array_equal(pm.force_n[done], np.where(closed, 0.0, g.force_n(0.3)))
+    assert np.array_equal(pm.graspable[done], ~closed & (0.3 >= g.threshold_c))
+    best = pm.best()
+    assert best["c_combined"] == 0.3 and not best["gated"]
+    assert grid.s_a_permeability(g.porous_diameter_mm, (best["x_mm"], best["y_mm"])) <= g.gate_max_porous_permeability
+    # --no-gate: the method's own answer everywhere, as predict --no-gate
+    open_ = placement.place(grid, Constant(), g, None, step_mm=10, options=Options(gate=False))
+    assert np.all(open_.c_combined[done] == 0.3) and not open_.gated.any() and open_.s_a_porous is None
+
+
+def test_a_tiny_part_is_not_graspable_anywhere():
+    """A 6 mm square under a 95 mm porous area is ~99 % open: C 0, not the method's intercept."""
+    g = gripper.get("default")
+    m = Constant()
+    m.c = 0.064
+    pm = placement.place(from_heights(np.full((7, 7), 5.0)), m, g, None, step_mm=5)
+    best = pm.best()
+    assert best["c_combined"] == 0.0 and best["force_n"] == 0.0 and not best["graspable"] and best["gated"]
+    assert placement.min_dp_for(best, g, 0.1, 2.0) is None
+
+
+def test_gate_judged_on_another_grid_and_in_workers_is_the_same():
+    from workbench.plugins import get_manager
+
+    g = gripper.get("default")
+    acs = get_manager().methods()["acs"]()
+    grid = plate_with_hole(4.0)
+    serial = placement.place(grid, acs, g, ACS_STATE, step_mm=20, gate_grid=plate_with_hole(2.0))
+    with get_executor("local", jobs=2) as ex:
+        par = placement.place(grid, acs, g, ACS_STATE, step_mm=20, executor=ex, gate_grid=plate_with_hole(2.0))
+    assert serial.gated.any() and np.array_equal(serial.gated, par.gated)
+    assert np.array_equal(serial.c_combined, par.c_combined, equal_nan=True)
+    assert np.all(serial.c_combined[serial.gated] == 0)
+
+
+@pytest.mark.parametrize("dp", [0.9, 0.0, -0.1])
+def test_dp_outside_the_grippers_range_is_refused(dp):
+    from workbench.errors import WorkbenchError
+
+    g = gripper.get("default")
+    with pytest.raises(WorkbenchError, match=r"outside \(0, "):
+        placement.place(half_and_half(), Smoothness(), g, None, step_mm=50, dp_bar=dp)
+    assert placement.place(half_and_half(), Smoothness(), g, None, step_mm=50, dp_bar=0.2).dp_bar == 0.2
+
+
+def test_cli_place_refuses_dp_as_predict_does(cli, shapes_dir):
+    place = cli("place", shapes_dir / "plate.stl", "--dp", "0.9")
+    predict = cli("predict", shapes_dir / "plate.stl", "--dp", "0.9")
+    assert place.returncode == predict.returncode == 2
+    assert place.stderr == predict.stderr
+    assert place.stderr.startswith("workbench: error: --dp 0.9 is outside (0, ") and place.stderr.count("\n") == 1
+
+
+def test_cli_place_gates_by_default(cli, shapes_dir):
+    """A 60 mm square leaves about half the 95 mm porous area open wherever the gripper sits."""
+    import json
+
+    on = cli("place", shapes_dir / "square60.stl", "--step", "10", "--json")
+    off = cli("place", shapes_dir / "square60.stl", "--step", "10", "--json", "--no-gate")
+    assert on.returncode == off.returncode == 0, on.stderr + off.stderr
+    on, off = json.loads(on.stdout), json.loads(off.stdout)
+    assert on["gate"] and on["n_gated"] == on["n_evaluated"] > 0
+    assert on["best"]["c_combined"] == 0 and not on["best"]["graspable"] and on["best"]["gated"]
+    assert not off["gate"] and off["n_gated"] == 0 and off["best"]["c_combined"] > 0

@@ -119,7 +119,8 @@ class HeightGrid:
                 prev = np.zeros((ny, nx), bool)
                 prev[ay0 - iy0 : ay1 - iy0 + 1, ax0 - ix0 : ax1 - ix0 + 1] = self.inside[ay0 : ay1 + 1, ax0 : ax1 + 1]
         origin = self.origin_mm + np.array([ix0, iy0]) * d
-        meta = dict(self.meta, disc_centre_mm=[float(c[0]), float(c[1])], disc_diameter_mm=float(diameter_mm))
+        meta = derived_meta(self.meta, disc_centre_mm=[float(c[0]) + 0.0, float(c[1]) + 0.0],
+                            disc_diameter_mm=float(diameter_mm))
         out = HeightGrid(height, count, d, origin, self.min_count, None, meta)
         inside = out.radius_mm(c) <= r + 1e-9
         if self.inside is not None and ax0 <= ax1 and ay0 <= ay1:
@@ -164,7 +165,8 @@ class HeightGrid:
         count = np.zeros((ny, nx), self.count.dtype)
         height[ok] = self.height_mm[iy[ok], ix[ok]]
         count[ok] = self.count[iy[ok], ix[ok]]
-        meta = dict(self.meta, rotation_deg=float(self.meta.get("rotation_deg", 0.0)) + angle_deg)
+        meta = derived_meta(self.meta, rotation_deg=float(self.meta.get("rotation_deg", 0.0)) + angle_deg,
+                            rotation_centre_mm=[float(c[0]) + 0.0, float(c[1]) + 0.0])
         out = HeightGrid(height, count, d, origin, self.min_count, None, meta)
         if "disc_diameter_mm" in self.meta:
             out.inside = out.radius_mm(c) <= self.meta["disc_diameter_mm"] / 2 + 1e-9
@@ -181,7 +183,7 @@ class HeightGrid:
         mask = self.inside_mask & ~self.permeable
         if mask.any():
             h -= np.nanmin(np.where(mask, h, np.nan))
-        meta = dict(self.meta)
+        meta = derived_meta(self.meta, normalised_from_mm=[float(c[0]) + 0.0, float(c[1]) + 0.0])
         if "disc_centre_mm" in meta:
             meta["disc_centre_mm"] = [0.0, 0.0]
         if "xy_bounds_mm" in meta:
@@ -232,6 +234,20 @@ class HeightGrid:
     @classmethod
     def load(cls, path: str | Path) -> "HeightGrid":
         return cls.from_bytes(Path(path).read_bytes())
+
+
+def derived_meta(meta: dict, **change) -> dict:
+    """The meta of a grid made from one with `meta` (a cut, a rotation, a shift): `change` recorded in it, and a
+    `source_hash` derived from the parent's and the change. `source_hash` names what a grid holds, and caches key on
+    it (CPD's pair cache): a placement window kept the whole part's hash once, so every window and the part shared
+    one cached answer. The derived key is a pure function of the parent's key and the change, so it is the same
+    in every run; the part's own hash stays in `part_hash` for display, never as a cache key."""
+    out = dict(meta, **change)
+    if meta.get("source_hash"):
+        blob = json.dumps({"of": str(meta["source_hash"]), **change}, sort_keys=True)
+        out["source_hash"] = "derived-" + hashlib.sha256(blob.encode()).hexdigest()[:32]
+        out.setdefault("part_hash", str(meta["source_hash"]))
+    return out
 
 
 def from_heights(height_mm: np.ndarray, d_grid_mm: float = 1.0, origin_mm=(0.0, 0.0), min_count: int = 1,

@@ -1,6 +1,9 @@
 """Placement (paper 2.2, future work there): slide the gripper disc over a part larger than the gripper and map the
 predicted force at each position; the best position and, for a mass and safety factor, the least pressure
 difference that holds the part: dp = m g S / (C A_tmax).
+
+Every position's answer goes through the core's verdict exactly as `predict` does (`assess.finish`): the
+permeability gate at the porous-area diameter, now at that position, and the same Δp range (`check_dp`).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import forces
+from .errors import WorkbenchError
 from .grid import HeightGrid
 
 
@@ -24,6 +28,9 @@ class PlacementMap:
     dp_bar: float
     method: str
     seconds: float = 0.0
+    graspable: np.ndarray | None = None  # (ny, nx) bool, the verdict at each evaluated position
+    gated: np.ndarray | None = None  # (ny, nx) bool: C set to 0 by the permeability gate
+    s_a_porous: np.ndarray | None = None  # (ny, nx) S_a_permeability of the porous area (NaN: not evaluated)
 
     def best(self) -> dict | None:
         if not np.isfinite(self.force_n).any():
@@ -34,8 +41,14 @@ class PlacementMap:
         near = f >= f.max() - 1e-3 * abs(f.max())
         X, Y = np.meshgrid(self.x_mm - self.x_mm.mean(), self.y_mm - self.y_mm.mean())
         iy, ix = np.unravel_index(np.argmin(np.where(near, np.hypot(X, Y), np.inf)), f.shape)
-        return {"x_mm": float(self.x_mm[ix]), "y_mm": float(self.y_mm[iy]),
-                "c_combined": float(self.c_combined[iy, ix]), "force_n": float(self.force_n[iy, ix])}
+        out = {"x_mm": float(self.x_mm[ix]), "y_mm": float(self.y_mm[iy]),
+               "c_combined": float(self.c_combined[iy, ix]), "force_n": float(self.force_n[iy, ix])}
+        if self.graspable is not None:
+            out["graspable"] = bool(self.graspable[iy, ix])
+        if self.s_a_porous is not None and np.isfinite(self.s_a_porous[iy, ix]):
+            out["s_a_permeability_porous"] = float(self.s_a_porous[iy, ix])
+            out["gated"] = bool(self.gated[iy, ix])
+        return out
 
 
 def positions(grid: HeightGrid, step_mm: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
@@ -50,6 +63,73 @@ def positions(grid: HeightGrid, step_mm: float = 5.0) -> tuple[np.ndarray, np.nd
     return c[0] + np.arange(-nx, nx + 1) * step_mm, c[1] + np.arange(-ny, ny + 1) * step_mm
 
 
+def check_dp(gripper, dp_bar: float | None) -> float:
+    """The pressure difference to use: the gripper's maximum by default, else dp_bar within (0, dp_max] (the
+    message is `predict`'s)."""
+    if dp_bar is None:
+        return gripper.dp_max_bar
+    if not 0 < dp_bar <= gripper.dp_max_bar:
+        raise WorkbenchError(f"--dp {dp_bar} is outside (0, {gripper.dp_max_bar}] bar for gripper {gripper.name!r}")
+    return float(dp_bar)
+
+
+def porous_permeability(grid: HeightGrid, diameter_mm: float, centres_mm) -> np.ndarray:
+    """S_a_permeability (Eq. 2) of the disc at each centre, equal to `grid.s_a_permeability(diameter_mm, centre)`:
+    the window and the radii are computed as `HeightGrid.cut` computes them (cells beyond the grid count as
+    permeable), the disc mask once per distinct sub-cell offset, so a position costs one masked sum."""
+    centres_mm = np.asarray(centres_mm, float).reshape(-1, 2)
+    out = np.empty(len(centres_mm))
+    if grid.inside is not None:  # an already cut grid: its own disc mask applies as well
+        for k, (x, y) in enumerate(centres_mm):
+            out[k] = grid.s_a_permeability(diameter_mm, (float(x), float(y)))
+        return out
+    d, r = grid.d_grid_mm, diameter_mm / 2.0
+    pad = int(math.ceil(r / d)) + 2
+    ny, nx = grid.shape
+    perm = np.ones((ny + 2 * pad, nx + 2 * pad), bool)
+    perm[pad : pad + ny, pad : pad + nx] = grid.permeable
+    masks: dict = {}
+    for k, (x, y) in enumerate(centres_mm):
+        c = (float(x), float(y))
+        ix0 = math.floor((c[0] - r - grid.origin_mm[0]) / d)  # the index formulas of HeightGrid.cut
+        ix1 = math.ceil((c[0] + r - grid.origin_mm[0]) / d)
+        iy0 = math.floor((c[1] - r - grid.origin_mm[1]) / d)
+        iy1 = math.ceil((c[1] + r - grid.origin_mm[1]) / d)
+        if min(ix0, iy0) + pad < 0 or ix1 + pad >= perm.shape[1] or iy1 + pad >= perm.shape[0]:
+            out[k] = grid.s_a_permeability(diameter_mm, c)  # far beyond the grid: the cut itself
+            continue
+        origin = grid.origin_mm + np.array([ix0, iy0]) * d
+        dx = origin[0] + np.arange(ix1 - ix0 + 1) * d - c[0]  # as the cut's radius_mm, element by element
+        dy = origin[1] + np.arange(iy1 - iy0 + 1) * d - c[1]
+        key = (dx.tobytes(), dy.tobytes())
+        inside = masks.get(key)
+        if inside is None:
+            inside = np.hypot(dx[None, :], dy[:, None]) <= r + 1e-9
+            if len(masks) > 256:
+                masks.clear()
+            masks[key] = inside
+        n_total = int(inside.sum())
+        n_perm = int(perm[iy0 + pad : iy1 + pad + 1, ix0 + pad : ix1 + pad + 1][inside].sum())
+        out[k] = n_perm / n_total if n_total else 1.0  # Eq. 2: S_a_permeability = n_perm / n_total
+    return out
+
+
+def _finished(preds, gripper, porous, options) -> list:
+    """(C, graspable, gated) of each raw answer after the core's gate and verdict (`assess.finish`, as predict);
+    None where the method gave no C."""
+    from .assess import finish
+
+    out = []
+    for p, s in zip(preds, porous):
+        p = finish(p, gripper, None if s is None else float(s), options)
+        if p.error is not None or p.c_combined is None:
+            out.append(None)
+            continue
+        gate = p.details.get("gate")
+        out.append((float(p.c_combined), bool(p.graspable), bool(gate is not None and not gate["passed"])))
+    return out
+
+
 def _chunk(job) -> list:
     """Worker: predict at a list of centres (picklable: everything arrives as plain data)."""
     from . import gripper as gripper_mod
@@ -59,29 +139,53 @@ def _chunk(job) -> list:
     grid = HeightGrid.from_bytes(job["grid"])
     g = gripper_mod.Gripper.from_dict(job["gripper"])
     preds = method.predict_positions(grid, g, job["state"], job["centres"], job["dp_bar"])
-    return [(p.c_combined if p.error is None else None) for p in preds]
+    from .assess import Options
+
+    return _finished(preds, g, job["porous"], Options(**job["options"]))
 
 
 def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar: float | None = None,
-          executor=None, progress=None) -> PlacementMap:
+          executor=None, progress=None, options=None, gate_grid: HeightGrid | None = None) -> PlacementMap:
+    """The force map. `options` (assess.Options) as for predict: the gate is on by default, judged at each
+    position on `gate_grid` (predict's is the default 1 mm grid; None: `grid` itself)."""
+    from dataclasses import asdict
+
+    from .assess import Options
+
     t0 = time.perf_counter()
+    options = Options() if options is None else options
+    dp = check_dp(gripper, dp_bar)
     xs, ys = positions(grid, step_mm)
     X, Y = np.meshgrid(xs, ys)
     centres = np.column_stack([X.ravel(), Y.ravel()])
-    dp = gripper.dp_max_bar if dp_bar is None else dp_bar
     # only where the gripper's centre is over the part: elsewhere the porous area is open
     ix = np.rint((centres[:, 0] - grid.origin_mm[0]) / grid.d_grid_mm).astype(int)
     iy = np.rint((centres[:, 1] - grid.origin_mm[1]) / grid.d_grid_mm).astype(int)
     ok = (ix >= 0) & (iy >= 0) & (ix < grid.shape[1]) & (iy < grid.shape[0])
     ok[ok] = ~grid.permeable[iy[ok], ix[ok]]
     todo = np.flatnonzero(ok)
+    porous = np.full(len(centres), np.nan)
+    if options.gate:
+        porous[todo] = porous_permeability(grid if gate_grid is None else gate_grid, gripper.porous_diameter_mm,
+                                           centres[todo])
     c = np.full(len(centres), np.nan)
+    graspable = np.zeros(len(centres), bool)
+    gated = np.zeros(len(centres), bool)
+
+    def store(idx, results):
+        for i, res in zip(idx, results):
+            if res is not None:
+                c[i], graspable[i], gated[i] = res
+
+    def porous_of(idx):
+        return [float(porous[i]) if options.gate else None for i in idx]
+
     n_chunks = max(1, min(len(todo), (executor.workers if executor else 1) * 4))
     chunks = [ch for ch in np.array_split(todo, n_chunks) if len(ch)]
     if executor is None or executor.workers == 1 or len(chunks) == 1:
         for k, ch in enumerate(chunks):
             preds = method.predict_positions(grid, gripper, state, centres[ch], dp)
-            c[ch] = [p.c_combined if (p.error is None and p.c_combined is not None) else np.nan for p in preds]
+            store(ch, _finished(preds, gripper, porous_of(ch), options))
             if progress:
                 progress(k + 1, len(chunks), "positions")
     else:
@@ -90,18 +194,20 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
         blob = grid.to_bytes()
         g = gripper.to_dict()
         jobs = [{"method": method.name, "params": method.get_params(), "state": state, "grid": blob, "gripper": g,
-                 "centres": centres[ch], "dp_bar": dp} for ch in chunks]
+                 "centres": centres[ch], "dp_bar": dp, "porous": porous_of(ch), "options": asdict(options)}
+                for ch in chunks]
         for done, (k, res) in enumerate(executor.map_unordered(_chunk, jobs), 1):
             if isinstance(res, TaskError):
                 from .errors import MethodError
 
                 raise MethodError(f"placement: {res.error}")
-            c[chunks[k]] = [np.nan if v is None else v for v in res]
+            store(chunks[k], res)
             if progress:
                 progress(done, len(jobs), "positions")
     c = c.reshape(X.shape)
-    f = c * dp * forces.N_PER_MM2_PER_BAR * gripper.a_tmax_mm2
-    return PlacementMap(xs, ys, c, f, dp, method.name, time.perf_counter() - t0)
+    f = c * dp * forces.N_PER_MM2_PER_BAR * gripper.a_tmax_mm2  # Eq. 1 (0 where gated)
+    return PlacementMap(xs, ys, c, f, dp, method.name, time.perf_counter() - t0, graspable.reshape(X.shape),
+                        gated.reshape(X.shape), porous.reshape(X.shape) if options.gate else None)
 
 
 def min_dp_for(best: dict | None, gripper, mass_kg: float, safety: float) -> float | None:

@@ -73,15 +73,18 @@ def disc_points(grid, diameter_mm: float) -> np.ndarray:
     return grid.cut(diameter_mm).normalised().to_points()
 
 
-def grid_key(grid) -> str:
-    """Identity of a grid's geometry: the content hash the core put in its meta, else a hash of the grid itself."""
-    if grid.meta.get("source_hash"):
+def grid_key(grid, points_mm: np.ndarray) -> str:
+    """Identity of the cloud `points_mm` (from `disc_points`) of a grid: the key of its pair results. A whole
+    part's grid: the content hash the core put in its meta (the same key as that part's training object). Any
+    other grid (a placement window, a cut, a hand-made grid): a hash of the cloud's points, all that a pair result
+    depends on besides the settings in the pair key; identical windows (the flat inside of a plate) share one
+    result, different ones never do. (A cut once kept the part's hash: every placement window, and then the part
+    itself, got one cached answer.)"""
+    if grid.meta.get("source_hash") and grid.inside is None:
         return str(grid.meta["source_hash"])
-    h = hashlib.sha256()
-    for a in (grid.height_mm, grid.count, np.asarray(grid.origin_mm, float)):
-        h.update(np.ascontiguousarray(a).tobytes())
-    h.update(repr(grid.d_grid_mm).encode())
-    return "grid-" + h.hexdigest()[:32]
+    h = hashlib.sha256(np.ascontiguousarray(points_mm, dtype=np.float64).tobytes())
+    h.update(repr(points_mm.shape).encode())
+    return "cloud-" + h.hexdigest()[:32]
 
 
 def symmetry_steps(points_mm: np.ndarray, d_grid_mm: float, n_rotations: int, tol_mm: float) -> int:
@@ -98,6 +101,8 @@ def symmetry_steps(points_mm: np.ndarray, d_grid_mm: float, n_rotations: int, to
     height[ij[:, 0], ij[:, 1]] = z
     r = np.hypot(xy[:, 0], xy[:, 1])
     inner = r <= r.max() - 1.5 * d_grid_mm  # points whose turned position stays inside the disc
+    if not inner.any():  # a speck smaller than the margin: nothing to compare, so no symmetry to use
+        return n_rotations
     for s in sorted(d for d in range(1, n_rotations) if n_rotations % d == 0):
         turned = xy[inner] @ rotation_z(360.0 * s / n_rotations)[:2, :2]
         tij = np.floor(turned / d_grid_mm + 0.5).astype(int) - lo
@@ -129,7 +134,7 @@ class CloudParams:
 
 def make_cloud(grid, p: CloudParams, key: str | None = None) -> Cloud:
     pts = disc_points(grid, p.diameter_mm)
-    return Cloud(key or grid_key(grid), pts, voxel_downsample(pts, p.coarse_mm), voxel_downsample(pts, p.refine_mm),
+    return Cloud(key or grid_key(grid, pts), pts, voxel_downsample(pts, p.coarse_mm), voxel_downsample(pts, p.refine_mm),
                  voxel_downsample(pts, p.screen_mm), symmetry_steps(pts, grid.d_grid_mm, p.n_rotations, p.symmetry_tol_mm))
 
 

@@ -23,6 +23,9 @@ from .clouds import Cloud, CloudParams
 from .registration import CPDParams, PairResult, register_pair, screen_pair
 
 SCHEME = "coarse-to-fine-v3"  # bump when register_pair changes its answers
+# bump when what a cloud key names changes: v2, placement windows are keyed by their points, not the part's hash
+# (v1 caches may hold a window's result under the whole part's key, so they are left behind)
+KEYS = 2
 
 
 def similarity(rms_mm, length_mm: float):
@@ -33,7 +36,8 @@ def similarity(rms_mm, length_mm: float):
 
 
 def settings_key(grid_key: str, cloud: CloudParams, cpd: CPDParams) -> str:
-    blob = json.dumps({"grid": grid_key, "cloud": cloud.key(), "cpd": cpd.key(), "scheme": SCHEME}, sort_keys=True)
+    blob = json.dumps({"grid": grid_key, "cloud": cloud.key(), "cpd": cpd.key(), "scheme": SCHEME, "keys": KEYS},
+                      sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 

@@ -17,13 +17,16 @@ from .common import echo_json, gripper_option, json_option, units_option
 @click.option("--safety", type=float, default=2.0, show_default=True, help="Safety factor on the weight.")
 @click.option("--png", type=click.Path(dir_okay=False), default=None, help="Write the force map as a PNG.")
 @click.option("--jobs", "-j", type=int, default=None, help="Worker processes (default: all cores).")
+@click.option("--gate/--no-gate", default=True, show_default=True,
+              help="Gate each position with the permeability check of the porous area there (paper 4.6).")
 @units_option
 @json_option
-def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, units, as_json):
+def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, gate, units, as_json):
     """Slide the gripper over FILE and map the predicted force at each position."""
     from .. import assess, cache, geometry, gripper as gripper_mod, placement, render
     from ..errors import WorkbenchError
     from ..executor import get_executor
+    from ..grid import GridParams
     from ..progress import rich_progress
 
     if step_mm <= 0:
@@ -31,17 +34,24 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     if mass_kg is not None and (mass_kg <= 0 or safety <= 0):
         raise WorkbenchError("--mass and --safety must be positive")
     g = gripper_mod.get(gripper_name)
+    placement.check_dp(g, dp_bar)  # before any work, with predict's message
     method = assess.instantiate([method_name])[0]
+    options = assess.Options(gate=gate)
     geom = geometry.load(file, units)
     with rich_progress("placing", enabled=None if not as_json else False) as progress:
         state = assess.state_for(method, g)
-        grid = cache.grid_for(geom, method.grid_params(g, state))
+        params = method.grid_params(g, state)
+        if not isinstance(params, GridParams):  # a combiner asks for several grids; positions cut one
+            raise WorkbenchError(f"place: method {method.name!r} combines other methods' grids; place one of them")
+        grid = cache.grid_for(geom, params)
+        # the gate is judged on predict's grid (the default one), so a position gates as predict would there
+        gate_grid = cache.grid_for(geom, GridParams()) if gate else None
         with get_executor("local", jobs) as ex:
-            pm = placement.place(grid, method, g, state, step_mm, dp_bar, ex, progress)
+            pm = placement.place(grid, method, g, state, step_mm, dp_bar, ex, progress, options, gate_grid)
     best = pm.best()
     out = {"file": file, "gripper": g.name, "method": method.name, "step_mm": step_mm, "dp_bar": pm.dp_bar,
-           "n_positions": int(pm.force_n.size), "n_evaluated": int(the_count(pm)), "best": best,
-           "seconds": pm.seconds}
+           "gate": gate, "n_positions": int(pm.force_n.size), "n_evaluated": int(the_count(pm)),
+           "n_gated": int(pm.gated.sum()) if gate else 0, "best": best, "seconds": pm.seconds}
     if mass_kg is not None:
         out.update(mass_kg=mass_kg, safety=safety, min_dp_bar=placement.min_dp_for(best, g, mass_kg, safety))
     if png:
@@ -55,8 +65,14 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     con = console()
     con.print(render.halfblock_text(placement.map_rgb(pm), max_width=min(con.width, 100), max_rows=30))
     if best:
+        gated = f", {out['n_gated']} gated" if out["n_gated"] else ""
         con.print(f"best position x = {best['x_mm']:.1f} mm, y = {best['y_mm']:.1f} mm: C = {best['c_combined']:.3f}, "
-                  f"F = {best['force_n']:.1f} N at {pm.dp_bar:g} bar ({out['n_evaluated']} positions, {pm.seconds:.1f} s)")
+                  f"F = {best['force_n']:.1f} N at {pm.dp_bar:g} bar ({out['n_evaluated']} positions{gated}, "
+                  f"{pm.seconds:.1f} s)")
+        if not best["graspable"]:
+            note = (f"gated: porous area {best['s_a_permeability_porous']:.0%} open" if best.get("gated")
+                    else "C below the gripper's threshold")
+            con.print(f"[red]not graspable at any position[/] (best: {note})")
     else:
         con.print("[red]no position gives a prediction[/]")
     if mass_kg is not None:
