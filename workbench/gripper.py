@@ -60,6 +60,14 @@ class Gripper:
         if problems:
             raise ConfigError(f"gripper {self.name!r}: " + "; ".join(problems))
 
+    def check_dp(self, dp_bar: float | None) -> float:
+        """The pressure difference to use: the maximum by default, else dp_bar within (0, dp_max_bar]."""
+        if dp_bar is None:
+            return self.dp_max_bar
+        if not 0 < dp_bar <= self.dp_max_bar:
+            raise ConfigError(f"--dp {dp_bar} is outside (0, {self.dp_max_bar}] bar for gripper {self.name!r}")
+        return float(dp_bar)
+
     def force_n(self, c_combined: float, dp_bar: float | None = None) -> float:
         return forces.force_n(c_combined, self.dp_max_bar if dp_bar is None else dp_bar, self.a_tmax_mm2)
 

@@ -3,7 +3,7 @@ predicted force at each position; the best position and, for a mass and safety f
 difference that holds the part: dp = m g S / (C A_tmax).
 
 Every position's answer goes through the core's verdict exactly as `predict` does (`assess.finish`): the
-permeability gate at the porous-area diameter, now at that position, and the same Δp range (`check_dp`).
+permeability gate at the porous-area diameter, now at that position, and the same Δp range (`Gripper.check_dp`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import forces
-from .errors import WorkbenchError
 from .grid import HeightGrid
 
 
@@ -61,16 +60,6 @@ def positions(grid: HeightGrid, step_mm: float = 5.0) -> tuple[np.ndarray, np.nd
     nx = int(math.floor((b[2] - b[0]) / 2 / step_mm))
     ny = int(math.floor((b[3] - b[1]) / 2 / step_mm))
     return c[0] + np.arange(-nx, nx + 1) * step_mm, c[1] + np.arange(-ny, ny + 1) * step_mm
-
-
-def check_dp(gripper, dp_bar: float | None) -> float:
-    """The pressure difference to use: the gripper's maximum by default, else dp_bar within (0, dp_max] (the
-    message is `predict`'s)."""
-    if dp_bar is None:
-        return gripper.dp_max_bar
-    if not 0 < dp_bar <= gripper.dp_max_bar:
-        raise WorkbenchError(f"--dp {dp_bar} is outside (0, {gripper.dp_max_bar}] bar for gripper {gripper.name!r}")
-    return float(dp_bar)
 
 
 def porous_permeability(grid: HeightGrid, diameter_mm: float, centres_mm) -> np.ndarray:
@@ -154,7 +143,7 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
 
     t0 = time.perf_counter()
     options = Options() if options is None else options
-    dp = check_dp(gripper, dp_bar)
+    dp = gripper.check_dp(dp_bar)
     xs, ys = positions(grid, step_mm)
     X, Y = np.meshgrid(xs, ys)
     centres = np.column_stack([X.ravel(), Y.ravel()])

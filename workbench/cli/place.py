@@ -34,7 +34,7 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     if mass_kg is not None and (mass_kg <= 0 or safety <= 0):
         raise WorkbenchError("--mass and --safety must be positive")
     g = gripper_mod.get(gripper_name)
-    placement.check_dp(g, dp_bar)  # before any work, with predict's message
+    g.check_dp(dp_bar)  # before any work, as predict
     method = assess.instantiate([method_name])[0]
     options = assess.Options(gate=gate)
     geom = geometry.load(file, units)

@@ -33,11 +33,9 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
     from .. import assess, geometry, gripper as gripper_mod
     from ..errors import WorkbenchError
     from ..progress import rich_progress
-    from . import fail
 
     g = gripper_mod.get(gripper_name)
-    if dp_bar is not None and not 0 < dp_bar <= g.dp_max_bar:
-        fail(f"--dp {dp_bar} is outside (0, {g.dp_max_bar}] bar for gripper {g.name!r}")
+    g.check_dp(dp_bar)
     meths = assess.instantiate(list(methods) or None)
     options = assess.Options(gate=gate, conservative=conservative)
     if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
