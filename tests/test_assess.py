@@ -124,22 +124,3 @@ def test_two_threads_wanting_the_same_fit_share_one():
     for t in threads:
         t.join()
     assert len(calls) == 1 and results == [{"mean": 0.2}] * 3
-
-
-def test_conservative_verdict_uses_the_one_sided_lower_bound_when_the_gripper_has_it():
-    g = dataclasses.replace(gripper.get("default"), intervals={"m": {"q_c": 0.10, "q_low_c": 0.04, "level": 0.9}})
-    p = assess.finish(raw(0.2), g, 0.0, assess.Options(conservative=True))
-    assert p.interval == pytest.approx([0.10, 0.30])  # the interval shown stays two-sided
-    assert p.details["lower_c"] == pytest.approx(0.16) and p.graspable is True  # 0.2 - 0.04 >= 0.15
-    p = assess.finish(raw(0.18), g, 0.0, assess.Options(conservative=True))
-    assert p.graspable is False  # 0.14 < 0.15
-
-
-def test_one_sided_margin_is_the_conformal_quantile_of_signed_residuals():
-    from workbench import intervals
-
-    # 9 residuals, level 0.8: the ceil(10 * 0.8) = 8th smallest; the two-sided one takes absolute values
-    r = [-0.30, -0.20, -0.10, 0.0, 0.01, 0.02, 0.03, 0.05, 0.40]
-    assert intervals.conformal_q_low(r, 0.8) == pytest.approx(0.05)
-    assert intervals.conformal_q(r, 0.8) == pytest.approx(0.30)
-    assert intervals.conformal_q_low([-0.3, -0.2, -0.1], 0.5) == 0.0  # all under-predicted: no margin needed

@@ -178,9 +178,7 @@ def test_intervals_are_fitted_without_the_held_out_object(spy_registered):
     for r in loo:
         lo, hi = r["interval"]
         assert 0 <= lo <= r["predicted_c"] <= hi <= 1
-        # the verdict's one-sided bound lies between the two-sided interval's lower end and the prediction
-        assert lo <= r["lower_c"] <= r["predicted_c"]
-        assert r["conservative_graspable"] == (r["lower_c"] >= g.threshold_c)
+        assert r["conservative_graspable"] == (lo >= g.threshold_c)
     cons = m["conservative"]
     assert 0 <= cons["coverage"] <= 1 and cons["folds"] == k
     # a conservative verdict never adds a false positive

@@ -45,13 +45,7 @@ def finish(pred: Prediction, gripper, porous_permeability: float | None, options
         pred.interval = [max(0.0, pred.c_combined - q), min(1.0, pred.c_combined + q)]
         pred.details["interval_level"] = iv.get("level")
     if pred.c_combined is not None:
-        c_for_verdict = pred.c_combined
-        if options.conservative and pred.interval:
-            # the one-sided lower bound at the interval's level where the gripper has it (older files: the
-            # two-sided interval's lower end, which is stricter)
-            q_low = iv.get("q_low_c") if iv else None
-            c_for_verdict = max(0.0, pred.c_combined - float(q_low)) if q_low is not None else pred.interval[0]
-            pred.details["lower_c"] = c_for_verdict
+        c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
         pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
         pred.details["verdict"] = "conservative" if (options.conservative and pred.interval) else "point"
     if options.gate and porous_permeability is not None and pred.c_combined is not None:

@@ -34,8 +34,7 @@ class Gripper:
     granulate: str = ""
     filling: str = ""
     methods: dict = field(default_factory=dict)  # method name -> calibrated parameters / learned state
-    # method name -> {"q_c", "q_low_c", "level", "n"}: conformal half-width and one-sided lower margin in C
-    intervals: dict = field(default_factory=dict)
+    intervals: dict = field(default_factory=dict)  # method name -> {"q_c", "level", "n"}: conformal half-widths
     path: str = ""
 
     def __post_init__(self):

@@ -23,18 +23,6 @@ def conformal_q(residuals, level: float = 0.9) -> float:
     return float(r[min(k, len(r)) - 1])
 
 
-def conformal_q_low(residuals, level: float = 0.9) -> float:
-    """One-sided: the margin below a prediction that the measured C stays above with probability >= level, the
-    ceil((n + 1) level)-th smallest signed residual (predicted - measured), never below 0. The conservative
-    verdict needs only this lower side; the two-sided half-width above promises it at about (1 + level) / 2
-    (95 % for 90 %), so it was stricter than the level it names."""
-    r = np.sort(np.asarray([x for x in residuals if x is not None and math.isfinite(x)], float))
-    if len(r) == 0:
-        return float("nan")
-    k = math.ceil((len(r) + 1) * level)
-    return max(0.0, float(r[min(k, len(r)) - 1]))
-
-
 def folds(training: TrainingSet, k: int) -> list[tuple[TrainingSet, TrainingSet]]:
     """Deterministic K folds (by name order, round robin): (fit on, predict) pairs."""
     names = sorted(o.name for o in training)

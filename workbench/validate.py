@@ -153,12 +153,10 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
             res_cv = state.get("cv_residuals") if isinstance(state, dict) else None
             if res_cv is None:
                 res_cv = intervals.cv_residuals(method, rest, gripper, predict_c, interval_folds)
-            q, q_low = intervals.conformal_q(res_cv, level), intervals.conformal_q_low(res_cv, level)
+            q = intervals.conformal_q(res_cv, level)
             lo, hi = max(0.0, c - q), min(1.0, c + q)
-            lower = max(0.0, c - q_low)  # the one-sided bound the conservative verdict uses (as assess.finish)
-            row.update(interval=[lo, hi], covered=bool(lo <= obj.c_combined <= hi), lower_c=lower,
-                       lower_covered=bool(obj.c_combined >= lower),
-                       conservative_graspable=bool(lower >= gripper.threshold_c))
+            row.update(interval=[lo, hi], covered=bool(lo <= obj.c_combined <= hi),
+                       conservative_graspable=bool(lo >= gripper.threshold_c))
             row["conservative_outcome"] = _outcome(row["conservative_graspable"], row["measured_graspable"])
         loo_rows.append(row)
         tick(f"leave-one-out {obj.name}")
@@ -182,7 +180,6 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
         out["conservative"] = {
             "level": level, "folds": interval_folds,
             "coverage": sum(r["covered"] for r in with_iv) / len(with_iv),
-            "lower_coverage": sum(r["lower_covered"] for r in with_iv) / len(with_iv),
             "false_positives": sum(r["conservative_outcome"] == "FP" for r in with_iv),
             "false_negatives": sum(r["conservative_outcome"] == "FN" for r in with_iv),
             "false_positive_objects": [r["name"] for r in with_iv if r["conservative_outcome"] == "FP"],
@@ -192,7 +189,6 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
     if residuals:
         # for future parts (not in training): the conformal half-width from every leave-one-out residual
         out["interval_q_c"] = intervals.conformal_q(residuals, level)
-        out["interval_q_low_c"] = intervals.conformal_q_low(residuals, level)
         out["interval_n"] = len(residuals)
     if val:
         val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state, options)) for o in val]

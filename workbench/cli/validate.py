@@ -34,8 +34,7 @@ def validate(gripper_name, dataset, methods, fast, show_objects, gate, interval_
         res = val.validate(g, dataset, list(methods) or None, fast=fast, progress=progress, gate=gate,
                            interval_folds=interval_folds, level=level)
     if save_intervals:
-        ivs = {n: {"q_c": m["interval_q_c"], "q_low_c": m["interval_q_low_c"], "level": level,
-                   "n": m["interval_n"]}
+        ivs = {n: {"q_c": m["interval_q_c"], "level": level, "n": m["interval_n"]}
                for n, m in res["methods"].items() if m.get("interval_q_c") is not None}
         g.intervals = {**g.intervals, **ivs}
         res["saved_intervals"] = {"path": str(gripper_mod.save(g)), "methods": sorted(ivs)}
