@@ -133,6 +133,22 @@ def test_each_position_passes_the_permeability_gate_as_predict_does():
     assert np.all(open_.c_combined[done] == 0.3) and not open_.gated.any() and open_.s_a_porous is None
 
 
+def test_a_gated_position_does_not_ask_the_method():
+    """Its answer is C = 0 whatever the method says; for cpd each position asked costs registrations."""
+    asked = []
+
+    class Counting(Constant):
+        def predict_positions(self, grid, gripper, state, centres_mm, dp_bar=None):
+            asked.extend(map(tuple, np.asarray(centres_mm)))
+            return super().predict_positions(grid, gripper, state, centres_mm, dp_bar)
+
+    g = gripper.get("default")
+    pm = placement.place(plate_with_hole(), Counting(), g, None, step_mm=10)
+    X, Y = np.meshgrid(pm.x_mm, pm.y_mm)
+    assert pm.gated.any() and len(asked) == int((np.isfinite(pm.c_combined) & ~pm.gated).sum())
+    assert not any(pm.gated[np.isclose(Y, y) & np.isclose(X, x)].any() for x, y in asked)
+
+
 def test_a_tiny_part_is_not_graspable_anywhere():
     """A 6 mm square under a 95 mm porous area is ~99 % open: C 0, not the method's intercept."""
     g = gripper.get("default")

@@ -160,6 +160,12 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
     c = np.full(len(centres), np.nan)
     graspable = np.zeros(len(centres), bool)
     gated = np.zeros(len(centres), bool)
+    if options.gate:
+        # a gated position's answer is C = 0 whatever the method says (assess.finish): do not ask it (for cpd a
+        # position costs registrations; on a 400 mm plate a third of the positions overhang the edge)
+        shut = todo[porous[todo] > gripper.gate_max_porous_permeability]
+        c[shut], gated[shut] = 0.0, True
+        todo = np.setdiff1d(todo, shut)
 
     def store(idx, results):
         for i, res in zip(idx, results):
