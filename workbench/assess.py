@@ -161,16 +161,12 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
 
 def predict_path(job: dict) -> dict:
     """A picklable unit of batch work: read one file and assess it. Errors come back in the result (`error`)."""
-    import warnings
-
     from . import geometry
     from . import gripper as gripper_mod
 
     path = job["file"]
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            geom = geometry.load(path, job.get("units", "mm"))
+        geom, noted = geometry.load_noting(path, job.get("units", "mm"))
         g = gripper_mod.get(job.get("gripper", "default"))
         res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
                      options=Options(job.get("gate", True), job.get("conservative", False)))
@@ -179,8 +175,8 @@ def predict_path(job: dict) -> dict:
     res["predictions"] = {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
                           for k, v in res["predictions"].items()}
     res["file"] = path
-    if caught:
-        res["warnings"] = [str(w.message) for w in caught]
+    if noted:
+        res["warnings"] = noted
     return res
 
 

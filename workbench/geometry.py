@@ -107,6 +107,15 @@ def validate(geom: Geometry, path: str | Path, units: str = "mm") -> Geometry:
     return geom
 
 
+def load_noting(path: str | Path, units: str = "mm") -> tuple[Geometry, list[str]]:
+    """`load`, with the warnings it gave (e.g. "probably in metres") returned as text instead of shown, for
+    results that carry them (`predict --json`, a batch's lines)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom = load(path, units)
+    return geom, [str(w.message) for w in caught]
+
+
 def scale_to_mm(geom: Geometry, units: str) -> Geometry:
     try:
         factor = UNITS_TO_MM[units]

@@ -34,8 +34,34 @@ _memo_lock = threading.Lock()
 MEMO_MAX_BYTES = 2 << 30
 
 
+class SpaceBase:
+    """What the grid searches of `acs` and `acs-plus` share: tuples of candidate values, grid settings, the
+    cut-off diameters (their dataclasses hold `d_grid_mm`, `z_stat`, `builder` and the diameter fields)."""
+
+    def _freeze(self, keys) -> None:
+        for key in keys:
+            vals = tuple(float(v) for v in getattr(self, key))
+            if not vals:
+                raise ValueError(f"search space {key} is empty")
+            object.__setattr__(self, key, vals)
+
+    @property
+    def diameters_mm(self) -> np.ndarray:
+        return contact.diameters_mm(self.diameter_min_mm, self.diameter_max_mm, self.diameter_step_mm)
+
+    @property
+    def grid_settings(self) -> list[tuple[float, float]]:
+        return list(product(self.d_grid_mm, self.z_stat))
+
+    def grid_params(self, d_grid_mm: float, z_stat: float) -> GridParams:
+        return GridParams(d_grid_mm=float(d_grid_mm), z_stat=float(z_stat), builder=self.builder)
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
 @dataclass(frozen=True)
-class SearchSpace:
+class SearchSpace(SpaceBase):
     """The calibration grid search (paper 3.1.4): grid settings x segmentation settings x cut-off diameters."""
 
     d_grid_mm: tuple = (1.0,)
@@ -51,11 +77,7 @@ class SearchSpace:
     segment_region: str = "disc"
 
     def __post_init__(self):
-        for key in ("d_grid_mm", "z_stat", "z_grasp_mm", "z_comb_mm"):
-            vals = tuple(float(v) for v in getattr(self, key))
-            if not vals:
-                raise ValueError(f"search space {key} is empty")
-            object.__setattr__(self, key, vals)
+        self._freeze(("d_grid_mm", "z_stat", "z_grasp_mm", "z_comb_mm"))
         if self.connectivity not in (4, 8):
             raise ValueError("connectivity must be 4 or 8")
         if self.combine not in contact.COMBINE_MODES:
@@ -66,19 +88,8 @@ class SearchSpace:
             raise ValueError("diameters must satisfy 0 < min <= max and step > 0")
 
     @property
-    def diameters_mm(self) -> np.ndarray:
-        return contact.diameters_mm(self.diameter_min_mm, self.diameter_max_mm, self.diameter_step_mm)
-
-    @property
-    def grid_settings(self) -> list[tuple[float, float]]:
-        return list(product(self.d_grid_mm, self.z_stat))
-
-    @property
     def n_combos(self) -> int:
         return len(self.d_grid_mm) * len(self.z_stat) * len(self.z_grasp_mm) * len(self.z_comb_mm)
-
-    def grid_params(self, d_grid_mm: float, z_stat: float) -> GridParams:
-        return GridParams(d_grid_mm=float(d_grid_mm), z_stat=float(z_stat), builder=self.builder)
 
     def combo(self, index: int) -> dict:
         """The parameters of combination `index` (the table's second axis)."""
@@ -93,10 +104,6 @@ class SearchSpace:
              "diameters": [self.diameter_min_mm, self.diameter_max_mm, self.diameter_step_mm],
              "connectivity": self.connectivity, "combine": self.combine, "segment_region": self.segment_region}
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
 
 # ------------------------------------------------------------------------------------------------- one slice

@@ -12,16 +12,14 @@ import hashlib
 import json
 import threading
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
-from itertools import product
+from dataclasses import dataclass
 
 import numpy as np
 
 from workbench import workspace
 from workbench.atomic import atomic_path
-from workbench.grid import GridParams
 from workbench_acs import contact
-from workbench_acs.table import default_workers
+from workbench_acs.table import SpaceBase, default_workers
 
 from . import features
 
@@ -31,7 +29,7 @@ _memo_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
-class Space:
+class Space(SpaceBase):
     d_grid_mm: tuple = (1.0,)
     z_stat: tuple = (0.5,)
     z_grasp_mm: tuple = (5.0,)
@@ -47,26 +45,11 @@ class Space:
     builder: str = "raster"
 
     def __post_init__(self):
-        for key in ("d_grid_mm", "z_stat", "z_grasp_mm", "width_mm", "z_comb_mm"):
-            vals = tuple(float(v) for v in getattr(self, key))
-            if not vals:
-                raise ValueError(f"search space {key} is empty")
-            object.__setattr__(self, key, vals)
+        self._freeze(("d_grid_mm", "z_stat", "z_grasp_mm", "width_mm", "z_comb_mm"))
         if any(w < 0 for w in self.width_mm):
             raise ValueError("width_mm must be >= 0")
         if not 0 < self.diameter_min_mm <= self.diameter_max_mm <= self.region_diameter_mm:
             raise ValueError("diameters must satisfy 0 < min <= max <= the region diameter")
-
-    @property
-    def diameters_mm(self) -> np.ndarray:
-        return contact.diameters_mm(self.diameter_min_mm, self.diameter_max_mm, self.diameter_step_mm)
-
-    @property
-    def grid_settings(self):
-        return list(product(self.d_grid_mm, self.z_stat))
-
-    def grid_params(self, d_grid_mm, z_stat) -> GridParams:
-        return GridParams(d_grid_mm=float(d_grid_mm), z_stat=float(z_stat), builder=self.builder)
 
     def block_key(self, z_grasp_mm: float, width_mm: float) -> str:
         d = {"v": ALGORITHM_VERSION, "zg": z_grasp_mm, "w": width_mm, "zc": self.z_comb_mm,
@@ -74,9 +57,6 @@ class Space:
              "region": self.region_diameter_mm, "porous": self.porous_diameter_mm,
              "conn": self.connectivity, "combine": self.combine}
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-    def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 def grid_counts(grid, space: Space, z_grasp_mm, width_mm) -> dict:

@@ -27,7 +27,6 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
     (a bad file is reported in its line as `error`; the exit status is 2 if any failed)."""
-    import warnings
     from pathlib import Path
 
     from .. import assess, geometry, gripper as gripper_mod
@@ -44,15 +43,13 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
     results, failed = [], 0
     for path in files:
         try:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                geom = geometry.load(path, units)
-            for w in caught:  # still on stderr for a person, and in the JSON (as in a batch's lines)
-                click.echo(f"workbench: warning: {w.message}", err=True)
+            geom, noted = geometry.load_noting(path, units)
+            for w in noted:  # still on stderr for a person, and in the JSON (as in a batch's lines)
+                click.echo(f"workbench: warning: {w}", err=True)
             with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
                 res = assess.assess(geom, g, meths, dp_bar, progress=progress, options=options)
-            if caught:
-                res["warnings"] = [str(w.message) for w in caught]
+            if noted:
+                res["warnings"] = noted
         except WorkbenchError as exc:
             failed += 1
             click.echo(f"workbench: error: {exc}", err=True)
