@@ -256,9 +256,20 @@ async def test_data_screen_shows_objects_with_measured_c_and_their_grid(lab):
         assert porous == pytest.approx(1 - (40 / 47.5) ** 2, abs=0.02)
 
 
-async def test_building_the_paper_dataset_can_be_cancelled(fresh_home):
+async def test_building_the_paper_dataset_can_be_cancelled(fresh_home, monkeypatch):
     from textual.widgets import ProgressBar, Static
 
+    import workbench.datasets as datasets
+
+    # building all 31 shapes can finish before Escape lands on a fast machine; slow each one down so the cancel
+    # is always pressed mid-build
+    real_generate = datasets.generate
+
+    def slow_generate(*args, **kwargs):
+        time.sleep(0.3)
+        return real_generate(*args, **kwargs)
+
+    monkeypatch.setattr(datasets, "generate", slow_generate)
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         app.screen.query_one("#methods").focus()
