@@ -44,9 +44,11 @@ class SlowFit(Mean):
     name = "slowfit"
     stores_state = True
     steps = 300
+    reached = 0  # the last step a fit got to: a cancelled fit stops short of `steps`
 
     def fit(self, training, gripper, progress=None):
         for i in range(SlowFit.steps):
+            SlowFit.reached = i + 1
             time.sleep(0.01)
             if progress:
                 progress(i, SlowFit.steps, "searching")
@@ -192,7 +194,6 @@ async def test_calibration_can_be_cancelled_and_writes_nothing(lab):
         screen = app.screen
         assert screen.query_one("#method", Select).value == "slowfit"
         screen.query_one("#dataset", Select).value = "lab"
-        t0 = time.monotonic()
         await pilot.press("f5")
         bar = screen.query_one("#progress", ProgressBar)
         await wait_until(pilot, lambda: (bar.progress or 0) > 5, what="progress")
@@ -200,7 +201,7 @@ async def test_calibration_can_be_cancelled_and_writes_nothing(lab):
         await pilot.press("escape")
         status = screen.query_one("#status", Static)
         await wait_until(pilot, lambda: "cancelled" in plain(status), what="cancelled")
-        assert time.monotonic() - t0 < 20
+        assert SlowFit.reached < SlowFit.steps  # the fit stopped when cancelled, it did not run to the end
         assert screen.query_one("#accept", Button).disabled
     assert not (lab / "grippers" / "default.toml").exists()
 
