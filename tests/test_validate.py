@@ -193,3 +193,44 @@ def test_validate_applies_the_permeability_gate_like_predict(spy_registered):
     small = rows["plate60"]  # a 60 mm plate leaves the 95 mm porous area half open: gated
     assert small["predicted_c"] == 0.0 and small["predicted_graspable"] is False
     assert rows["plate200"]["predicted_c"] > 0
+
+
+def _copy(obj, name, split="training", c=None):
+    """The same geometry registered again under another name (another dataset's copy of the part)."""
+    from workbench.methods import TrainingObject
+
+    return TrainingObject(name, obj.category, obj.c_combined if c is None else c, obj.geometry_hash,
+                          obj.load_geometry, split)
+
+
+def test_a_copy_of_the_held_out_part_is_held_out_with_it(spy_registered):
+    from workbench import intervals
+    from workbench.methods import TrainingSet
+
+    base = synthetic_training(5)
+    train = TrainingSet([*base, _copy(base[0], "copy-of-" + base[0].name, c=0.9)], base.name)
+    g = gripper_mod.get("default")
+    res = validate(g, methods=["spy"], objects=train, interval_folds=0, gate=False)
+    assert res["n_training"] == 6
+    held_out_predictions = Spy.predictions[len(train):]
+    assert len(held_out_predictions) == len(train)
+    for predicted_hash, fitted_hashes in held_out_predictions:
+        assert predicted_hash not in fitted_hashes  # neither the part nor its copy was fitted on
+    # both objects of the twin pair fitted on the 4 others only
+    assert Spy.fits[1:].count(sorted(o.name for o in base[1:])) == 2
+    # K folds keep the twins together
+    for fit_on, held in intervals.folds(train, 3):
+        assert not {o.geometry_hash for o in fit_on} & {o.geometry_hash for o in held}
+
+
+def test_a_validation_part_also_in_training_is_left_out_and_said(spy_registered):
+    from workbench.methods import TrainingSet
+
+    objs = synthetic_training(5, validation=2)
+    twin = _copy(objs[1], "lab-copy", split="validation")
+    res = validate(gripper_mod.get("default"), methods=["spy"], objects=TrainingSet([*objs, twin], objs.name),
+                   interval_folds=0)
+    assert res["n_validation"] == 2
+    assert res["validation_left_out"] == [{"object": "lab-copy", "same_geometry_as": [objs[1].name]}]
+    names = [r["name"] for r in res["methods"]["spy"]["per_object"] if r["mode"] == "validation"]
+    assert "lab-copy" not in names and len(names) == 2

@@ -24,12 +24,21 @@ def conformal_q(residuals, level: float = 0.9) -> float:
 
 
 def folds(training: TrainingSet, k: int) -> list[tuple[TrainingSet, TrainingSet]]:
-    """Deterministic K folds (by name order, round robin): (fit on, predict) pairs."""
-    names = sorted(o.name for o in training)
-    k = max(2, min(k, len(names)))
-    groups = [set(names[i::k]) for i in range(k)]
-    return [(TrainingSet([o for o in training if o.name not in g], training.name),
-             TrainingSet([o for o in training if o.name in g], training.name)) for g in groups]
+    """Deterministic K folds (by name order, round robin): (fit on, predict) pairs. Objects of one geometry
+    share a fold, so a copy of a part is never fitted on while the part is predicted."""
+    keys = []  # one per geometry, in name order
+    for o in sorted(training, key=lambda o: o.name):
+        key = getattr(o, "geometry_hash", None) or ("name", o.name)
+        if key not in keys:
+            keys.append(key)
+    k = max(2, min(k, len(keys)))
+    fold_of = {key: i % k for i, key in enumerate(keys)}
+
+    def fold(o):
+        return fold_of[getattr(o, "geometry_hash", None) or ("name", o.name)]
+
+    return [(TrainingSet([o for o in training if fold(o) != i], training.name),
+             TrainingSet([o for o in training if fold(o) == i], training.name)) for i in range(k)]
 
 
 def cv_residuals(method, training: TrainingSet, gripper, predict_c, k: int = 5, progress=None) -> list[float]:

@@ -71,15 +71,24 @@ class TrainingObject:
         return grid
 
 
+def _same_geometry(a, b) -> bool:
+    ha, hb = getattr(a, "geometry_hash", None), getattr(b, "geometry_hash", None)
+    return bool(ha) and ha == hb
+
+
 class TrainingSet(list):
-    """A list of TrainingObject with a name; `without(name)` for leave-one-out."""
+    """A list of TrainingObject with a name; `without(obj)` for leave-one-out."""
 
     def __init__(self, items=(), name: str = ""):
         super().__init__(items)
         self.name = name
 
-    def without(self, name: str) -> "TrainingSet":
-        return TrainingSet([o for o in self if o.name != name], self.name)
+    def without(self, held) -> "TrainingSet":
+        """The set without `held`: an object (it, and any object with the same geometry, so a copy of the part
+        under another name cannot stay behind in a leave-one-out fold) or a name (every object of that name)."""
+        if isinstance(held, str):
+            return TrainingSet([o for o in self if o.name != held], self.name)
+        return TrainingSet([o for o in self if o is not held and not _same_geometry(o, held)], self.name)
 
     @property
     def names(self) -> list[str]:

@@ -35,6 +35,24 @@ def split_objects(objects) -> tuple[TrainingSet, TrainingSet]:
     return train, val
 
 
+def seen_in_training(train: TrainingSet, val: TrainingSet) -> tuple[TrainingSet, list[dict]]:
+    """The validation objects whose geometry is not among the training objects, and the ones left out (a part
+    registered for validation in one dataset and for training in another would be predicted by a fit that saw
+    it: its validation figure would not be honest)."""
+    by_hash = {}
+    for o in train:
+        if getattr(o, "geometry_hash", None):
+            by_hash.setdefault(o.geometry_hash, []).append(o.name)
+    keep, left_out = [], []
+    for o in val:
+        twins = by_hash.get(getattr(o, "geometry_hash", None) or "")
+        if twins:
+            left_out.append({"object": o.name, "same_geometry_as": twins})
+        else:
+            keep.append(o)
+    return TrainingSet(keep, val.name), left_out
+
+
 def load_objects(gripper, dataset: str | None = None) -> TrainingSet:
     """The gripper's measured training objects and, when the store has them, its measured validation objects."""
     from . import training
@@ -142,7 +160,7 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
     tick("in-sample fit")
     loo_rows = []
     for obj in train:
-        rest = train.without(obj.name)
+        rest = train.without(obj)
         if len(rest) == 0:
             raise MethodError(f"{method.name}: leave-one-out needs at least two training objects")
         state = method.fit(rest, gripper, progress=inner)  # the whole fit again, never seeing `obj`
@@ -207,6 +225,7 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     if objects is None:
         objects = load_objects(gripper, dataset)
     train, val = split_objects(objects)
+    val, left_out = seen_in_training(train, val)
     if not train:
         raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"
                              + (f" in dataset {dataset!r}" if dataset else "")
@@ -230,6 +249,6 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
         progress(total, total, "done")
     return {"gripper": gripper.name, "dataset": dataset or getattr(objects, "name", ""), "fast": fast,
             "threshold_c": gripper.threshold_c, "newtons_per_c": gripper.force_n(1.0),
-            "n_training": len(train), "n_validation": len(val), "gate": gate, "interval_folds": interval_folds,
+            "n_training": len(train), "n_validation": len(val), "validation_left_out": left_out, "gate": gate, "interval_folds": interval_folds,
             "level": level, "methods": results,
             "seconds": time.perf_counter() - t0}

@@ -71,6 +71,9 @@ def _print(res, g, show_objects) -> None:
                   fmt(cons.get("coverage"), ".0%"), fmt(v.get("rmse_n"), ".1f"),
                   f"{v['false_positives']}/{v['false_negatives']}" if v else "-", fmt(m.get("seconds"), ".1f"))
     con.print(t)
+    for lo in res.get("validation_left_out") or []:
+        con.print(f"[yellow]validation object {lo['object']} left out: the same geometry is a training object "
+                  f"({', '.join(lo['same_geometry_as'])})[/]")
     ok = {n: m for n, m in res["methods"].items() if not m.get("error")}
     if show_objects and ok:
         first = next(iter(ok.values()))
