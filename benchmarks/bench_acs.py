@@ -18,8 +18,13 @@ import argparse
 import os
 import shutil
 import statistics
+import sys
 import tempfile
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import report  # noqa: E402
 
 
 def main() -> None:
@@ -81,10 +86,9 @@ def run(fast: bool) -> None:
     print(f"\nanalytical contact score, {len(objects)} objects, {space.n_combos} combinations x "
           f"{len(space.diameters_mm)} diameters ({'--fast' if fast else 'default'} search space), "
           f"{os.cpu_count()} cores\n")
-    print(f"{'what':62s} {'seconds':>10s} {'target':>10s}  ok")
-    for name, sec, target in rows:
-        ok = "" if target is None else ("yes" if sec <= target else "NO")
-        print(f"{name:62s} {sec:10.3f} {'' if target is None else f'{target:10.3f}':>10s}  {ok}")
+    report("bench_acs" + ("_fast" if fast else ""),
+           [{"what": name, "seconds": sec, "target_s": "-" if target is None else target,
+             "ok": "" if target is None else ("yes" if sec <= target else "NO")} for name, sec, target in rows])
     print(f"\nlinear fit: in-sample RMSE {m['rmse_n']:.1f} N, leave-one-out RMSE {m['loo_rmse_n']:.1f} N, "
           f"{m['false_positives']} false positives, {m['false_negatives']} false negatives (LOO)")
 

@@ -5,8 +5,8 @@ turned about z (12 start rotations) and registered onto each training object's c
 1) and a short ICP polish; the similarity to an object is the best over the rotations, exp(-rms / length_mm) of the
 symmetric nearest-neighbour residual after registration; the prediction is the similarity-weighted mean of
 C_combined over the k most similar objects (Eq. 7). A cheap screening (10 mm CPD) picks the `candidates` objects
-that are registered in full; pair residuals are cached on disk. See docs/cpd.md for the score, the scale and the
-coarse-to-fine search.
+that are registered in full; pair residuals are cached on disk. See docs/methods.md (the cpd section) for the
+score, the scale and the coarse-to-fine search.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from .registration import CPDParams
 from .pairs import Engine, similarity
 from .selection import select_length
 
-DEFAULT_LENGTH_MM = 5.0  # the similarity length when it is not chosen by leave-one-out (see docs/cpd.md)
+DEFAULT_LENGTH_MM = 5.0  # the similarity length when it is not chosen by leave-one-out (see docs/methods.md, cpd)
 
 
 class CPD(Method):
