@@ -100,6 +100,73 @@ def test_point_cloud_is_gridded_directly():
     assert np.nanmedian(g.height_mm) == pytest.approx(3.0, abs=0.01)
 
 
+def _random_plate_cloud(points_per_mm2: float, seed: int = 0, side_mm: float = 120.0, keep=None):
+    """Points scattered at random (i.i.d., as a sparse scan) on a flat plate at z = 3 mm; `keep(x, y)` cuts holes."""
+    rng = np.random.default_rng(seed)
+    n = int(points_per_mm2 * side_mm * side_mm)
+    xy = rng.uniform(-side_mm / 2, side_mm / 2, (n, 2))
+    if keep is not None:
+        xy = xy[keep(xy[:, 0], xy[:, 1])]
+    return np.column_stack([xy, np.full(len(xy), 3.0)])
+
+
+def test_a_sparse_cloud_has_no_chance_holes():
+    """At 2 points per mm² about e^-2 = 13.5 % of 1 mm cells get no point: left as they are, a flat plate larger
+    than the gripper would read as 13 % air-permeable. Isolated gaps are filled; the plate is closed."""
+    pts = _random_plate_cloud(2.0)
+    raw = builders.grid_points(pts, GridParams())
+    assert 0.10 < raw.s_a_permeability(95) < 0.17  # the chance holes, before filling
+    g = builders.build(Geometry(pts), GridParams())
+    assert g.meta["points_per_cell"] == pytest.approx(2.0, rel=0.1)
+    assert g.meta["gaps_filled"] > 0
+    assert g.s_a_permeability(95) < 0.005
+    assert np.nanmedian(g.height_mm) == pytest.approx(3.0)
+
+
+def test_real_holes_in_a_sparse_cloud_stay_holes():
+    """A 10 mm hole and a 3 mm slot are not sampling gaps: their cells stay permeable after filling."""
+    def keep(x, y):
+        hole = (np.abs(x - 20) < 5) & (np.abs(y) < 5)
+        slot = (np.abs(x + 20) < 1.5) & (np.abs(y) < 30)
+        return ~(hole | slot)
+
+    g = builders.build(Geometry(_random_plate_cloud(2.0, keep=keep)), GridParams())
+    x, y = g.cell_centres_mm()
+    in_hole = (np.abs(x - 20) < 4) & (np.abs(y) < 4)
+    in_slot = (np.abs(x + 20) < 1) & (np.abs(y) < 28)
+    assert g.permeable[in_hole].all()
+    assert g.permeable[in_slot].all()
+
+
+def test_a_dense_cloud_is_not_filled():
+    g = builders.build(Geometry(_random_plate_cloud(12.0, side_mm=60.0)), GridParams())
+    assert g.meta["gaps_filled"] == 0
+
+
+def test_loading_a_sparse_cloud_warns(tmp_path):
+    from workbench import geometry
+
+    sparse, dense = tmp_path / "sparse.xyz", tmp_path / "dense.xyz"
+    np.savetxt(sparse, _random_plate_cloud(1.5, side_mm=60.0))
+    np.savetxt(dense, _random_plate_cloud(12.0, side_mm=60.0))
+    _, noted = geometry.load_noting(sparse)
+    assert any("sparse point cloud" in n for n in noted)
+    _, noted = geometry.load_noting(dense)
+    assert not noted
+
+
+def test_a_tiny_part_in_mm_warns_it_may_be_in_inches(tmp_path):
+    from workbench import geometry
+
+    box = trimesh.creation.box((4.0, 4.0, 1.0))
+    path = tmp_path / "inch.stl"
+    box.export(path)
+    _, noted = geometry.load_noting(path)
+    assert any("--units in" in n for n in noted)
+    _, noted = geometry.load_noting(path, units="in")
+    assert not noted
+
+
 def test_z_stat_is_the_quantile_of_samples_in_a_cell():
     pts = np.array([[0, 0, z] for z in (0.0, 1.0, 2.0, 3.0, 4.0)] + [[5, 5, 7.0]], float)
     g = builders.grid_points(pts, GridParams(z_stat=0.2))

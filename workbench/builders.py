@@ -116,6 +116,56 @@ def sample_surface(geom: Geometry, n_points: int, sampler: str = "uniform", seed
     return a + (b - a) * u[:, None] + (c - a) * v[:, None]
 
 
+GAP_NEIGHBOURS = 6  # of the 8 around an empty cell, at least this many occupied: a sampling gap, not a hole
+GAP_PASSES = 3
+GAP_MIN_EXPECTED = 0.005  # fill only when chance gaps are expected in more than this share of the surface
+
+
+def points_per_cell(count: np.ndarray) -> float:
+    """λ, the mean number of points a cell of the surface receives, from the occupied cells' counts: for points
+    scattered at random a cell's count is Poisson(λ), and the occupied ones average λ / (1 - e^-λ)."""
+    occ = count[count > 0]
+    if occ.size == 0:
+        return 0.0
+    m = float(occ.mean())
+    if m <= 1.0:
+        return 0.0  # every occupied cell holds one point: no sign of the density, treat as very sparse
+    lam = m
+    for _ in range(100):  # fixed point of λ = m (1 - e^-λ), which contracts for m > 1
+        nxt = m * (1.0 - math.exp(-lam))
+        if abs(nxt - lam) < 1e-9:
+            break
+        lam = nxt
+    return lam
+
+
+def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) -> int:
+    """Give empty cells of a sparse cloud that are nearly surrounded by surface the median height of their
+    occupied neighbours (in place); returns how many were filled. Points land in cells by chance, so at λ points
+    per cell a share e^-λ of the surface comes out empty: holes the part does not have, which would count as
+    air-permeable (the paper's mislabelling). A real hole two or more cells wide is never filled: a cell of it has
+    at most 5 occupied neighbours. A one-cell slot is, which a cloud this sparse cannot resolve anyway."""
+    lam = points_per_cell(count)
+    if lam > 0 and math.exp(-lam) < GAP_MIN_EXPECTED:
+        return 0
+    filled = 0
+    for _ in range(GAP_PASSES):
+        occ = count >= min_count
+        h = np.pad(np.where(occ, height, np.nan), 1, constant_values=np.nan)
+        o = np.pad(occ, 1, constant_values=False)
+        ny, nx = occ.shape
+        shifts = [(dy, dx) for dy in (0, 1, 2) for dx in (0, 1, 2) if (dy, dx) != (1, 1)]
+        n_occ = sum(o[dy:dy + ny, dx:dx + nx].astype(np.int32) for dy, dx in shifts)
+        gap = ~occ & (n_occ >= GAP_NEIGHBOURS)
+        if not gap.any():
+            break
+        stack = np.stack([h[dy:dy + ny, dx:dx + nx][gap] for dy, dx in shifts])
+        height[gap] = np.nanmedian(stack, axis=0)
+        count[gap] = min_count
+        filled += int(gap.sum())
+    return filled
+
+
 def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGrid:
     meta = {"builder": "sampled", "sampler": params.sampler, "n_points": params.n_points, "seed": params.seed,
             "source": geom.source}
@@ -126,7 +176,11 @@ def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGr
         pts, meta["sampler"] = geom.vertices, "points"
     if progress:
         progress(1, 1, "gridded samples")
-    return grid_points(pts, params, _xy_bounds(geom), meta)
+    grid = grid_points(pts, params, _xy_bounds(geom), meta)
+    if not geom.is_mesh:
+        grid.meta["points_per_cell"] = points_per_cell(grid.count)
+        grid.meta["gaps_filled"] = fill_sampling_gaps(grid.height_mm, grid.count, grid.min_count)
+    return grid
 
 
 def build_raster(geom: Geometry, params: GridParams, progress=None, chunk_candidates: int = 4_000_000) -> HeightGrid:

@@ -104,7 +104,35 @@ def validate(geom: Geometry, path: str | Path, units: str = "mm") -> Geometry:
         )
     if float(ext[0]) <= 0 or float(ext[1]) <= 0:
         raise GeometryError(path, "geometry has no extent in the x-y plane")
+    if units == "mm" and 1.0 <= float(ext.max()) < SMALL_PART_UNITS:
+        warnings.warn(f"{path}: the part is only {ext.max():.3g} mm across; if the file is in inches or "
+                      "centimetres, use --units in or --units cm", UnitsWarning, stacklevel=2)
+    if geom.faces is None:
+        _warn_if_sparse(geom, path)
     return geom
+
+
+SMALL_PART_UNITS = 20.0  # under this in every direction a part in mm is tiny for a gripper; in inches it is not
+
+
+def _warn_if_sparse(geom: Geometry, path) -> None:
+    """A cloud with few points per mm² grids with chance holes (the grid builder fills isolated ones): say so."""
+    from .builders import points_per_cell
+
+    v = geom.vertices
+    ix = np.floor(v[:, 0] - v[:, 0].min()).astype(np.int64)
+    iy = np.floor(v[:, 1] - v[:, 1].min()).astype(np.int64)
+    nx = int(ix.max()) + 1
+    if nx * (int(iy.max()) + 1) > 25_000_000:
+        return
+    lam = points_per_cell(np.bincount(iy * nx + ix))
+    expected = float(np.exp(-lam))
+    if expected > 0.01:
+        density = (f"about {lam:.1f} points per mm² of surface: about {expected:.0%} of it" if lam > 0 else
+                   "at most one point per mm² of surface: much of it")
+        warnings.warn(f"{path}: sparse point cloud, {density} would grid as holes at 1 mm cells by chance; empty "
+                      "cells nearly surrounded by surface are filled as sampling gaps (a denser cloud is exact)",
+                      InputWarning, stacklevel=2)
 
 
 def load_noting(path: str | Path, units: str = "mm") -> tuple[Geometry, list[str]]:
