@@ -79,6 +79,8 @@ def test_backup_while_writing_is_consistent(workspace_with_part, tmp_path):
 
 
 def test_doctor_finds_and_repairs(workspace_with_part):
+    from conftest import run_cli
+
     from workbench import cache
     from workbench.grid import GridParams
 
@@ -90,7 +92,8 @@ def test_doctor_finds_and_repairs(workspace_with_part):
     bad.write_bytes(b"not a zip")
     (bad.parent / "x.npz.tmp").write_bytes(b"half")
     rep = doctor.check()
-    assert not rep["ok"] and len(rep["problems"]) == 2
+    assert not rep["ok"] and len(rep["problems"]) == 2 and rep["repairable"] == 2
+    assert "--repair can try to fix 2 of them" in run_cli("doctor").stdout
     rep = doctor.check(repair=True)
     assert rep["ok"] and not bad.exists()
     assert doctor.check()["problems"] == []
@@ -99,6 +102,9 @@ def test_doctor_finds_and_repairs(workspace_with_part):
     rep = doctor.check(repair=True)
     assert not rep["ok"] and "missing" in rep["problems"][0]
     assert "--repair cannot rebuild it" in rep["problems"][0] and "import its dataset again" in rep["problems"][0]
+    # and a plain check does not send the operator to --repair for it
+    out = run_cli("doctor")
+    assert out.returncode == 1 and "--repair can try" not in out.stdout and "remain that --repair cannot fix" in out.stdout
 
 
 def test_doctor_rebuilds_generated_geometry(fresh_home):

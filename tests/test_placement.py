@@ -203,3 +203,9 @@ def test_cli_place_gates_by_default(cli, shapes_dir):
     assert on["gate"] and on["n_gated"] == on["n_evaluated"] > 0
     assert on["best"]["c_combined"] == 0 and not on["best"]["graspable"] and on["best"]["gated"]
     assert not off["gate"] and off["n_gated"] == 0 and off["best"]["c_combined"] > 0
+
+
+def test_cli_place_in_a_pipe_prints_the_numbers_not_the_picture(cli, shapes_dir):
+    r = cli("place", shapes_dir / "plate.stl", "--step", "20")
+    assert r.returncode == 0, r.stderr
+    assert "▀" not in r.stdout and "best position" in r.stdout

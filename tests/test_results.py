@@ -115,6 +115,12 @@ def _n_attempts(cli, env):
     return {(x["dataset"], x["object"]): x["n_attempts"] for x in json.loads(r.stdout)}
 
 
+def test_results_alone_lists_them(two_objects, cli):
+    _, env = two_objects
+    alone, listed = cli("results", env=env), cli("results", "list", env=env)
+    assert alone.returncode == 0 and alone.stdout == listed.stdout and "sphere" in alone.stdout
+
+
 def test_delete_attempt_of_another_object_is_refused(two_objects, cli):
     _, env = two_objects
     sphere_id = _attempts(cli, env, "sphere")[0]["id"]

@@ -18,19 +18,21 @@ def check(repair: bool = False, progress=None) -> dict:
     from .store import Store
 
     home = workspace.home()
-    report = {"workspace": str(home), "problems": [], "repaired": [], "ok": True}
+    # repairable: how many of the problems --repair would try to fix (for the hint after a plain check)
+    report = {"workspace": str(home), "problems": [], "repaired": [], "repairable": 0, "ok": True}
 
-    def problem(msg, fixed=None):
+    def problem(msg, fixed=None, repairable=True):
         report["problems"].append(msg)
+        report["repairable"] += bool(repairable)
         if fixed:
             report["repaired"].append(fixed)
 
     with Store() as st:
         integrity = st.conn.execute("PRAGMA integrity_check").fetchone()[0]
         if integrity != "ok":
-            problem(f"database integrity: {integrity}")
+            problem(f"database integrity: {integrity}", repairable=False)
         for row in st.conn.execute("PRAGMA foreign_key_check").fetchall():
-            problem(f"foreign key: row {row[1]} of table {row[0]} refers to a missing {row[2]}")
+            problem(f"foreign key: row {row[1]} of table {row[0]} refers to a missing {row[2]}", repairable=False)
         objects = st.list_objects()
         for i, obj in enumerate(objects):
             if progress:
@@ -48,7 +50,8 @@ def check(repair: bool = False, progress=None) -> dict:
                 fixed = _rebuild(obj, path)
             how = "" if obj.get("recipe") else (" (imported, not generated, so --repair cannot rebuild it: restore "
                                                 "the file or import its dataset again)")
-            problem(f"object {obj['dataset']}/{obj['name']}: geometry file {bad}: {path}{how}", fixed)
+            problem(f"object {obj['dataset']}/{obj['name']}: geometry file {bad}: {path}{how}", fixed,
+                    repairable=bool(obj.get("recipe")))
         if repair:
             st.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     cache_dir = home / "cache"

@@ -25,7 +25,11 @@ def doctor(repair, as_json):
             click.echo(f"  problem: {p}")
         for r in rep["repaired"]:
             click.echo(f"  repaired: {r}")
-        left = "problems remain" + (" that --repair cannot fix (see above)" if repair else " (try --repair)")
+        n = len(rep["problems"]) - len(rep["repaired"])
+        if repair or not rep["repairable"]:
+            left = f"{n} problem(s) remain that --repair cannot fix (see above)"
+        else:
+            left = f"{n} problem(s): --repair can try to fix {rep['repairable']} of them"
         click.echo("ok" if not rep["problems"] else ("repaired" if rep["ok"] else left))
     if not rep["ok"]:
         raise SystemExit(1)

@@ -63,7 +63,13 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     from .common import console
 
     con = console()
-    con.print(render.halfblock_text(placement.map_rgb(pm), max_width=min(con.width, 100), max_rows=30))
+    if con.is_terminal:  # colour blocks carry nothing in a pipe or a file: the numbers below do
+        import numpy as np
+
+        hi = float(np.nanmax(pm.force_n)) if np.isfinite(pm.force_n).any() else 0.0
+        con.print(render.halfblock_text(placement.map_rgb(pm), max_width=min(con.width, 100), max_rows=30))
+        con.print(f"force at each gripper centre (+y up): dark purple 0 N → yellow {hi:.0f} N; white the best, "
+                  f"grey no prediction")
     if best:
         gated = f", {out['n_gated']} gated" if out["n_gated"] else ""
         con.print(f"best position x = {best['x_mm']:.1f} mm, y = {best['y_mm']:.1f} mm: C = {best['c_combined']:.3f}, "

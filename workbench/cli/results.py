@@ -21,9 +21,12 @@ def _store():
     return Store()
 
 
-@click.group()
-def results():
-    """Experimental results: raw pull-off attempts and C_combined per (object, gripper)."""
+@click.group(invoke_without_command=True)
+@click.pass_context
+def results(ctx):
+    """Experimental results: raw pull-off attempts and C_combined per (object, gripper). Alone: `results list`."""
+    if ctx.invoked_subcommand is None:
+        ctx.invoke(list_)
 
 
 @results.command("add", epilog=CSV_HELP)
