@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import math
 
 import numpy as np
@@ -198,3 +199,12 @@ def test_unknown_filters_are_errors(two_objects, cli):
         assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, args
     r = cli("results", "list", "-g", "default", "-d", "lab", "--json", env=env)
     assert r.returncode == 0 and len(json.loads(r.stdout)) == 2
+
+
+def test_a_table_in_a_pipe_is_not_cut_to_80_columns(two_objects, cli):
+    _, env = two_objects
+    env = {k: v for k, v in {**os.environ, **env}.items() if k != "COLUMNS"}
+    for args in (("results", "list"), ("results", "attempts", "sphere")):
+        r = cli(*args, env=env)
+        assert r.returncode == 0, r.stderr
+        assert "…" not in r.stdout, r.stdout

@@ -20,9 +20,17 @@ def echo_json(obj) -> None:
     click.echo(json.dumps(_jsonable(obj), indent=2))
 
 
+PIPE_WIDTH = 200  # a table written to a pipe or a file is read later or parsed: wrap nothing a terminal would
+
+
 def console():
+    import os
+    import sys
+
     from rich.console import Console
 
+    if not sys.stdout.isatty() and "COLUMNS" not in os.environ:
+        return Console(width=PIPE_WIDTH)
     return Console()
 
 
