@@ -63,6 +63,7 @@ def test_units_convert_and_tiny_parts_warn(files):
     g = geometry.load(files / "metres.stl", units="m")
     assert g.extent_mm[0] == pytest.approx(80)
     assert geometry.load(files / "box.stl", units="in").extent_mm[0] == pytest.approx(80 * 25.4)
+    assert geometry.load(files / "box.stl", units="cm").extent_mm[0] == pytest.approx(800)
 
 
 def test_the_same_file_in_other_units_is_another_part_to_the_caches(files, cli, tmp_path):

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import GeometryError
 
-UNITS_TO_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 
 
 class UnitsWarning(UserWarning):
