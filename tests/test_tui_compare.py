@@ -287,3 +287,158 @@ async def test_building_the_paper_dataset_can_be_cancelled(fresh_home, monkeypat
     with Store() as s:
         n = len(s.list_objects("paper-training"))
     assert 1 <= n < total
+
+
+class CountingFit(SlowFit):
+    """SlowFit whose every fit is numbered (the summary shows `run = n`): tells a second result from the first."""
+
+    name = "countingfit"
+    runs = 0
+
+    def fit(self, training, gripper, progress=None):
+        state = super().fit(training, gripper, progress)
+        CountingFit.runs += 1
+        state["run"] = CountingFit.runs
+        return state
+
+
+class NoCurve(Mean):
+    """A calibratable method that reports no RMSE curve (as the ensemble): the screen shows a note instead."""
+
+    name = "nocurve"
+    stores_state = True
+
+
+async def calibrate_once(pilot, screen, method: str, expect_run: int | None = None):
+    from textual.widgets import Select, Static
+
+    screen.query_one("#method", Select).value = method
+    screen.result = None
+    await pilot.press("f5")
+    await wait_until(pilot, lambda: screen.result is not None, what=f"calibration {method}")
+    await pilot.pause(0.1)
+    summary = plain(screen.query_one("#summary", Static))
+    assert summary.startswith(f"{method} for default")
+    if expect_run is not None:
+        assert f"run = {expect_run}" in summary
+
+
+async def test_calibrating_twice_replaces_the_curve(lab):
+    """A second calibration used to crash the app (DuplicateIds 'curve' / 'curve-empty'): the old curve's removal
+    was not awaited before the new one, with the same id, was mounted."""
+    from textual.widgets import Select, Static
+    from textual_plotext import PlotextPlot
+
+    install_methods(CountingFit, NoCurve)
+    SlowFit.steps = 3
+    CountingFit.runs = 0
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        await pilot.press("4")
+        await pilot.pause(0.1)
+        screen = app.screen
+        screen.query_one("#dataset", Select).value = "lab"
+        box = screen.query_one("#curve-box")
+        await calibrate_once(pilot, screen, "countingfit", expect_run=1)
+        first = screen.query_one("#curve", PlotextPlot)
+        await calibrate_once(pilot, screen, "countingfit", expect_run=2)
+        assert app.is_running
+        curves = list(box.query(PlotextPlot))
+        assert len(curves) == 1 and curves[0] is not first  # replaced, not added beside the old one
+        await calibrate_once(pilot, screen, "nocurve")
+        await calibrate_once(pilot, screen, "nocurve")
+        assert app.is_running
+        assert [w.id for w in box.children] == ["curve-empty"]
+        assert "no RMSE-over-diameter curve" in plain(screen.query_one("#curve-empty", Static))
+        await calibrate_once(pilot, screen, "countingfit", expect_run=3)
+        assert [w.id for w in box.children] == ["curve"]
+        assert "done in" in plain(screen.query_one("#status", Static))
+    assert app.return_code in (None, 0)
+
+
+async def test_comparing_twice_replaces_the_scatter_and_its_legend_is_outside_the_plot(lab):
+    from textual.widgets import Static, TabbedContent
+    from textual_plotext import PlotextPlot
+
+    install_methods(Mean)
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await run_compare(pilot, app, gate=False)
+        first = screen.query_one("#scatter", PlotextPlot)
+        screen.query_one("#objects").focus()
+        screen.result = None
+        await pilot.press("f5")
+        await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="second comparison")
+        await pilot.pause(0.1)
+        assert app.is_running
+        plots = list(screen.query_one("#tab-scatter").query(PlotextPlot))
+        assert len(plots) == 1 and plots[0] is not first
+        screen.query_one("#tabs", TabbedContent).active = "tab-scatter"
+        await pilot.pause(0.2)
+        plot = plots[0]
+        drawn = plot.render().plain
+        # plotext draws its legend in the data area's top-left corner: no method name, no "y = x" in the plot
+        assert "mean" not in drawn and "y = x" not in drawn
+        legend = plain(screen.query_one("#scatter-legend", Static))
+        assert "mean" in legend and "y = x" in legend and "threshold" in legend
+        assert "permeability" not in legend  # it classifies only: no point in the scatter
+        assert plot.size.height >= 10  # the plot keeps the pane, the legend takes a line under it
+
+
+async def test_compare_progress_says_which_method_and_fold(lab):
+    """The status named only the running fit's counter ("slowfit: searching 12/40"), over and over for every fold
+    of every method: it now says the method (k of n), the leave-one-out fold and the fit's counter, with the time
+    it has run, and the bar moves within a fold."""
+    from textual.widgets import ProgressBar, Select, Static
+
+    install_methods(SlowFit)  # permeability first, then slowfit: 2 methods, 4 training objects, no validation
+    SlowFit.steps = 40  # 0.4 s a fit, 5 fits
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.screen.query_one("#methods").focus()
+        await pilot.press("3")
+        await pilot.pause(0.1)
+        screen = app.screen
+        screen.query_one("#dataset", Select).value = "lab"
+        status = screen.query_one("#status", Static)
+        bar = screen.query_one("#progress", ProgressBar)
+        seen = []
+        await pilot.press("f5")
+        await wait_until(pilot, lambda: seen.append(plain(status)) or "leave-one-out 2/4 · searching" in seen[-1],
+                         timeout=30, what="a fold's status")
+        text = seen[-1]
+        assert text.startswith("method 2/2 slowfit · leave-one-out 2/4 · searching ")
+        assert "elapsed" in text
+        assert bar.total == 2 * (1 + 4)
+        assert 7 <= bar.progress < 8  # slowfit's second fold (step 8 of 10) is running, part-way
+        await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="comparison")
+        assert plain(status).startswith("4 training, 0 validation objects")
+
+
+def test_run_progress_describes_every_step():
+    from workbench.tui.compare import RunProgress
+
+    p = RunProgress(["acs", "cpd"], n_training=3, has_validation=True, start=0.0)
+    per = 1 + 3 + 1
+    p.update(0, 2 * per, "acs: fits 3/15")
+    assert p.describe(now=75) == "method 1/2 acs · in-sample fit · fits 3/15 · 1:15 elapsed"
+    assert p.position() == pytest.approx(0.2)
+    p.update(1, 2 * per, "acs: in-sample fit")
+    assert p.describe(now=75).startswith("method 1/2 acs · leave-one-out 1/3 · 1:15")
+    p.update(3, 2 * per, "acs: leave-one-out cyl 2/3")  # an object name that ends like a counter
+    assert p.describe(now=75).startswith("method 1/2 acs · leave-one-out 3/3 · 1:15")
+    assert p.position() == 3
+    p.update(4, 2 * per, "acs: leave-one-out plate")
+    assert p.describe(now=75).startswith("method 1/2 acs · validation objects")
+    p.update(5, 2 * per, "acs: validation objects")
+    assert p.describe(now=3725).startswith("method 2/2 cpd · in-sample fit · 1:02:05")
+    p.update(8, 2 * per, "cpd: fits 15/15")
+    assert p.describe(now=75).startswith("method 2/2 cpd · leave-one-out 3/3 · fits 15/15")
+    assert p.position() < 9
+    p.update(10, 10, "done")
+    assert p.describe(now=75) == "2 methods done · 1:15 elapsed"
+    # a layout it does not know (another core): only what the message says
+    q = RunProgress(["acs"], n_training=3, start=0.0)
+    q.update(2, 7, "acs: fits 1/15")
+    assert q.describe(now=5) == "step 2/7 · acs: fits 1/15 · 0:05 elapsed"

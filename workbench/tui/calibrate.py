@@ -159,7 +159,7 @@ class CalibrateScreen(WorkbenchScreen):
             self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=message.done)
             self.query_one("#status", Static).update(message.text[:50])
 
-    def on_calibration_done(self, message: CalibrationDone) -> None:
+    async def on_calibration_done(self, message: CalibrationDone) -> None:
         status = self.query_one("#status", Static)
         self.query_one("#progress", ProgressBar).update(total=1, progress=1 if message.result else 0)
         self._buttons(False, message.result is not None)
@@ -172,14 +172,15 @@ class CalibrateScreen(WorkbenchScreen):
             return
         r = self.result = message.result
         status.update(f"done in {r.seconds:.1f} s on {r.n_objects} objects · accept (ctrl+s) or discard")
-        self._show(r)
+        await self._show(r)
 
-    def _show(self, r) -> None:
+    async def _show(self, r) -> None:
         from ..gripper import get
 
         box = self.query_one("#curve-box", Vertical)
-        for child in list(box.children):
-            child.remove()
+        # the old curve must be gone before its replacement (same id) is mounted: a removal not awaited is
+        # still pending then, and the mount fails with DuplicateIds
+        await box.remove_children()
         report = r.report or {}
         curves = report.get("best_rmse_by_diameter_n")
         if isinstance(curves, list):
@@ -190,12 +191,12 @@ class CalibrateScreen(WorkbenchScreen):
             from ..plots import draw_rmse_curve
 
             plot = PlotextPlot(id="curve")
-            box.mount(plot)
+            await box.mount(plot)
             best = report.get("best") if isinstance(report.get("best"), dict) else None
             draw_rmse_curve(plot.plt, report["diameter_mm"], curves, best, get(r.gripper).porous_diameter_mm,
                             title="best RMSE over diameter")
         else:
-            box.mount(Static("this method reports no RMSE-over-diameter curve", id="curve-empty"))
+            await box.mount(Static("this method reports no RMSE-over-diameter curve", id="curve-empty"))
         self.query_one("#summary", Static).update(
             Text(f"{r.method} for {r.gripper}\n{r.n_objects} objects\n\n", style="bold") + Text(state_summary(r.state)))
 

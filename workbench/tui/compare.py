@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import csv
 import math
+import re
+import time
 
 from rich.text import Text
 from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
-from textual.containers import Horizontal
+from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import Button, Checkbox, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
 
@@ -23,6 +25,86 @@ from .common import (
 )
 OUTCOME_STYLE = {"FP": "bold white on red", "FN": "bold black on yellow"}
 ALL_DATASETS = "__all__"
+# the scatter's colours, one per method (red is the threshold's); the legend beside the plot uses the same
+SCATTER_COLORS = [(0, 130, 200), (60, 180, 75), (255, 225, 25), (245, 130, 48), (145, 30, 180), (70, 240, 240),
+                  (240, 50, 230), (180, 225, 40), (250, 190, 212), (0, 128, 128), (220, 190, 255), (170, 110, 40)]
+_FIT_COUNTER = re.compile(r"^(.*?)\s*(\d+)/(\d+)$")
+
+
+class CompareStarted(Message):
+    """What the run will go through: the methods in order, the leave-one-out folds, validation objects or not."""
+
+    def __init__(self, methods: list[str], n_training: int, has_validation: bool):
+        super().__init__()
+        self.methods, self.n_training, self.has_validation = methods, n_training, has_validation
+
+
+class RunProgress:
+    """Where a comparison is, from the core's progress: `validate` sends (done, total, "method: message") with
+    done/total counting the steps of every method (per method: the in-sample fit, one per left-out object, one for
+    the validation objects), and during a fit the fit's own counter ("method: fits 3/15"). Knowing the methods and
+    the training set, this says "method 2/9 acs · leave-one-out 12/31 · fits 3/15" and how long it has run."""
+
+    def __init__(self, methods: list[str] | None = None, n_training: int = 0, has_validation: bool = False,
+                 start: float | None = None):
+        self.methods = list(methods or [])
+        self.n_training, self.has_validation = n_training, has_validation
+        self.start = time.monotonic() if start is None else start
+        self.done, self.total, self.text = 0, 0, ""
+
+    def update(self, done: int, total: int, text: str) -> None:
+        self.done, self.total, self.text = done, total, text
+
+    def _per_method(self) -> int | None:
+        per = 1 + self.n_training + (1 if self.has_validation else 0)
+        if self.methods and self.n_training and per * len(self.methods) == self.total:
+            return per
+        return None  # not the layout expected: say only what the message says
+
+    def position(self) -> float:
+        """Steps done, with the running fit's own counter as the fraction of the current step."""
+        m = _FIT_COUNTER.match(self.text.partition(": ")[2])
+        frac = 0.0
+        if m and not self._is_step(self.text.partition(": ")[2]) and int(m.group(3)) > 0:
+            frac = min(max(int(m.group(2)) / int(m.group(3)), 0.0), 0.99)
+        return min(self.done + frac, self.total) if self.total else self.done + frac
+
+    @staticmethod
+    def _is_step(rest: str) -> bool:  # a step just finished (validate's `tick`), not a fit's counter
+        return rest.startswith(("in-sample fit", "leave-one-out ", "validation objects"))
+
+    def elapsed(self, now: float | None = None) -> str:
+        s = int((time.monotonic() if now is None else now) - self.start)
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+    def describe(self, now: float | None = None) -> str:
+        elapsed = f"{self.elapsed(now)} elapsed"
+        if not self.total and not self.text:
+            return f"starting … · {elapsed}"
+        name, sep, rest = self.text.partition(": ")
+        if not sep:
+            name, rest = "", self.text
+        per = self._per_method()
+        if per is None:
+            parts = [f"step {self.done}/{self.total}" if self.total else "", self.text]
+            return " · ".join(p for p in parts + [elapsed] if p)
+        if self.done >= self.total:
+            return f"{len(self.methods)} methods done · {elapsed}"
+        k, j = divmod(self.done, per)  # method k, j of its steps finished: step j + 1 is running
+        parts = [f"method {k + 1}/{len(self.methods)} {self.methods[k]}"]
+        if j == 0:
+            parts.append("in-sample fit")
+        elif j <= self.n_training:
+            parts.append(f"leave-one-out {j}/{self.n_training}")
+        else:
+            parts.append("validation objects")
+        if name == self.methods[k] and not self._is_step(rest):
+            m = _FIT_COUNTER.match(rest)
+            if m:
+                parts.append(f"{m.group(1) or 'fit'} {m.group(2)}/{m.group(3)}")
+            elif rest:
+                parts.append(rest)
+        return " · ".join(parts + [elapsed])
 
 
 class CompareDone(Message):
@@ -73,6 +155,7 @@ class CompareScreen(WorkbenchScreen):
     def __init__(self):
         super().__init__()
         self.result: dict | None = None
+        self._run: RunProgress | None = None  # the running comparison's position, None when idle
         self._sort_reverse = False
         self._methods: list[str] = []
         self._rows: list[dict] = []
@@ -90,7 +173,8 @@ class CompareScreen(WorkbenchScreen):
         with Horizontal(classes="row"):
             yield Button("Run", id="run", variant="primary", compact=True)
             yield Button("Cancel", id="cancel", compact=True, disabled=True)
-            yield ProgressBar(total=1, id="progress", show_eta=False)
+            yield ProgressBar(total=1, id="progress", show_eta=True)
+        with Horizontal(classes="row"):
             yield Static("", id="status", classes="status")
         with TabbedContent(id="tabs"):
             with TabPane("Objects", id="tab-objects"):
@@ -135,6 +219,8 @@ class CompareScreen(WorkbenchScreen):
         self.query_one("#cancel", Button).disabled = False
         self.query_one("#progress", ProgressBar).update(total=None, progress=0)
         self.query_one("#status", Static).update("fitting and leaving out one object at a time …")
+        self._run = RunProgress()
+        self._ticker = self.set_interval(1.0, self._show_position)
         self._compare(g, dataset, self.query_one("#fast", Checkbox).value, self.query_one("#gate", Checkbox).value)
 
     @on(Button.Pressed, "#cancel")
@@ -151,8 +237,19 @@ class CompareScreen(WorkbenchScreen):
         from ..progress import Cancelled
         from ..validate import validate
 
-        extra = {"gate": gate} if "gate" in inspect.signature(validate).parameters else {}
+        params = inspect.signature(validate).parameters
+        extra = {"gate": gate} if "gate" in params else {}
         try:
+            if "objects" in params:
+                # the objects loaded once, here, so the progress can say which method and fold it is at
+                from ..plugins import get_manager
+                from ..validate import load_objects, seen_in_training, split_objects
+
+                objects = load_objects(g, dataset)
+                train, val = split_objects(objects)
+                val, _ = seen_in_training(train, val)
+                self.post_message(CompareStarted(list(get_manager().methods()), len(train), bool(val)))
+                extra["objects"] = objects
             result = validate(g, dataset, fast=fast, progress=worker_progress(self, "compare"), **extra)
         except Cancelled:
             self.post_message(CompareDone(None, cancelled=True))
@@ -161,19 +258,38 @@ class CompareScreen(WorkbenchScreen):
         else:
             self.post_message(CompareDone(result))
 
-    def on_work_progress(self, message: WorkProgress) -> None:
-        if message.key != "compare":
-            return
-        self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=message.done)
-        self.query_one("#status", Static).update(message.text[:60])
+    def on_compare_started(self, message: CompareStarted) -> None:
+        if self._run is not None:
+            self._run.methods = message.methods
+            self._run.n_training, self._run.has_validation = message.n_training, message.has_validation
 
-    def on_compare_done(self, message: CompareDone) -> None:
+    def on_work_progress(self, message: WorkProgress) -> None:
+        if message.key != "compare" or self._run is None:
+            return
+        self._run.update(message.done, message.total, message.text)
+        self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=self._run.position())
+        self._show_position()
+
+    def _show_position(self) -> None:
+        if self._run is not None:
+            self.query_one("#status", Static).update(self._run.describe())
+
+    def _stop_ticker(self) -> None:
+        self._run = None
+        ticker = getattr(self, "_ticker", None)
+        if ticker is not None:
+            ticker.stop()
+            self._ticker = None
+
+    async def on_compare_done(self, message: CompareDone) -> None:
+        elapsed = self._run.elapsed() if self._run is not None else None
+        self._stop_ticker()
         self.query_one("#progress", ProgressBar).update(total=1, progress=1 if message.result else 0)
         self.query_one("#run", Button).disabled = False
         self.query_one("#cancel", Button).disabled = True
         status = self.query_one("#status", Static)
         if message.cancelled:
-            status.update(Text("cancelled", style="yellow"))
+            status.update(Text("cancelled" + (f" after {elapsed}" if elapsed else ""), style="yellow"))
             return
         if message.problem:
             status.update(Text(message.problem, style="red"))
@@ -182,10 +298,10 @@ class CompareScreen(WorkbenchScreen):
         self.result = message.result
         r = message.result
         status.update(f"{r['n_training']} training, {r['n_validation']} validation objects · {r['seconds']:.1f} s")
-        self._show(r)
+        await self._show(r)
 
     # ------------------------------------------------------------------ tables and plot
-    def _show(self, result: dict) -> None:
+    async def _show(self, result: dict) -> None:
         self._methods, self._rows = object_rows(result)
         self._fill_objects()
         table = self.query_one("#rmse", DataTable)
@@ -207,7 +323,7 @@ class CompareScreen(WorkbenchScreen):
         note = "RMSE of the force at Δp_max in N; LOO = each object predicted by a fit without it."
         self.query_one("#rmse-note", Static).update(Text(note + ("\n" + "\n".join(errors) if errors else ""),
                                                          style="dim"))
-        self._plot(result)
+        await self._plot(result)
 
     def _fill_objects(self) -> None:
         table = self.query_one("#objects", DataTable)
@@ -230,30 +346,39 @@ class CompareScreen(WorkbenchScreen):
                     cells.append(Text(label, style=OUTCOME_STYLE.get(p["outcome"], "")))
             table.add_row(*cells, key=row["object"])
 
-    def _plot(self, result: dict) -> None:
+    async def _plot(self, result: dict) -> None:
         from textual_plotext import PlotextPlot
 
         pane = self.query_one("#tab-scatter", TabPane)
-        for child in list(pane.children):
-            child.remove()
+        # the old plot must be gone before the new one (same id) is mounted, or the mount fails (DuplicateIds)
+        await pane.remove_children()
         plot = PlotextPlot(id="scatter")
-        pane.mount(plot)
+        legend = Static("", id="scatter-legend")
+        await pane.mount(Vertical(plot, legend, id="scatter-box"))
         plt = plot.plt
         plt.title("predicted vs measured C_combined (LOO)")
         top = 0.0
-        for name in self._methods:
+        # no plotext labels: its legend is drawn over the data (a third of the plot at 80 × 24); the legend is a
+        # line of its own under the plot, in the same colours
+        keys = []
+        for i, name in enumerate(self._methods):
             pts = [(r["measured_c"], r[name]["c"]) for r in self._rows
                    if name in r and r[name]["c"] is not None]
             if pts:
                 xs, ys = zip(*pts)
                 top = max(top, *xs, *ys)
-                plt.scatter(list(xs), list(ys), label=name)
+                color = SCATTER_COLORS[i % len(SCATTER_COLORS)]
+                plt.scatter(list(xs), list(ys), color=color)
+                keys.append(Text.assemble(("• ", "bold rgb({},{},{})".format(*color)), name))
         top = max(top * 1.05, 0.05)
-        plt.plot([0, top], [0, top], label="y = x", color="gray")  # the bisecting line: a perfect prediction
+        plt.plot([0, top], [0, top], color="gray")  # the bisecting line: a perfect prediction
+        keys.append(Text.assemble(("─ ", "grey50"), "y = x"))
         thr = result.get("threshold_c")
         if thr is not None:
             plt.vline(thr, "red")
             plt.hline(thr, "red")
+            keys.append(Text.assemble(("│ ", "red"), f"threshold C {thr:g}"))
+        legend.update(Text("  ").join(keys) if keys else "")
         plt.xlabel("measured")
         plt.ylabel("predicted")
         plt.xlim(0, top)

@@ -17,6 +17,10 @@ from .data_access import field, opened
 from .picture import GridPicture, display_grid, picture
 
 PAPER_DATASET = "paper-training"
+NO_DATASET = ""  # the dataset choice's only entry while the workspace has none
+NO_DATASET_LABEL = f"(none: ctrl+b builds {PAPER_DATASET})"
+SPLIT_SHORT = {"training": "train", "validation": "valid"}  # the split column fits at 80 columns
+OBJECT_WIDTH, CATEGORY_WIDTH = 18, 11  # the object list's clipped columns (the full name is under the picture)
 GRIPPER_FIELDS = [  # (key, label) of the fields an operator edits; `methods` (calibrations) is copied as it is
     ("name", "name"), ("description", "description"), ("diameter_mm", "diameter / mm"),
     ("porous_diameter_mm", "porous diameter / mm"), ("a_tmax_mm2", "A_tmax / mm² (blank: auto)"),
@@ -36,9 +40,14 @@ class BuildDone(Message):
 
 
 class ObjectGrid(Message):
-    def __init__(self, name: str, grid=None, problem: str | None = None):
+    def __init__(self, name: str, grid=None, problem: str | None = None, dataset: str | None = None):
         super().__init__()
-        self.name, self.grid, self.problem = name, grid, problem
+        self.name, self.grid, self.problem, self.dataset = name, grid, problem, dataset
+
+
+def clip(text: str, width: int) -> str:
+    text = str(text)
+    return text if len(text) <= width else text[: width - 1] + "…"
 
 
 def form_fields() -> list[tuple[str, str]]:
@@ -73,6 +82,10 @@ def gripper_from_form(values: dict, tables: dict):
     return Gripper(**data, **tables)
 
 
+def _objects(n: int) -> str:
+    return f"{n} object" + ("" if n == 1 else "s")
+
+
 class DataScreen(WorkbenchScreen):
     MODE = "data"
     CSS_PATH = "datasets.tcss"
@@ -95,7 +108,9 @@ class DataScreen(WorkbenchScreen):
             with TabPane("Datasets", id="tab-datasets"):
                 with Horizontal(classes="row"):
                     yield Label("Dataset ", classes="label")
-                    yield Select([], id="dataset", compact=True, prompt="(none: ctrl+b builds paper-training)")
+                    # never blank: the "none" entry is offered only while there is no dataset (_fill_datasets)
+                    yield Select([(NO_DATASET_LABEL, NO_DATASET)], id="dataset", compact=True, allow_blank=False,
+                                 value=NO_DATASET)
                     yield Button("Build paper dataset", id="build", compact=True)
                     yield Button("Cancel", id="cancel", compact=True, disabled=True)
                 with Horizontal(classes="row"):
@@ -103,7 +118,7 @@ class DataScreen(WorkbenchScreen):
                     yield Static("", id="status", classes="status")
                 with Horizontal(id="objects-box"):
                     table = DataTable(id="objects", cursor_type="row", zebra_stripes=True)
-                    for key, label in [("name", "object"), ("c", "C meas."), ("n", "n"), ("r2", "R²"),
+                    for key, label in [("name", "object"), ("c", "C"), ("n", "n"), ("r2", "R²"),
                                        ("category", "category"), ("split", "split")]:
                         table.add_column(label, key=key)
                     yield table
@@ -142,13 +157,12 @@ class DataScreen(WorkbenchScreen):
         except (ImportError, WorkbenchError, OSError) as exc:
             self.query_one("#status", Static).update(Text(f"results store: {error_text(exc)}", style="red"))
             rows = []
-        options = [(f"{field(d, 'name')} ({field(d, 'n_objects', 0)} objects)", field(d, "name")) for d in rows]
-        sel.set_options(options)
+        options = [(f"{field(d, 'name')} ({_objects(field(d, 'n_objects', 0) or 0)})", field(d, "name"))
+                   for d in rows]
         names = [v for _, v in options]
-        if current in names:
-            sel.value = current
-        elif names:
-            sel.value = names[0]
+        with sel.prevent(Select.Changed):  # filled once below, not once per change
+            sel.set_options(options or [(NO_DATASET_LABEL, NO_DATASET)])
+            sel.value = current if current in names else (names[0] if names else NO_DATASET)
         self._fill_objects()
 
     @on(Select.Changed, "#dataset")
@@ -160,8 +174,14 @@ class DataScreen(WorkbenchScreen):
 
         table = self.query_one("#objects", DataTable)
         table.clear()
+        # the picture and its caption belong to the highlighted object of the dataset shown: cleared here, drawn
+        # again when a row of this dataset is highlighted
+        self.query_one("#object-picture", GridPicture).show(None)
+        self.query_one("#object-info", Static).update("")
+        status = self.query_one("#status", Static)
         ds = self.query_one("#dataset", Select).value
-        if not isinstance(ds, str):
+        if not isinstance(ds, str) or ds == NO_DATASET:
+            status.update(f"no dataset yet: ctrl+b builds {PAPER_DATASET}")
             return
         gname = self.app.gripper_name
         try:
@@ -169,15 +189,17 @@ class DataScreen(WorkbenchScreen):
                 objects = s.list_objects(ds)
                 results = {field(r, "object"): r for r in s.results(gripper=gname, dataset=ds)}
         except (ImportError, WorkbenchError, OSError) as exc:
-            self.query_one("#status", Static).update(Text(error_text(exc), style="red"))
+            status.update(Text(error_text(exc), style="red"))
             return
         for o in objects:
             name = field(o, "name")
             r = results.get(name)
-            table.add_row(name, fmt(field(r, "c_combined") if r else None),
+            split = field(o, "split", "") or ""
+            table.add_row(clip(name, OBJECT_WIDTH), fmt(field(r, "c_combined") if r else None),
                           str(field(r, "n_attempts", 0) or 0) if r else "", fmt(field(r, "r2") if r else None, ".3f"),
-                          field(o, "category", ""), field(o, "split", ""), key=name)
-        self.query_one("#status", Static).update(f"{len(objects)} objects · C for gripper {gname}")
+                          clip(field(o, "category", "") or "", CATEGORY_WIDTH), SPLIT_SHORT.get(split, clip(split, 5)),
+                          key=name)
+        status.update(f"{_objects(len(objects))} · C for gripper {gname}")
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         if event.data_table.id == "objects" and event.row_key is not None:
@@ -199,15 +221,17 @@ class DataScreen(WorkbenchScreen):
                 path = s.geometry_path(name, dataset)
             grid = cache.grid_for(geometry.load(path), GridParams())
         except Exception as exc:  # noqa: BLE001 - a broken object is a message
-            self.post_message(ObjectGrid(name, problem=error_text(exc)))
+            self.post_message(ObjectGrid(name, problem=error_text(exc), dataset=dataset))
             return
         if not get_current_worker().is_cancelled:
-            self.post_message(ObjectGrid(name, grid))
+            self.post_message(ObjectGrid(name, grid, dataset=dataset))
 
     def on_object_grid(self, message: ObjectGrid) -> None:
         from ..errors import WorkbenchError
         from ..gripper import get
 
+        if not self._is_highlighted(message.dataset, message.name):
+            return  # another dataset or object was chosen meanwhile: this picture is no longer the one to show
         info = self.query_one("#object-info", Static)
         if message.problem:
             info.update(Text(message.problem, style="red"))
@@ -223,6 +247,16 @@ class DataScreen(WorkbenchScreen):
         self.query_one("#object-picture", GridPicture).show(rgb)
         info.update(f"{message.name}\nS_perm {grid.s_a_permeability(g.diameter_mm):.1%} at {g.diameter_mm:g} mm, "
                     f"{grid.s_a_permeability(g.porous_diameter_mm):.1%} at {g.porous_diameter_mm:g} mm")
+
+    def _is_highlighted(self, dataset: str | None, name: str) -> bool:
+        table = self.query_one("#objects", DataTable)
+        if dataset != self.query_one("#dataset", Select).value or not table.row_count:
+            return False
+        try:
+            key = table.coordinate_to_cell_key(table.cursor_coordinate).row_key
+        except Exception:  # noqa: BLE001 - no cursor row
+            return False
+        return key.value == name
 
     # ------------------------------------------------------------------ build the paper dataset
     @on(Button.Pressed, "#build")
@@ -258,7 +292,8 @@ class DataScreen(WorkbenchScreen):
             self.post_message(BuildDone(problem=error_text(exc)))
         else:
             n, built = field(result, "objects", None), field(result, "built", None)
-            self.post_message(BuildDone(f"{name}: {n} objects" + (f", {built} built" if built is not None else "")))
+            self.post_message(BuildDone(f"{name}: {_objects(n) if isinstance(n, int) else f'{n} objects'}"
+                                        + (f", {built} built" if built is not None else "")))
 
     def on_work_progress(self, message: WorkProgress) -> None:
         if message.key == "build":
