@@ -408,37 +408,9 @@ async def test_compare_progress_says_which_method_and_fold(lab):
         await wait_until(pilot, lambda: seen.append(plain(status)) or "leave-one-out 2/4 · searching" in seen[-1],
                          timeout=30, what="a fold's status")
         text = seen[-1]
-        assert text.startswith("method 2/2 slowfit · leave-one-out 2/4 · searching ")
-        assert "elapsed" in text
+        assert text.startswith("slowfit (2/2) · leave-one-out 2/4 · searching ")
+        assert text.endswith("elapsed")
         assert bar.total == 2 * (1 + 4)
-        assert 7 <= bar.progress < 8  # slowfit's second fold (step 8 of 10) is running, part-way
+        assert bar.progress == 7  # slowfit's second fold (step 8 of 10) is running
         await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="comparison")
         assert plain(status).startswith("4 training, 0 validation objects")
-
-
-def test_run_progress_describes_every_step():
-    from workbench.tui.compare import RunProgress
-
-    p = RunProgress(["acs", "cpd"], n_training=3, has_validation=True, start=0.0)
-    per = 1 + 3 + 1
-    p.update(0, 2 * per, "acs: fits 3/15")
-    assert p.describe(now=75) == "method 1/2 acs · in-sample fit · fits 3/15 · 1:15 elapsed"
-    assert p.position() == pytest.approx(0.2)
-    p.update(1, 2 * per, "acs: in-sample fit")
-    assert p.describe(now=75).startswith("method 1/2 acs · leave-one-out 1/3 · 1:15")
-    p.update(3, 2 * per, "acs: leave-one-out cyl 2/3")  # an object name that ends like a counter
-    assert p.describe(now=75).startswith("method 1/2 acs · leave-one-out 3/3 · 1:15")
-    assert p.position() == 3
-    p.update(4, 2 * per, "acs: leave-one-out plate")
-    assert p.describe(now=75).startswith("method 1/2 acs · validation objects")
-    p.update(5, 2 * per, "acs: validation objects")
-    assert p.describe(now=3725).startswith("method 2/2 cpd · in-sample fit · 1:02:05")
-    p.update(8, 2 * per, "cpd: fits 15/15")
-    assert p.describe(now=75).startswith("method 2/2 cpd · leave-one-out 3/3 · fits 15/15")
-    assert p.position() < 9
-    p.update(10, 10, "done")
-    assert p.describe(now=75) == "2 methods done · 1:15 elapsed"
-    # a layout it does not know (another core): only what the message says
-    q = RunProgress(["acs"], n_training=3, start=0.0)
-    q.update(2, 7, "acs: fits 1/15")
-    assert q.describe(now=5) == "step 2/7 · acs: fits 1/15 · 0:05 elapsed"

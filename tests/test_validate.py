@@ -234,3 +234,17 @@ def test_a_validation_part_also_in_training_is_left_out_and_said(spy_registered)
     assert res["validation_left_out"] == [{"object": "lab-copy", "same_geometry_as": [objs[1].name]}]
     names = [r["name"] for r in res["methods"]["spy"]["per_object"] if r["mode"] == "validation"]
     assert "lab-copy" not in names and len(names) == 2
+
+
+def test_progress_says_which_method_and_which_fold(spy_registered):
+    """The CLI's bar and the TUI's status show validate's messages as they are: each names the method with its
+    place in the run and the step with its count."""
+    seen = []
+    train = synthetic_training(3)
+    validate(gripper_mod.get("default"), methods=["spy", "permeability"], objects=train, interval_folds=0,
+             progress=lambda d, t, m: seen.append((d, t, m)))
+    msgs = [m for _, _, m in seen]
+    assert msgs[0] == "spy (1/2) · in-sample fit"
+    assert "spy (1/2) · leave-one-out 2/3" in msgs and "spy (1/2) · leave-one-out 3/3" in msgs
+    assert "permeability (2/2) · leave-one-out 1/3" in msgs
+    assert all(t == 2 * (1 + 3) for _, t, _ in seen) and [d for d, _, _ in seen] == sorted(d for d, _, _ in seen)

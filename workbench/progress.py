@@ -35,6 +35,6 @@ def rich_progress(description: str, enabled: bool | None = None, transient: bool
         task = bar.add_task(description, total=None, msg="")
 
         def update(done: int, total: int, message: str = "") -> None:
-            bar.update(task, completed=done, total=total, msg=message[:40])
+            bar.update(task, completed=done, total=total, msg=message[:60])
 
         yield update

@@ -129,7 +129,7 @@ def summarise(rows) -> dict:
 
 
 def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progress=None, step=(0, 1),
-                    options=None, interval_folds: int = 5, level: float = 0.9) -> dict:
+                    options=None, interval_folds: int = 5, level: float = 0.9, label: str | None = None) -> dict:
     """One method: in-sample fit, leave-one-out over `train`, and `val` predicted from a fit on `train`.
 
     With `interval_folds` (> 1), each leave-one-out fold also gets a split-conformal interval from K-fold residuals
@@ -145,21 +145,28 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
     t0 = time.perf_counter()
     done, total = step
 
-    def tick(msg):
-        nonlocal done
+    label = label or method.name
+    phase = "in-sample fit"  # what is running now, in every message: "acs (2/9) · leave-one-out 12/31 · fits 3/15"
+
+    def tick(next_phase: str):
+        nonlocal done, phase
         done += 1
+        phase = next_phase
         if progress:
-            progress(done, total, f"{method.name}: {msg}")
+            progress(done, total, f"{label} · {phase}")
 
     def inner(d, t, msg=""):  # a fit's own progress, shown within the current step
         if progress:
-            progress(done, total, f"{method.name}: {msg} {d}/{t}")
+            progress(done, total, f"{label} · {phase} · {msg} {d}/{t}".replace(" ·  ", " · "))
 
+    if progress:
+        progress(done, total, f"{label} · {phase}")
     full_state = method.fit(train, gripper, progress=inner)
     in_sample = {o.name: _predict(method, o, gripper, full_state, options) for o in train}
-    tick("in-sample fit")
+    n = len(train)
+    tick(f"leave-one-out 1/{n}")
     loo_rows = []
-    for obj in train:
+    for i, obj in enumerate(train, start=1):
         rest = train.without(obj)
         if len(rest) == 0:
             raise MethodError(f"{method.name}: leave-one-out needs at least two training objects")
@@ -177,7 +184,7 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
                        conservative_graspable=bool(lo >= gripper.threshold_c))
             row["conservative_outcome"] = _outcome(row["conservative_graspable"], row["measured_graspable"])
         loo_rows.append(row)
-        tick(f"leave-one-out {obj.name}")
+        tick(f"leave-one-out {i + 1}/{n}" if i < n else "validation objects" if val else "done")
     in_rows = [_row(o, gripper, "in_sample", *in_sample[o.name]) for o in train]
     residuals = [r["predicted_c"] - r["measured_c"] for r in loo_rows if r["predicted_c"] is not None]
     out = {
@@ -210,7 +217,7 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
         out["interval_n"] = len(residuals)
     if val:
         val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state, options)) for o in val]
-        tick("validation objects")
+        tick("done")
         out["validation"] = summarise(val_rows)
         out["validation_rmse_n"] = out["validation"]["rmse_n"]
         out["per_object"] = loo_rows + val_rows
@@ -238,7 +245,8 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     for k, m in enumerate(meths):
         try:
             results[m.name] = validate_method(m, gripper, train, val, progress, (k * per_method, total),
-                                              assess.Options(gate=gate), interval_folds, level)
+                                              assess.Options(gate=gate), interval_folds, level,
+                                              label=f"{m.name} ({k + 1}/{len(meths)})")
         except Cancelled:
             raise  # Ctrl-C in the TUI: stop, as KeyboardInterrupt does
         except Exception as exc:  # noqa: BLE001 - one method's failure is its row, not the run's

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 import time
 
 from rich.text import Text
@@ -28,83 +27,22 @@ ALL_DATASETS = "__all__"
 # the scatter's colours, one per method (red is the threshold's); the legend beside the plot uses the same
 SCATTER_COLORS = [(0, 130, 200), (60, 180, 75), (255, 225, 25), (245, 130, 48), (145, 30, 180), (70, 240, 240),
                   (240, 50, 230), (180, 225, 40), (250, 190, 212), (0, 128, 128), (220, 190, 255), (170, 110, 40)]
-_FIT_COUNTER = re.compile(r"^(.*?)\s*(\d+)/(\d+)$")
-
-
-class CompareStarted(Message):
-    """What the run will go through: the methods in order, the leave-one-out folds, validation objects or not."""
-
-    def __init__(self, methods: list[str], n_training: int, has_validation: bool):
-        super().__init__()
-        self.methods, self.n_training, self.has_validation = methods, n_training, has_validation
 
 
 class RunProgress:
-    """Where a comparison is, from the core's progress: `validate` sends (done, total, "method: message") with
-    done/total counting the steps of every method (per method: the in-sample fit, one per left-out object, one for
-    the validation objects), and during a fit the fit's own counter ("method: fits 3/15"). Knowing the methods and
-    the training set, this says "method 2/9 acs · leave-one-out 12/31 · fits 3/15" and how long it has run."""
+    """The running comparison: the core's latest message ("acs (2/9) · leave-one-out 12/31 · fits 3/15", from
+    `validate`, the same the CLI's bar shows) and how long it has run."""
 
-    def __init__(self, methods: list[str] | None = None, n_training: int = 0, has_validation: bool = False,
-                 start: float | None = None):
-        self.methods = list(methods or [])
-        self.n_training, self.has_validation = n_training, has_validation
+    def __init__(self, start: float | None = None):
         self.start = time.monotonic() if start is None else start
-        self.done, self.total, self.text = 0, 0, ""
-
-    def update(self, done: int, total: int, text: str) -> None:
-        self.done, self.total, self.text = done, total, text
-
-    def _per_method(self) -> int | None:
-        per = 1 + self.n_training + (1 if self.has_validation else 0)
-        if self.methods and self.n_training and per * len(self.methods) == self.total:
-            return per
-        return None  # not the layout expected: say only what the message says
-
-    def position(self) -> float:
-        """Steps done, with the running fit's own counter as the fraction of the current step."""
-        m = _FIT_COUNTER.match(self.text.partition(": ")[2])
-        frac = 0.0
-        if m and not self._is_step(self.text.partition(": ")[2]) and int(m.group(3)) > 0:
-            frac = min(max(int(m.group(2)) / int(m.group(3)), 0.0), 0.99)
-        return min(self.done + frac, self.total) if self.total else self.done + frac
-
-    @staticmethod
-    def _is_step(rest: str) -> bool:  # a step just finished (validate's `tick`), not a fit's counter
-        return rest.startswith(("in-sample fit", "leave-one-out ", "validation objects"))
+        self.text = ""
 
     def elapsed(self, now: float | None = None) -> str:
         s = int((time.monotonic() if now is None else now) - self.start)
         return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
     def describe(self, now: float | None = None) -> str:
-        elapsed = f"{self.elapsed(now)} elapsed"
-        if not self.total and not self.text:
-            return f"starting … · {elapsed}"
-        name, sep, rest = self.text.partition(": ")
-        if not sep:
-            name, rest = "", self.text
-        per = self._per_method()
-        if per is None:
-            parts = [f"step {self.done}/{self.total}" if self.total else "", self.text]
-            return " · ".join(p for p in parts + [elapsed] if p)
-        if self.done >= self.total:
-            return f"{len(self.methods)} methods done · {elapsed}"
-        k, j = divmod(self.done, per)  # method k, j of its steps finished: step j + 1 is running
-        parts = [f"method {k + 1}/{len(self.methods)} {self.methods[k]}"]
-        if j == 0:
-            parts.append("in-sample fit")
-        elif j <= self.n_training:
-            parts.append(f"leave-one-out {j}/{self.n_training}")
-        else:
-            parts.append("validation objects")
-        if name == self.methods[k] and not self._is_step(rest):
-            m = _FIT_COUNTER.match(rest)
-            if m:
-                parts.append(f"{m.group(1) or 'fit'} {m.group(2)}/{m.group(3)}")
-            elif rest:
-                parts.append(rest)
-        return " · ".join(parts + [elapsed])
+        return f"{self.text or 'starting …'} · {self.elapsed(now)} elapsed"
 
 
 class CompareDone(Message):
@@ -232,25 +170,11 @@ class CompareScreen(WorkbenchScreen):
 
     @thread_worker("compare")
     def _compare(self, g, dataset, fast: bool, gate: bool) -> None:
-        import inspect
-
         from ..progress import Cancelled
         from ..validate import validate
 
-        params = inspect.signature(validate).parameters
-        extra = {"gate": gate} if "gate" in params else {}
         try:
-            if "objects" in params:
-                # the objects loaded once, here, so the progress can say which method and fold it is at
-                from ..plugins import get_manager
-                from ..validate import load_objects, seen_in_training, split_objects
-
-                objects = load_objects(g, dataset)
-                train, val = split_objects(objects)
-                val, _ = seen_in_training(train, val)
-                self.post_message(CompareStarted(list(get_manager().methods()), len(train), bool(val)))
-                extra["objects"] = objects
-            result = validate(g, dataset, fast=fast, progress=worker_progress(self, "compare"), **extra)
+            result = validate(g, dataset, fast=fast, progress=worker_progress(self, "compare"), gate=gate)
         except Cancelled:
             self.post_message(CompareDone(None, cancelled=True))
         except Exception as exc:  # noqa: BLE001 - shown on the screen
@@ -258,16 +182,11 @@ class CompareScreen(WorkbenchScreen):
         else:
             self.post_message(CompareDone(result))
 
-    def on_compare_started(self, message: CompareStarted) -> None:
-        if self._run is not None:
-            self._run.methods = message.methods
-            self._run.n_training, self._run.has_validation = message.n_training, message.has_validation
-
     def on_work_progress(self, message: WorkProgress) -> None:
         if message.key != "compare" or self._run is None:
             return
-        self._run.update(message.done, message.total, message.text)
-        self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=self._run.position())
+        self._run.text = message.text
+        self.query_one("#progress", ProgressBar).update(total=message.total or None, progress=message.done)
         self._show_position()
 
     def _show_position(self) -> None:
