@@ -43,6 +43,51 @@ def plain(static) -> str:
     return console.export_text()
 
 
+def screen_lines(app) -> list[str]:
+    """The text on the terminal, line by line, of the screen on top."""
+    return [strip.text for strip in app.screen._compositor.render_strips()]
+
+
+def line_at(app, widget) -> str:
+    """The text on the terminal within a widget's first line."""
+    r = widget.region
+    return screen_lines(app)[r.y][r.x:r.right]
+
+
+def footer_shows_every_binding(app) -> None:
+    """Every binding the footer offers shows its key and its whole description (none is cut at the edge)."""
+    from textual.widgets import Footer
+
+    footer = app.screen.query_one(Footer)
+    text = screen_lines(app)[footer.region.y]
+    offered: dict = {}  # (action, description) -> its items "key description" (the footer shows one key of each)
+    for active in app.active_bindings.values():
+        if active.binding.show and active.binding.description:
+            offered.setdefault((active.binding.action, active.binding.description), []).append(
+                f"{app.get_key_display(active.binding)} {active.binding.description}")
+    assert offered
+    for items in offered.values():
+        assert any(item in text for item in items), f"none of {items} in footer {text!r}"
+
+
+def labels_shown_whole(app, selector: str = ".form-label") -> None:
+    """Each label's whole text is on the terminal (none cut at its width)."""
+    labels = list(app.screen.query(selector))
+    assert labels
+    for label in labels:
+        text = plain(label)
+        assert line_at(app, label).rstrip() == text, f"label {text!r} shows as {line_at(app, label)!r}"
+
+
+def row_fully_visible(table, row_key: str) -> bool:
+    """The row is inside the table's visible area (below the header), with no scrolling needed."""
+    index = table.get_row_index(row_key)
+    region = table._get_row_region(index)
+    top = region.y - table.scroll_offset.y
+    return (top >= table.header_height and top + region.height <= table.scrollable_content_region.height
+            and table.region.bottom <= table.screen.region.bottom)
+
+
 def cell_text(table, row_key: str, col_key: str) -> str:
     value = table.get_cell(row_key, col_key)
     return value.plain if hasattr(value, "plain") else str(value)
@@ -225,7 +270,7 @@ async def test_dp_outside_the_gripper_range_is_refused(shapes_dir):
         assert screen.query_one("#methods", DataTable).row_count == 0
 
 
-async def test_screens_switch_help_opens_and_q_quits():
+async def test_screens_switch_help_opens_and_only_ctrl_q_quits():
     from workbench.tui.help import HelpScreen
 
     app = WorkbenchApp()
@@ -240,14 +285,21 @@ async def test_screens_switch_help_opens_and_q_quits():
         await pilot.pause(0.1)
         assert isinstance(app.screen, HelpScreen)
         text = " ".join(plain(s) for s in app.screen.query(".help-table"))
-        for description in ("Open file", "Save", "Export CSV", "Cancel", "Copy gripper", "Quit"):
+        for description in ("Open file", "Save", "Export CSV", "Cancel", "Copy gripper", "Quit", "Delete attempt",
+                            "Register results"):
             assert description in text
+        assert "ctrl+q quits" in plain(app.screen.query_one("#help-intro"))
         await pilot.press("escape")
         assert not isinstance(app.screen, HelpScreen)
-        app.screen.query_one("#methods").focus()  # in a text field `q` is a letter; ctrl+q quits from anywhere
+        # a plain `q` outside a text field is no hotkey (a path typed there must not quit); ctrl+q quits
+        app.screen.query_one("#methods").focus()
         await pilot.press("q")
         await pilot.pause(0.1)
+        assert app.is_running
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
     assert app.return_code == 0
+    assert not app.is_running
 
 
 async def test_command_palette_switches_screen():
@@ -278,6 +330,7 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
         await pilot.press("c")
         await pilot.pause(0.2)
         form = app.screen
+        labels_shown_whole(app)  # "A_tmax / mm² (blank: auto)" was cut at 80 columns
         form.query_one("#f-name", Input).value = "soft-membrane"
         form.query_one("#f-diameter_mm", Input).value = "120"
         form.query_one("#f-porous_diameter_mm", Input).value = "130"  # invalid: larger than the gripper
@@ -371,3 +424,99 @@ async def test_the_gate_checkbox_decides_whether_the_permeability_check_gates_me
         await wait_until(pilot, lambda: Gate.name in screen._predictions
                          and screen._predictions[Gate.name].c_combined == 0.25, what="ungated answer")
         assert cell_text(table, Gate.name, "c") == "0.250"
+
+
+# ----------------------------------------------------------------------------- focus, quitting, layout at 80 × 24
+
+
+@pytest.mark.parametrize("content", [b"", b"this is a text file, not a mesh\n"])
+async def test_after_a_load_error_the_part_path_has_the_focus_again(tmp_path, no_training, content):
+    """A failed load left the focus on the results table: the letters of a retyped path ran as hotkeys (and `q`,
+    as in /home/quality, quit)."""
+    from textual.widgets import Input, Static
+
+    bad = tmp_path / "x.stl"
+    bad.write_bytes(content)
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        path = app.screen.query_one("#path", Input)
+        await pilot.click("#path")
+        await pilot.press(*str(bad), "enter")
+        detail = app.screen.query_one("#detail", Static)
+        await wait_until(pilot, lambda: "x.stl" in plain(detail) and "loading" not in plain(detail),
+                         what="the load error")
+        await wait_until(pilot, lambda: app.focused is path, timeout=5, what="focus back on the path")
+        path.value = ""
+        retyped = "/home/quality/parts/box.stl"
+        await pilot.press(*retyped)
+        await pilot.pause(0.1)
+        assert app.is_running and app.current_mode == "assess"
+        assert path.value == retyped
+
+
+async def test_after_an_assessment_the_part_path_has_the_focus_and_escape_leaves_it(shapes_dir, no_training):
+    from textual.widgets import DataTable, Input
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        path = screen.query_one("#path", Input)
+        await pilot.click("#path")
+        await pilot.press(*str(shapes_dir / "plate.stl"), "enter")
+        table = screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: screen._order and len(screen._predictions) == len(screen._order),
+                         what="every method")
+        await wait_until(pilot, lambda: app.focused is path, timeout=5, what="focus back on the path")
+        # Escape leaves the text field for the results table, where 1-5 switch screens again
+        await pilot.press("escape")
+        assert app.focused is table
+        await pilot.press("2")
+        await pilot.pause(0.1)
+        assert app.current_mode == "register"
+
+
+async def test_the_focus_stays_where_the_operator_moved_it_during_a_run(shapes_dir, gate_method, no_training):
+    from textual.widgets import DataTable
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        await pilot.click("#path")
+        await pilot.press(*str(shapes_dir / "plate.stl"), "enter")
+        table = screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count == len(get_manager().methods()), what="the rows")
+        assert app.focused is table
+        await pilot.press("down")  # browsing the rows while the gated method still runs
+        Gate.gate.set()
+        await wait_until(pilot, lambda: len(screen._predictions) == len(screen._order), what="every method")
+        await pilot.pause(0.2)
+        assert app.focused is table and table.cursor_row == 1
+
+
+@pytest.mark.parametrize("size", [SIZE, (120, 40)])
+async def test_every_method_row_is_visible_without_scrolling(shapes_dir, no_training, size):
+    from textual.widgets import DataTable
+
+    app = WorkbenchApp(file=str(shapes_dir / "plate.stl"))
+    async with app.run_test(size=size) as pilot:
+        table = app.screen.query_one("#methods", DataTable)
+        names = list(get_manager().methods())
+        await wait_until(pilot, lambda: table.row_count == len(names), what="a row per method")
+        await pilot.pause(0.2)
+        hidden = [n for n in names if not row_fully_visible(table, n)]
+        assert not hidden, f"rows needing a scroll at {size}: {hidden}"
+        assert app.screen.query_one("#picture").region.height >= 4  # the picture keeps some room
+
+
+async def test_the_footer_shows_every_binding_whole(shapes_dir, no_training):
+    from textual.widgets import DataTable
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        for mode, focus in [("assess", "#methods"), ("register", "#attempts")]:
+            app.switch_mode(mode)
+            await pilot.pause(0.1)
+            app.screen.query_one(focus, DataTable).focus()  # outside a text field every binding is offered
+            await pilot.pause(0.1)
+            footer_shows_every_binding(app)
+            assert any(b.binding.action == "quit" and b.binding.show for b in app.active_bindings.values())

@@ -352,7 +352,8 @@ async def test_calibrating_twice_replaces_the_curve(lab):
         assert [w.id for w in box.children] == ["curve-empty"]
         assert "no RMSE-over-diameter curve" in plain(screen.query_one("#curve-empty", Static))
         await calibrate_once(pilot, screen, "countingfit", expect_run=3)
-        assert [w.id for w in box.children] == ["curve"]
+        assert [w.id for w in box.children] == ["curve", "curve-legend"]
+        assert "linear" in plain(screen.query_one("#curve-legend", Static))  # which colour is which fit
         assert "done in" in plain(screen.query_one("#status", Static))
     assert app.return_code in (None, 0)
 

@@ -7,7 +7,9 @@ import math
 
 import pytest
 
-from test_tui import SIZE, plain, wait_until
+from test_tui import (
+    SIZE, footer_shows_every_binding, labels_shown_whole, line_at, plain, screen_lines, wait_until,
+)
 from workbench.store import Store
 from workbench.tui.app import WorkbenchApp
 from workbench.tui.register import read_attempts_csv
@@ -118,6 +120,7 @@ async def test_add_the_assessed_part_as_an_object(fresh_home, shapes_dir):
         await pilot.press("ctrl+n")
         await pilot.pause(0.2)
         form = app.screen
+        labels_shown_whole(app)  # "split (training/validation/unlabelled)" was cut at 24 cells
         assert form.query_one("#f-name", Input).value == "plate"
         form.query_one("#f-category", Input).value = "flat"
         await pilot.press("ctrl+s")
@@ -139,3 +142,164 @@ def test_csv_of_attempts_with_or_without_a_header(tmp_path):
     bad.write_text("dp_bar,force_n\n0.4,120\n0.3,lots\n")
     with pytest.raises(ValueError, match="line 3"):
         read_attempts_csv(bad)
+
+
+# ----------------------------------------------------------------------------- quitting with unsaved attempts
+
+
+async def type_attempt(pilot, screen, lab_object, dp="0.3", force="120"):
+    from textual.widgets import Select
+
+    screen.query_one("#object", Select).value = lab_object
+    await pilot.pause(0.1)
+    await pilot.click("#dp")
+    await pilot.press(*dp, "tab", *force, "enter")
+    assert [a.saved_id for a in screen.attempts] == [None]
+
+
+async def test_quitting_with_unsaved_attempts_asks_first(lab_object):
+    """An attempt typed in but not saved was lost silently on ctrl+q."""
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        await type_attempt(pilot, screen, lab_object)
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
+        assert app.is_running  # not gone yet: it asks
+
+        from workbench.tui.dialogs import QuitDialog
+
+        assert isinstance(app.screen, QuitDialog)
+        assert "1 unsaved attempt of lab/square60 with default" in plain(app.screen.query_one("#quit-text"))
+        await pilot.press("enter")  # the focus starts on Stay: a stray Enter loses nothing
+        await pilot.pause(0.1)
+        assert app.screen is screen and app.is_running and len(screen.attempts) == 1
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
+        await pilot.press("escape")  # stay
+        await pilot.pause(0.1)
+        assert app.screen is screen and app.is_running
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
+        await pilot.press("d")  # quit without saving, as the operator said
+        await pilot.pause(0.1)
+    assert app.return_code == 0 and not app.is_running
+    with Store() as s:
+        assert s.attempts("square60", "default", dataset="lab") == []
+    # save and quit: the attempt is in the database once the app has gone
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        await type_attempt(pilot, screen, lab_object)
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
+        await pilot.press("s")
+        await pilot.pause(0.2)
+    assert app.return_code == 0 and not app.is_running
+    with Store() as s:
+        rows = s.attempts("square60", "default", dataset="lab")
+    assert [(r["dp_bar"], r["force_n"]) for r in rows] == [(0.3, 120.0)]
+
+
+async def test_unsaved_attempts_without_an_object_cannot_be_saved_on_quit(fresh_home):
+    from textual.widgets import Button
+
+    from workbench.tui.dialogs import QuitDialog
+    from workbench.tui.register import Attempt
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        screen.attempts.append(Attempt(0.3, 120.0))
+        screen._refresh()
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
+        dialog = app.screen
+        assert isinstance(dialog, QuitDialog) and not dialog.query("#save")
+        assert "cannot be saved" in plain(dialog.query_one("#quit-text"))
+        await pilot.press("s")  # no saving offered: nothing happens
+        await pilot.pause(0.1)
+        assert app.screen is dialog and app.is_running
+        assert "without saving" in str(dialog.query_one("#discard", Button).label)
+        await pilot.press("n")
+        await pilot.pause(0.1)
+        assert app.screen is screen and app.is_running
+
+
+async def test_quitting_while_a_long_job_runs_asks_first(fresh_home):
+    """Any screen's worker still running (a compare or a calibration) is named before quitting stops it; an
+    assessment's workers are not asked about (redone in seconds)."""
+    import threading
+
+    release = threading.Event()
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        worker = screen.run_worker(lambda: release.wait(20), thread=True, group="calibrate")
+        try:
+            await wait_until(pilot, lambda: worker.is_running, what="the job running")
+            await pilot.press("ctrl+q")
+            await pilot.pause(0.1)
+            assert app.is_running  # not gone yet: it asks
+
+            from workbench.tui.dialogs import QuitDialog
+
+            assert isinstance(app.screen, QuitDialog)
+            assert "calibrate (Register screen)" in plain(app.screen.query_one("#quit-text"))
+            assert not app.screen.query("#save")
+            await pilot.press("escape")
+            await pilot.pause(0.1)
+            assert app.screen is screen
+            release.set()
+            await wait_until(pilot, lambda: worker.is_finished, what="the job done")
+            # only an assessment is running now: ctrl+q quits at once
+            busy = threading.Event()
+            job = screen.run_worker(lambda: busy.wait(20), thread=True, group="assess")
+            await wait_until(pilot, lambda: job.is_running, what="the assessment running")
+            await pilot.press("ctrl+q")
+            await pilot.pause(0.1)
+            busy.set()
+        finally:
+            release.set()
+    assert app.return_code == 0 and not app.is_running
+
+
+# ----------------------------------------------------------------------------- the layout at 80 columns
+
+
+async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
+    from textual.widgets import DataTable, Select
+
+    with Store() as s:
+        s.add_attempts("square60", "default", [(0.3, force_n(0.1, 0.3))], "a-long-operator-name", dataset="lab")
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        select = screen.query_one("#object", Select)
+        assert select.prompt in line_at(app, select)  # the prompt is shown whole
+        # each number field is followed by its unit once (no placeholder repeating it)
+        row = line_at(app, screen.query_one("#dp").parent)
+        assert row.count("bar") == 1 and row.split("Add")[0].count(" N ") == 1, row
+        select.value = lab_object
+        await pilot.pause(0.2)
+        table = screen.query_one("#attempts", DataTable)
+        table.focus()
+        await pilot.pause(0.1)
+        assert table.row_count == 1 and screen.attempts[0].saved_id
+        assert table.max_scroll_x == 0  # every column fits: none is cut
+        saved_at = cell_text_of(table, 0, "state")
+        assert len(saved_at) == 11 and any(saved_at in line for line in screen_lines(app))  # "12-15 02:30"
+        footer_shows_every_binding(app)
+    app = WorkbenchApp()
+    async with app.run_test(size=(120, 30)) as pilot:  # wide: the operator ("by") column too, whole
+        screen = await open_register(pilot, app)
+        screen.query_one("#object", Select).value = lab_object
+        await pilot.pause(0.2)
+        table = screen.query_one("#attempts", DataTable)
+        assert "who" in [c.value for c in table.columns] and table.max_scroll_x == 0
+        assert any("a-long-operator-name" in line for line in screen_lines(app))
+
+
+def cell_text_of(table, row: int, col_key: str) -> str:
+    value = table.get_cell(table.coordinate_to_cell_key((row, 0)).row_key, col_key)
+    return value.plain if hasattr(value, "plain") else str(value)

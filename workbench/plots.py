@@ -19,7 +19,8 @@ def draw_rmse_curve(plt, diameters_mm, curves_n: dict, best: dict | None = None,
     lo, hi = math.inf, -math.inf
     for name, y in curves_n.items():
         y = [float(v) for v in y]
-        plt.plot(x, y, label=name, color=FIT_COLOURS.get(name, "white"), marker="braille")
+        # no plotext label: its legend box sits over the top-left of the curves; `rmse_curve_legend` goes beside
+        plt.plot(x, y, color=FIT_COLOURS.get(name, "white"), marker="braille")
         finite = [v for v in y if math.isfinite(v)]
         if finite:
             lo, hi = min(lo, min(finite)), max(hi, max(finite))
@@ -33,6 +34,12 @@ def draw_rmse_curve(plt, diameters_mm, curves_n: dict, best: dict | None = None,
     plt.title(title)
     plt.xlabel("cut-off diameter / mm")
     plt.ylabel("RMSE / N")
+
+
+def rmse_curve_legend(curves_n: dict, porous_mm: float | None = None) -> str:
+    """The line under (or beside) an RMSE curve that says which colour is which fit."""
+    lines = ", ".join(f"[{FIT_COLOURS.get(n, 'white')}]━ {n}[/]" for n in curves_n)
+    return lines + ", x the best" + (f", grey line the {porous_mm:g} mm porous area" if porous_mm else "")
 
 
 def draw_scatter(plt, measured, predicted, labels=None, threshold: float | None = None,

@@ -71,6 +71,7 @@ def _print(result, g, path) -> None:
                                      best=report.get("best"), porous_mm=g.porous_diameter_mm, width=width,
                                      height=22, color=colour)
         con.print(Text.from_ansi(text))
+        con.print(plots.rmse_curve_legend(report["best_rmse_by_diameter_n"], g.porous_diameter_mm))
     objs = report.get("objects") or []
     if objs and "fitted_c" in objs[0]:
         text = plots.scatter_text([o["measured_c"] for o in objs], [o["fitted_c"] for o in objs],

@@ -48,6 +48,10 @@ def _no_wait_executor():
     return NoWait(thread_name_prefix="workbench-job")
 
 
+# worker groups whose loss on quitting costs nothing worth asking about: answers redone in seconds on demand
+QUICK_JOBS = {"assess", "object-grid"}
+
+
 class WorkbenchApp(App):
     TITLE = "Grip Workbench"
     CSS_PATH = "app.tcss"
@@ -59,8 +63,8 @@ class WorkbenchApp(App):
         "data": _screen("datasets", "DataScreen"),
     }
     BINDINGS = [
-        Binding("q", "quit", "Quit", id="app.quit"),
-        Binding("ctrl+q", "quit", "Quit", show=False, priority=True, id="app.quit-ctrl"),
+        # ctrl+q only: a plain letter would quit whenever a path typed outside a text field reached the screen
+        Binding("ctrl+q", "quit", "Quit", priority=True, id="app.quit"),
         Binding("question_mark,f1", "help", "Help", id="app.help"),
         *[Binding(key, f"switch_mode('{mode}')", label, show=False, id=f"app.mode-{mode}")
           for mode, (key, label) in NAV.items()],
@@ -109,6 +113,77 @@ class WorkbenchApp(App):
             sys.stderr.flush()
             os._exit(self.return_code or 0)
         return result
+
+    # ------------------------------------------------------------------ quitting
+    async def action_quit(self) -> None:
+        """Quit at once when nothing would be lost; else ask first (save and quit, quit anyway, or stay)."""
+        from .dialogs import QuitDialog
+
+        if isinstance(self.screen, QuitDialog):
+            return  # already asking
+        unsaved = self._unsaved_work()
+        jobs = self._long_jobs()
+        if not unsaved and not jobs:
+            self.exit()
+            return
+        lines = [text for _, text, _ in unsaved]
+        if jobs:
+            lines.append("Still running (stopped if you quit): " + ", ".join(jobs) + ".")
+        savable = bool(unsaved) and all(can_save for _, _, can_save in unsaved)
+
+        def answer(choice: str | None) -> None:
+            if choice == "save":
+                for screen, _, _ in unsaved:
+                    problem = screen.save_unsaved_work()
+                    if problem:
+                        self.notify(f"not saved, not quitting: {problem}", severity="error", timeout=10)
+                        return
+                self.exit()
+            elif choice == "discard":
+                self.exit()
+
+        self.push_screen(QuitDialog(lines, savable, bool(unsaved)), answer)
+
+    def _mode_screens(self) -> list[Screen]:
+        """Every screen made so far, of every mode (a mode's screen is made when first shown)."""
+        stacks = getattr(self, "_screen_stacks", None) or {}
+        seen: list[Screen] = []
+        for stack in [*stacks.values(), self.screen_stack]:
+            for screen in stack:
+                if screen not in seen:
+                    seen.append(screen)
+        return seen
+
+    def _unsaved_work(self) -> list[tuple[Screen, str, bool]]:
+        """(screen, what is unsaved, whether it can be saved from here) of each screen holding unsaved work; a
+        screen tells by an `unsaved_work()` method returning None or (text, can_save), and saves with
+        `save_unsaved_work()` returning None or the problem."""
+        out = []
+        for screen in self._mode_screens():
+            ask = getattr(screen, "unsaved_work", None)
+            found = ask() if callable(ask) else None
+            if found:
+                out.append((screen, found[0], found[1]))
+        return out
+
+    def _long_jobs(self) -> list[str]:
+        """The screens' background jobs still running that quitting would stop, as "<screen> <group>"; an
+        assessment (redone in seconds from the part's path) and an object's grid preview are not counted."""
+        from textual.worker import WorkerState
+
+        from .common import WorkbenchScreen
+
+        jobs = []
+        for worker in self.workers:
+            if worker.state not in (WorkerState.PENDING, WorkerState.RUNNING) or worker.group in QUICK_JOBS:
+                continue
+            node = worker.node
+            if isinstance(node, WorkbenchScreen):
+                label = NAV.get(node.MODE, ("", node.MODE))[1]
+                job = f"{worker.group} ({label} screen)"
+                if job not in jobs:
+                    jobs.append(job)
+        return jobs
 
     # ------------------------------------------------------------------ actions
     def action_help(self) -> None:

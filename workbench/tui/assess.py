@@ -117,12 +117,14 @@ class MethodDone(Message):
 class AssessScreen(WorkbenchScreen):
     MODE = "assess"
     CSS_PATH = "assess.tcss"
+    # short footer descriptions (80 columns hold them all); help shows the tooltip
     BINDINGS = [
-        Binding("ctrl+o", "browse", "Open file", id="assess.open"),
+        Binding("ctrl+o", "browse", "Open", tooltip="Open file", id="assess.open"),
         Binding("f5", "run", "Assess", id="assess.run"),
         Binding("ctrl+r", "run", "Assess", show=False, id="assess.run2"),
-        Binding("z", "zoom", "Zoom picture", id="assess.zoom"),
-        Binding("ctrl+n", "register", "Register results", id="assess.register"),
+        Binding("z", "zoom", "Zoom", tooltip="Zoom picture", id="assess.zoom"),
+        Binding("ctrl+n", "register", "Register", tooltip="Register results", id="assess.register"),
+        Binding("escape", "leave_field", "Leave field", show=False, id="assess.leave-field"),
     ]
 
     def __init__(self):
@@ -138,6 +140,9 @@ class AssessScreen(WorkbenchScreen):
         self._shown_method: str | None = None
         self._shown = None  # (displayed grid, its masks) of the method whose picture is shown
         self._options = None
+        # (widget, table cursor row) where a run put the focus; the Part path gets it back when the run ends
+        # unless the operator has moved on since
+        self._focus_parked = None
 
     # ------------------------------------------------------------------ layout
     def compose_body(self) -> ComposeResult:
@@ -181,7 +186,7 @@ class AssessScreen(WorkbenchScreen):
         if file:
             self.query_one("#path", Input).value = str(file)
             self.action_run()
-            self.query_one("#methods", DataTable).focus()
+            self._park_focus()
 
     def active_gripper_changed(self) -> None:
         select = self.query_one("#gripper", Select)
@@ -263,7 +268,31 @@ class AssessScreen(WorkbenchScreen):
         self._options = self._verdict_options()
         self._load(self._run_id, path, units, g, dp_bar)
         if isinstance(self.focused, Input):
+            self._park_focus()
+        else:
+            self._focus_parked = None
+
+    def _park_focus(self) -> None:
+        """While a run goes on the focus waits on the results table (arrows browse the rows as they come)."""
+        table = self.query_one("#methods", DataTable)
+        table.focus()
+        self._focus_parked = (table, table.cursor_row)
+
+    def _run_ended(self) -> None:
+        """The run answered or failed: the focus goes back to the Part path, where a new path is typed (outside a
+        text field its letters would be hotkeys), unless the operator moved the focus or the cursor meanwhile."""
+        parked, self._focus_parked = self._focus_parked, None
+        if parked is None or self.has_class("-zoom"):
+            return
+        widget, row = parked
+        if self.focused is widget and widget.cursor_row == row:
+            self.query_one("#path", Input).focus()
+
+    def action_leave_field(self) -> None:
+        """Escape in a text field: to the results table, where 1-5 switch screens again."""
+        if isinstance(self.focused, Input):
             self.query_one("#methods", DataTable).focus()
+            self._focus_parked = None
 
     def _verdict_options(self):
         """The core's verdict options (gate, conservative) as checked, when this core has them."""
@@ -346,17 +375,21 @@ class AssessScreen(WorkbenchScreen):
     def on_part_failed(self, message: PartFailed) -> None:
         if message.run == self._run_id:
             self._problem(message.problem)
+            self._run_ended()
 
     def on_part_loaded(self, message: PartLoaded) -> None:
         if message.run != self._run_id:
             return
         self.app.assessed_path = message.store.geom.source
         table = self.query_one("#methods", DataTable)
+        before = table.cursor_row
         table.clear()
         self._predictions, self._grids = {}, {}
         self._order = [m.name for m in message.methods]
         for m in message.methods:
             table.add_row(m.name, PENDING, "", "", "", "", "", key=m.name)
+        if self._focus_parked is not None and self._focus_parked[1] == before:
+            self._focus_parked = (table, table.cursor_row)  # new rows moved the cursor, not the operator
         geom = message.store.geom
         self.query_one("#detail", Static).update(
             Text(f"{Path(geom.source).name}: {len(geom.vertices)} {'vertices' if geom.is_mesh else 'points'}, "
@@ -364,6 +397,7 @@ class AssessScreen(WorkbenchScreen):
                  f"{len(message.methods)} methods running", style="dim"))
         if not message.methods:
             self.query_one("#detail", Static).update("No methods are registered.")
+            self._run_ended()
         self._started = time.monotonic()
         for m in message.methods:
             self._predict(message.run, m, message.store, message.gripper, message.dp_bar)
@@ -403,6 +437,7 @@ class AssessScreen(WorkbenchScreen):
         if len(self._predictions) == len(self._order):
             n_ok = sum(1 for q in self._predictions.values() if not q.error)
             self.notify(f"{n_ok}/{len(self._order)} methods answered", timeout=3)
+            self._run_ended()
 
     @staticmethod
     def _permeability(p, grid, g):

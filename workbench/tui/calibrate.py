@@ -188,13 +188,14 @@ class CalibrateScreen(WorkbenchScreen):
         if report.get("diameter_mm") and isinstance(curves, dict) and curves:
             from textual_plotext import PlotextPlot
 
-            from ..plots import draw_rmse_curve
+            from ..plots import draw_rmse_curve, rmse_curve_legend
 
             plot = PlotextPlot(id="curve")
             await box.mount(plot)
+            porous_mm = get(r.gripper).porous_diameter_mm
+            await box.mount(Static(Text.from_markup(rmse_curve_legend(curves, porous_mm)), id="curve-legend"))
             best = report.get("best") if isinstance(report.get("best"), dict) else None
-            draw_rmse_curve(plot.plt, report["diameter_mm"], curves, best, get(r.gripper).porous_diameter_mm,
-                            title="best RMSE over diameter")
+            draw_rmse_curve(plot.plt, report["diameter_mm"], curves, best, porous_mm, title="best RMSE over diameter")
         else:
             await box.mount(Static("this method reports no RMSE-over-diameter curve", id="curve-empty"))
         self.query_one("#summary", Static).update(

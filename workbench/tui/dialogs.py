@@ -1,10 +1,11 @@
-"""Modal dialogs: confirm, ask for a path, browse for a part file, edit a form of fields."""
+"""Modal dialogs: confirm, ask before quitting, ask for a path, browse for a part file, edit a form of fields."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Callable, Iterable
 
+from rich.cells import cell_len
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
@@ -40,6 +41,46 @@ class ConfirmDialog(ModalScreen[bool]):
 
     def action_answer(self, value: bool) -> None:
         self.dismiss(value)
+
+
+class QuitDialog(ModalScreen[str]):
+    """Quitting would lose something: "save" (save, then quit), "discard" (quit anyway) or "cancel" (stay).
+    `s`, `d` and Escape/`n` answer; the focus starts on Stay, so a stray Enter loses nothing."""
+
+    BINDINGS = [
+        Binding("s", "answer('save')", "Save and quit", id="quit.save"),
+        Binding("d", "answer('discard')", "Quit anyway", id="quit.discard"),
+        Binding("n,escape", "answer('cancel')", "Stay", id="quit.cancel"),
+    ]
+
+    def __init__(self, lines: list[str], can_save: bool, unsaved: bool):
+        """`lines`: what would be lost; `can_save`: offer to save first; `unsaved`: something is unsaved (the
+        quit button then says "without saving")."""
+        super().__init__(classes="dialog-screen")
+        self.lines, self.can_save, self.unsaved = lines, can_save, unsaved
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog", id="quit-dialog"):
+            yield Label("Quit Grip Workbench?", classes="dialog-title")
+            yield Static("\n".join(self.lines), classes="dialog-text", id="quit-text")
+            with Horizontal(classes="dialog-buttons"):
+                if self.can_save:
+                    yield Button("Save and quit (s)", id="save", variant="primary", compact=True)
+                yield Button("Quit without saving (d)" if self.unsaved else "Quit anyway (d)", id="discard",
+                             variant="error", compact=True)
+                yield Button("Stay (esc)", id="cancel", compact=True)
+
+    def on_mount(self) -> None:
+        self.query_one("#cancel", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        self.action_answer(event.button.id)
+
+    def action_answer(self, choice: str) -> None:
+        if choice == "save" and not self.can_save:
+            return
+        self.dismiss(choice)
 
 
 class PathDialog(ModalScreen[str | None]):
@@ -140,10 +181,12 @@ class FormDialog(ModalScreen[dict | None]):
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog form"):
             yield Label(self.title_text, classes="dialog-title")
+            # the label column is as wide as the longest label (up to 40 cells), so none is cut off
+            width = min(40, max([cell_len(label) for _, label, _ in self.fields] + [23]) + 1)
             with VerticalScroll(classes="form-fields"):
                 for key, label, value in self.fields:
                     with Horizontal(classes="form-row"):
-                        yield Label(label, classes="form-label")
+                        yield Label(label, classes="form-label").set_styles(f"width: {width};")
                         yield Input(value, id=f"f-{key}", compact=True)
             yield Static("", id="form-problem", classes="problem")
             with Horizontal(classes="dialog-buttons"):

@@ -23,21 +23,25 @@ SCREENS = [
 
 INTRO = (
     "Keyboard only: Tab / shift+Tab move between fields, arrows move in tables and lists, Enter runs or opens, "
-    "Space toggles a layer or a check box. 1-5 switch screens (outside text fields), ctrl+p opens the command "
-    "palette, q or ctrl+q quits. Long jobs run in the background; Escape or the Cancel button stops them."
+    "Space toggles a layer or a check box. 1-5 switch screens outside text fields (Escape leaves the Part or a "
+    "number field), ctrl+p opens the command palette, ctrl+q quits (asking first when attempts are unsaved or a "
+    "long job runs). Long jobs run in the background; Escape or the Cancel button stops them."
 )
 
 
 def binding_rows(app, bindings) -> list[tuple[str, str]]:
+    """(keys, what they do) of each binding with a description; the tooltip, when a binding has one, is the
+    longer description (the footer shows the short one)."""
     rows = []
     for b in Binding.make_bindings(bindings):
         if not b.description:
             continue
+        does = b.tooltip or b.description
         keys = ", ".join(app.get_key_display(Binding(k.strip(), b.action)) for k in b.key.split(","))
-        if rows and rows[-1][1] == b.description:
-            rows[-1] = (rows[-1][0] + ", " + keys, b.description)
+        if rows and rows[-1][1] == does:
+            rows[-1] = (rows[-1][0] + ", " + keys, does)
         else:
-            rows.append((keys, b.description))
+            rows.append((keys, does))
     return rows
 
 

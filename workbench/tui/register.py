@@ -85,11 +85,17 @@ class RegisterScreen(WorkbenchScreen):
     CSS_PATH = "register.tcss"
     BINDINGS = [
         Binding("ctrl+s", "save", "Save", id="register.save"),
-        Binding("ctrl+l", "load_csv", "Load CSV", id="register.csv"),
-        Binding("ctrl+n", "add_part", "Add part as object", id="register.add-part"),
-        Binding("delete,x", "delete", "Delete attempt", id="register.delete"),
-        Binding("e", "edit", "Edit attempt", id="register.edit"),
+        Binding("ctrl+l", "load_csv", "CSV", tooltip="Load attempts from a CSV", id="register.csv"),
+        # short footer descriptions (80 columns hold them all); help shows the tooltip
+        Binding("ctrl+n", "add_part", "Add part", tooltip="Add the assessed part as an object",
+                id="register.add-part"),
+        Binding("delete,x", "delete", "Delete", tooltip="Delete attempt", id="register.delete"),
+        Binding("e", "edit", "Edit", tooltip="Edit attempt", id="register.edit"),
+        Binding("escape", "leave_field", "Leave field", show=False, id="register.leave-field"),
     ]
+
+    # at least this many columns show the "by" (operator) column of the attempts table
+    WIDE = 100
 
     def __init__(self):
         super().__init__()
@@ -99,25 +105,21 @@ class RegisterScreen(WorkbenchScreen):
     def compose_body(self) -> ComposeResult:
         with Horizontal(classes="row"):
             yield Label("Object ", classes="label")
-            yield Select([], id="object", compact=True, prompt="choose an object (ctrl+n adds the assessed part)")
+            yield Select([], id="object", compact=True, prompt="choose (ctrl+n adds the part)")
             yield Label(" Gripper ", classes="label")
             yield gripper_select(self.app)
         with Horizontal(classes="row"):
             yield Label("Δp ", classes="label")
-            yield Input(id="dp", compact=True, classes="number", placeholder="bar")
+            yield Input(id="dp", compact=True, classes="number")
             yield Label(" bar  F ", classes="label")
-            yield Input(id="force", compact=True, classes="number", placeholder="N")
+            yield Input(id="force", compact=True, classes="number")
             yield Label(" N ", classes="label")
             yield Button("Add", id="add", compact=True)
             yield Label(" operator ", classes="label")
             yield Input(_user(), id="operator", compact=True)
         with Horizontal(id="body"):
             with Vertical(id="left"):
-                table = DataTable(id="attempts", cursor_type="row", zebra_stripes=True)
-                for key, label in [("n", "#"), ("dp", "Δp bar"), ("f", "F N"), ("state", "saved at"),
-                                   ("who", "by")]:
-                    table.add_column(label, key=key)
-                yield table
+                yield DataTable(id="attempts", cursor_type="row", zebra_stripes=True)
             yield Vertical(id="plot-box")
         with Horizontal(classes="row"):
             yield Static("", id="fit", classes="status")
@@ -133,6 +135,45 @@ class RegisterScreen(WorkbenchScreen):
     def active_gripper_changed(self) -> None:
         refresh_gripper_select(self.query_one("#gripper", Select), self.app)
         self._fill_objects()
+
+    def on_resize(self) -> None:
+        if self._wide() != self.has_class("-wide"):
+            self._refresh()
+
+    def _wide(self) -> bool:
+        return self.size.width >= self.WIDE
+
+    def action_leave_field(self) -> None:
+        """Escape in a text field: to the attempts table, where 1-5 switch screens again."""
+        if isinstance(self.focused, Input):
+            self.query_one("#attempts", DataTable).focus()
+
+    # ------------------------------------------------------------------ quitting
+    def unsaved_work(self) -> tuple[str, bool] | None:
+        """What quitting would lose, and whether `save_unsaved_work` can save it (an object and a gripper are
+        chosen); None when nothing is unsaved."""
+        n = sum(a.saved_id is None for a in self.attempts)
+        if not n:
+            return None
+        obj, grip = self._selection()
+        where = f" of {obj[0]}/{obj[1]} with {grip}" if obj and grip else " (no object chosen: cannot be saved)"
+        return f"{n} unsaved attempt{'s' if n > 1 else ''}{where}.", bool(obj and grip)
+
+    def save_unsaved_work(self) -> str | None:
+        """Save the new attempts now (one transaction); None once saved, else the problem."""
+        new = [a for a in self.attempts if a.saved_id is None]
+        obj, grip = self._selection()
+        if not new:
+            return None
+        if not obj or not grip:
+            return "choose an object and a gripper first"
+        operator = self.query_one("#operator", Input).value.strip() or _user()
+        try:
+            self._write(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
+        except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
+            return error_text(exc)
+        self._saved(len(new), obj, grip)
+        return None
 
     # ------------------------------------------------------------------ objects and history
     def _fill_objects(self, select_name: tuple[str, str] | None = None) -> None:
@@ -366,12 +407,16 @@ class RegisterScreen(WorkbenchScreen):
         operator = self.query_one("#operator", Input).value.strip() or _user()
         self._save(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
 
+    @staticmethod
+    def _write(obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
+        with opened() as s:
+            # one transaction: all rows or none; the store refits C_combined over every attempt
+            s.add_attempts(obj[1], grip, rows, operator, dataset=obj[0])
+
     @thread_worker("register", exclusive=True)
     def _save(self, obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
         try:
-            with opened() as s:
-                # one transaction: all rows or none; the store refits C_combined over every attempt
-                s.add_attempts(obj[1], grip, rows, operator, dataset=obj[0])
+            self._write(obj, grip, rows, operator)
         except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
             self.app.call_from_thread(self.notify, error_text(exc), severity="error", timeout=10)
             return
@@ -386,11 +431,19 @@ class RegisterScreen(WorkbenchScreen):
     def _refresh(self) -> None:
         table = self.query_one("#attempts", DataTable)
         row = table.cursor_row
-        table.clear()
+        # the operator ("by") column only where the table is wide enough for it (the plot takes the rest)
+        wide = self._wide()
+        self.set_class(wide, "-wide")
+        table.clear(columns=True)
+        columns = [("n", "#"), ("dp", "Δp bar"), ("f", "F N"), ("state", "saved at")]
+        if wide:
+            columns.append(("who", "by"))
+        for key, label in columns:
+            table.add_column(label, key=key)
         for k, a in enumerate(self.attempts, 1):
             state = (Text(_short_time(a.timestamp) or "saved", style="green") if a.saved_id is not None
                      else Text("new", style="bold yellow"))
-            table.add_row(str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator)
+            table.add_row(*[str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator][:len(columns)])
         if self.attempts:
             table.move_cursor(row=min(max(row, 0), len(self.attempts) - 1))
         self._update_fit()
