@@ -163,6 +163,8 @@ def test_cli_mistakes_are_one_line_errors_not_tracebacks_or_a_screen(cli, files,
     assert r.returncode == 2 and "No such command 'nosuchcmd'" in r.stderr
     r = cli(files / "box.stl")  # a part, but no terminal to show the TUI on (the tests have no tty)
     assert r.returncode == 2 and "needs a terminal" in r.stderr and "workbench predict" in r.stderr
+    r = cli(files / "box.stl", "--units", "in")  # `workbench FILE` takes the units as `predict` does
+    assert r.returncode == 2 and "needs a terminal" in r.stderr
     r = cli("grid", files / "box.stl", "--png", tmp_path / "no" / "such" / "dir" / "x.png")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     missing = tmp_path / "no" / "such" / "dir" / "x.png"

@@ -196,6 +196,23 @@ async def test_small_square_is_too_open_and_a_plate_fully_covered(shapes_dir, no
         assert cell_text(table, "permeability", "grasp") == "no"
 
 
+async def test_a_file_opened_in_other_units_is_read_in_them(shapes_dir, no_training, tmp_path):
+    """`workbench part.stl --units in`: a 4 × 4 in plate is 101.6 mm square and covers the 95 mm porous area; read
+    as millimetres it would be a 4 mm speck."""
+    import trimesh
+    from textual.widgets import DataTable, Select
+
+    path = tmp_path / "plate_in.stl"
+    trimesh.creation.box((4.0, 4.0, 0.4)).export(path)
+    app = WorkbenchApp(file=str(path), units="in")
+    async with app.run_test(size=SIZE) as pilot:
+        assert app.screen.query_one("#units", Select).value == "in"
+        table = app.screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
+                         what="permeability")
+        assert cell_text(table, "permeability", "s_p") == "0.0%"
+
+
 async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes_dir, no_training):
     from textual.widgets import DataTable, Input
 

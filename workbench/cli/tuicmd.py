@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import click
 
+from .common import units_option
+
 
 @click.command()
 @click.argument("file", required=False, type=click.Path())
 @click.option("--gripper", "-g", "gripper_name", default=None, help="Active gripper (default: the one last made active in the TUI, else default).")
-def tui(file, gripper_name):
+@units_option
+def tui(file, gripper_name, units):
     """Start the terminal workbench (optionally assessing FILE)."""
     import sys
 
@@ -19,7 +22,7 @@ def tui(file, gripper_name):
         raise WorkbenchError(f"the terminal workbench needs a terminal{hint}")
     from ..tui.app import WorkbenchApp
 
-    app = WorkbenchApp(file=file, gripper_name=gripper_name)
+    app = WorkbenchApp(file=file, gripper_name=gripper_name, units=units)
     app.run()
     if app.return_code:  # the app stopped on an error (Textual has printed its traceback)
         raise SystemExit(app.return_code)

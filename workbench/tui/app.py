@@ -70,10 +70,10 @@ class WorkbenchApp(App):
           for mode, (key, label) in NAV.items()],
     ]
 
-    def __init__(self, file: str | None = None, gripper_name: str | None = None):
+    def __init__(self, file: str | None = None, gripper_name: str | None = None, units: str = "mm"):
         super().__init__()
         _start_resource_tracker()
-        self.file = file
+        self.file, self.units = file, units  # the part to assess first, and its file's units
         from ..workspace import settings
 
         # the gripper given on the command line, else the one last made active here, else `default`

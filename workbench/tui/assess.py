@@ -151,8 +151,10 @@ class AssessScreen(WorkbenchScreen):
             yield Input(placeholder="path to a mesh or point cloud, Enter to assess (ctrl+o: browse)", id="path",
                         compact=True)
             yield Label(" units ", classes="label")
-            yield Select([("mm", "mm"), ("m", "m"), ("in", "in")], value="mm", id="units", allow_blank=False,
-                         compact=True)
+            from ..geometry import UNITS_TO_MM
+
+            yield Select([(u, u) for u in UNITS_TO_MM], value=getattr(self.app, "units", None) or "mm", id="units",
+                         allow_blank=False, compact=True)
             yield Button("Browse", id="browse", compact=True)
         with Horizontal(classes="row"):
             yield Label("Gripper ", classes="label")
