@@ -48,10 +48,6 @@ def _no_wait_executor():
     return NoWait(thread_name_prefix="workbench-job")
 
 
-# worker groups whose loss on quitting costs nothing worth asking about: answers redone in seconds on demand
-QUICK_JOBS = {"assess", "object-grid"}
-
-
 class WorkbenchApp(App):
     TITLE = "Grip Workbench"
     CSS_PATH = "app.tcss"
@@ -171,11 +167,11 @@ class WorkbenchApp(App):
         assessment (redone in seconds from the part's path) and an object's grid preview are not counted."""
         from textual.worker import WorkerState
 
-        from .common import WorkbenchScreen
+        from .common import QUICK_GROUPS, WorkbenchScreen
 
         jobs = []
         for worker in self.workers:
-            if worker.state not in (WorkerState.PENDING, WorkerState.RUNNING) or worker.group in QUICK_JOBS:
+            if worker.state not in (WorkerState.PENDING, WorkerState.RUNNING) or worker.group in QUICK_GROUPS:
                 continue
             node = worker.node
             if isinstance(node, WorkbenchScreen):

@@ -316,7 +316,7 @@ class AssessScreen(WorkbenchScreen):
         self.notify(message, severity="error", timeout=6)
 
     # ------------------------------------------------------------------ workers
-    @thread_worker("assess")
+    @thread_worker("assess", ask_before_quit=False)
     def _load(self, run: int, path: str, units: str, g, dp_bar: float) -> None:
         from .. import assess, geometry
 
@@ -359,7 +359,7 @@ class AssessScreen(WorkbenchScreen):
             self.query_one("#detail", Static).update(
                 Text(f"first use: building the paper-training dataset{done} {message.text}", style="yellow"))
 
-    @thread_worker("assess")
+    @thread_worker("assess", ask_before_quit=False)
     def _predict(self, run: int, method, store: GridStore, g, dp_bar: float) -> None:
         from textual.worker import get_current_worker
 

@@ -193,12 +193,20 @@ def busy_jobs() -> int:
         return len(_jobs)
 
 
-def thread_worker(group: str, exclusive: bool = False):
+QUICK_GROUPS: set[str] = set()  # worker groups quitting may stop without asking (see `thread_worker`)
+
+
+def thread_worker(group: str, exclusive: bool = False, ask_before_quit: bool = True):
     """`@work(thread=True)` for the screens' long jobs: counted as a background job while it runs, and its
-    errors are the job's to report (each body catches and posts them), never the app's crash."""
+    errors are the job's to report (each body catches and posts them), never the app's crash.
+    `ask_before_quit=False`: a job whose loss costs nothing (redone in seconds on demand), so quitting while it
+    runs does not ask."""
     import functools
 
     from textual import work
+
+    if not ask_before_quit:
+        QUICK_GROUPS.add(group)
 
     def decorate(fn):
         @functools.wraps(fn)

@@ -209,7 +209,7 @@ class DataScreen(WorkbenchScreen):
         elif event.data_table.id == "grippers" and event.row_key is not None:
             self._show_gripper(event.row_key.value)
 
-    @thread_worker("object-grid", exclusive=True)
+    @thread_worker("object-grid", exclusive=True, ask_before_quit=False)
     def _load_grid(self, dataset: str, name: str) -> None:
         from textual.worker import get_current_worker
 
