@@ -27,6 +27,14 @@ async def wait_until(pilot, condition, timeout: float = 30.0, what: str = "condi
         await pilot.pause(0.05)
 
 
+async def switch_to(pilot, app, key: str):
+    """Press a screen's number key as an operator does (from the table, outside any text field); the new screen."""
+    app.screen.query_one("#methods").focus()
+    await pilot.press(key)
+    await pilot.pause(0.1)
+    return app.screen
+
+
 def plain(static) -> str:
     """What a Static shows, as plain text."""
     import io

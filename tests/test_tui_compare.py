@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from test_tui import SIZE, cell_text, plain, wait_until
+from test_tui import SIZE, cell_text, plain, switch_to, wait_until
 from workbench import plugins
 from workbench.hookspecs import hookimpl
 from workbench.methods import Method
@@ -103,10 +103,7 @@ def loo_rmse_n(names) -> float:
 async def run_compare(pilot, app, gate: bool):
     from textual.widgets import Checkbox, Select
 
-    app.screen.query_one("#methods").focus()
-    await pilot.press("3")
-    await pilot.pause(0.1)
-    screen = app.screen
+    screen = await switch_to(pilot, app, "3")
     screen.query_one("#dataset", Select).value = "lab"
     screen.query_one("#gate", Checkbox).value = gate
     screen.result = None
@@ -188,10 +185,7 @@ async def test_calibration_can_be_cancelled_and_writes_nothing(lab):
     SlowFit.steps = 3000  # 30 s unless cancelled
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("4")
-        await pilot.pause(0.1)
-        screen = app.screen
+        screen = await switch_to(pilot, app, "4")
         assert screen.query_one("#method", Select).value == "slowfit"
         screen.query_one("#dataset", Select).value = "lab"
         await pilot.press("f5")
@@ -216,10 +210,7 @@ async def test_calibration_accepted_is_written_to_the_gripper(lab):
     SlowFit.steps = 3
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("4")
-        await pilot.pause(0.1)
-        screen = app.screen
+        screen = await switch_to(pilot, app, "4")
         screen.query_one("#dataset", Select).value = "lab"
         await pilot.press("f5")
         await wait_until(pilot, lambda: screen.result is not None, what="calibration")
@@ -238,10 +229,7 @@ async def test_data_screen_shows_objects_with_measured_c_and_their_grid(lab):
 
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("5")
-        await pilot.pause(0.1)
-        screen = app.screen
+        screen = await switch_to(pilot, app, "5")
         assert screen.query_one("#dataset", Select).value == "lab"
         table = screen.query_one("#objects", DataTable)
         assert [r.value for r in table.rows] == list(MEASURED)
@@ -273,10 +261,7 @@ async def test_building_the_paper_dataset_can_be_cancelled(fresh_home, monkeypat
     monkeypatch.setattr(datasets, "generate", slow_generate)
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("5")
-        await pilot.pause(0.1)
-        screen = app.screen
+        screen = await switch_to(pilot, app, "5")
         await pilot.press("ctrl+b")
         bar = screen.query_one("#progress", ProgressBar)
         await wait_until(pilot, lambda: (bar.progress or 0) >= 1, what="first object built")
@@ -334,10 +319,7 @@ async def test_calibrating_twice_replaces_the_curve(lab):
     CountingFit.runs = 0
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("4")
-        await pilot.pause(0.1)
-        screen = app.screen
+        screen = await switch_to(pilot, app, "4")
         screen.query_one("#dataset", Select).value = "lab"
         box = screen.query_one("#curve-box")
         await calibrate_once(pilot, screen, "countingfit", expect_run=1)
@@ -397,10 +379,7 @@ async def test_compare_progress_says_which_method_and_fold(lab):
     SlowFit.steps = 40  # 0.4 s a fit, 5 fits
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("3")
-        await pilot.pause(0.1)
-        screen = app.screen
+        screen = await switch_to(pilot, app, "3")
         screen.query_one("#dataset", Select).value = "lab"
         status = screen.query_one("#status", Static)
         bar = screen.query_one("#progress", ProgressBar)
