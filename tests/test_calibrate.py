@@ -274,3 +274,17 @@ def test_cli_calibrate_shows_any_methods_own_settings(cli, tiny_dataset, tmp_pat
     assert r.returncode == 0, r.stderr
     assert "bandwidth mm" in r.stdout and "7.5" in r.stdout and "flat" in r.stdout
     assert "Z_grasp" not in r.stdout and "z_grasp" not in r.stdout
+
+
+def test_the_rmse_curve_legend_is_valid_markup_for_every_fit():
+    """The TUI renders the legend with rich markup: a colour name rich does not know crashed the app."""
+    from rich.style import Style
+    from rich.text import Text
+
+    from workbench import plots
+
+    legend = plots.rmse_curve_legend({name: [1.0] for name in plots.FIT_COLOURS}, 95.0)
+    text = Text.from_markup(legend)
+    for span in text.spans:
+        Style.parse(str(span.style))  # raises for a colour rich does not know, as the TUI's render did
+    assert all(name in text.plain for name in plots.FIT_COLOURS) and "95 mm porous area" in text.plain

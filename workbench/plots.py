@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 
-FIT_COLOURS = {"unmodified": "orange", "linear": "cyan", "quadratic": "magenta"}
+FIT_COLOURS = {"unmodified": "orange", "linear": "cyan", "quadratic": "magenta"}  # plotext's names
+RICH_COLOURS = {"orange": "orange1"}  # the same colours in rich markup, where they are named otherwise
 
 
 def draw_rmse_curve(plt, diameters_mm, curves_n: dict, best: dict | None = None, porous_mm: float | None = None,
@@ -38,7 +39,8 @@ def draw_rmse_curve(plt, diameters_mm, curves_n: dict, best: dict | None = None,
 
 def rmse_curve_legend(curves_n: dict, porous_mm: float | None = None) -> str:
     """The line under (or beside) an RMSE curve that says which colour is which fit."""
-    lines = ", ".join(f"[{FIT_COLOURS.get(n, 'white')}]━ {n}[/]" for n in curves_n)
+    lines = ", ".join(f"[{RICH_COLOURS.get(c, c)}]━ {n}[/]" for n, c in ((n, FIT_COLOURS.get(n, "white"))
+                                                                          for n in curves_n))
     return lines + ", x the best" + (f", grey line the {porous_mm:g} mm porous area" if porous_mm else "")
 
 
