@@ -153,6 +153,14 @@ def test_loading_a_sparse_cloud_warns(tmp_path):
     assert any("sparse point cloud" in n for n in noted)
     _, noted = geometry.load_noting(dense)
     assert not noted
+    # a stereo camera's regular lattice at 0.7 mm: one or two points per 1 mm cell and no gap, so no warning
+    lattice = tmp_path / "lattice.xyz"
+    x, y = np.meshgrid(np.arange(-40, 40, 0.7), np.arange(-40, 40, 0.7))
+    np.savetxt(lattice, np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 3.0)]))
+    geom, noted = geometry.load_noting(lattice)
+    assert not noted
+    g = builders.build(geom, GridParams())
+    assert g.meta["gaps_filled"] == 0 and g.s_a_permeability(70) == 0.0
 
 
 def test_a_tiny_part_in_mm_warns_it_may_be_in_inches(tmp_path):

@@ -139,6 +139,17 @@ def points_per_cell(count: np.ndarray) -> float:
     return lam
 
 
+_NEIGHBOURS = [(dy, dx) for dy in (0, 1, 2) for dx in (0, 1, 2) if (dy, dx) != (1, 1)]  # offsets in a padded grid
+
+
+def sampling_gaps(occupied: np.ndarray) -> np.ndarray:
+    """The empty cells with at least GAP_NEIGHBOURS of their 8 neighbours occupied."""
+    ny, nx = occupied.shape
+    o = np.pad(occupied, 1, constant_values=False)
+    n_occ = sum(o[dy:dy + ny, dx:dx + nx].astype(np.int32) for dy, dx in _NEIGHBOURS)
+    return ~occupied & (n_occ >= GAP_NEIGHBOURS)
+
+
 def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) -> int:
     """Give empty cells of a sparse cloud that are nearly surrounded by surface the median height of their
     occupied neighbours (in place); returns how many were filled. Points land in cells by chance, so at λ points
@@ -149,17 +160,14 @@ def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) ->
     if lam > 0 and math.exp(-lam) < GAP_MIN_EXPECTED:
         return 0
     filled = 0
+    ny, nx = count.shape
     for _ in range(GAP_PASSES):
         occ = count >= min_count
-        h = np.pad(np.where(occ, height, np.nan), 1, constant_values=np.nan)
-        o = np.pad(occ, 1, constant_values=False)
-        ny, nx = occ.shape
-        shifts = [(dy, dx) for dy in (0, 1, 2) for dx in (0, 1, 2) if (dy, dx) != (1, 1)]
-        n_occ = sum(o[dy:dy + ny, dx:dx + nx].astype(np.int32) for dy, dx in shifts)
-        gap = ~occ & (n_occ >= GAP_NEIGHBOURS)
+        gap = sampling_gaps(occ)
         if not gap.any():
             break
-        stack = np.stack([h[dy:dy + ny, dx:dx + nx][gap] for dy, dx in shifts])
+        h = np.pad(np.where(occ, height, np.nan), 1, constant_values=np.nan)
+        stack = np.stack([h[dy:dy + ny, dx:dx + nx][gap] for dy, dx in _NEIGHBOURS])
         height[gap] = np.nanmedian(stack, axis=0)
         count[gap] = min_count
         filled += int(gap.sum())

@@ -116,22 +116,22 @@ SMALL_PART_UNITS = 20.0  # under this in every direction a part in mm is tiny fo
 
 
 def _warn_if_sparse(geom: Geometry, path) -> None:
-    """A cloud with few points per mm² grids with chance holes (the grid builder fills isolated ones): say so."""
-    from .builders import points_per_cell
+    """A cloud too sparse for 1 mm cells leaves some empty by chance, nearly surrounded by points (the grid
+    builder fills these sampling gaps): say so when they are more than 1 % of the surface. A regular lattice,
+    however coarse its count per cell, leaves none and gets no warning."""
+    from .builders import sampling_gaps
 
     v = geom.vertices
     ix = np.floor(v[:, 0] - v[:, 0].min()).astype(np.int64)
     iy = np.floor(v[:, 1] - v[:, 1].min()).astype(np.int64)
-    nx = int(ix.max()) + 1
-    if nx * (int(iy.max()) + 1) > 25_000_000:
+    nx, ny = int(ix.max()) + 1, int(iy.max()) + 1
+    if nx * ny > 25_000_000:
         return
-    lam = points_per_cell(np.bincount(iy * nx + ix))
-    expected = float(np.exp(-lam))
-    if expected > 0.01:
-        density = (f"about {lam:.1f} points per mm² of surface: about {expected:.0%} of it" if lam > 0 else
-                   "at most one point per mm² of surface: much of it")
-        warnings.warn(f"{path}: sparse point cloud, {density} would grid as holes at 1 mm cells by chance; empty "
-                      "cells nearly surrounded by surface are filled as sampling gaps (a denser cloud is exact)",
+    occupied = np.bincount(iy * nx + ix, minlength=nx * ny).reshape(ny, nx) > 0
+    share = float(sampling_gaps(occupied).sum()) / max(int(occupied.sum()), 1)
+    if share > 0.01:
+        warnings.warn(f"{path}: sparse point cloud: {share:.0%} of its surface's 1 mm cells get no point though "
+                      "nearly surrounded by points; the grid fills these sampling gaps (a denser cloud is exact)",
                       InputWarning, stacklevel=2)
 
 
