@@ -94,6 +94,12 @@ def test_a_plugin_that_raises_is_that_methods_error_only(cli, shapes_dir, tmp_pa
     assert preds["permeability"]["error"] is None and preds["permeability"]["graspable"] is True
     r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "-m", "permeability", env={**env, "COLUMNS": "200"})
     assert r.returncode == 0 and "division by zero in plugin" in r.stdout
+    # when no method asked answers, the part failed: exit 2, alone and in a batch
+    r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "--json", env=env)
+    assert r.returncode == 2 and "no method answered" in r.stderr
+    assert "ZeroDivisionError" in json.loads(r.stdout)[0]["predictions"]["boom"]["error"]
+    r = cli("predict", shapes_dir / "plate.stl", "-m", "boom", "--jobs", "1", "--json", env=env)
+    assert r.returncode == 2
 
 
 def test_two_threads_wanting_the_same_fit_share_one():

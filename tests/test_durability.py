@@ -14,6 +14,7 @@ import pytest
 import trimesh
 
 from workbench import doctor
+from workbench.errors import WorkbenchError
 from workbench.store import Store
 
 
@@ -76,6 +77,9 @@ def test_backup_while_writing_is_consistent(workspace_with_part, tmp_path):
     assert json.loads((out / "backup.json").read_text())["objects"] == 1
     with pytest.raises(Exception):
         doctor.backup(out)  # never overwrites an existing backup
+    with pytest.raises(WorkbenchError, match="inside the workspace"):
+        doctor.backup(workspace_with_part / "backups" / "today")
+    assert not (workspace_with_part / "backups").exists()
 
 
 def test_doctor_finds_and_repairs(workspace_with_part):

@@ -194,3 +194,9 @@ def test_a_warning_is_on_stderr_and_in_the_json_for_one_file_as_for_a_batch(cli,
             env={"WORKBENCH_HOME": str(tmp_path / "home")})
     assert r.returncode == 0 and "probably in metres" in r.stderr
     assert any("probably in metres" in w for w in json.loads(r.stdout)[0]["warnings"])
+
+
+def test_jobs_must_be_at_least_one(cli, files):
+    for cmd in ("predict", "place"):
+        r = cli(cmd, files / "box.stl", "--jobs", "0")
+        assert r.returncode == 2 and "--jobs" in r.stderr

@@ -104,6 +104,8 @@ def backup(out: str | Path) -> dict:
 
     home = workspace.home()
     out = Path(out)
+    if out.resolve().is_relative_to(home.resolve()):  # a copy inside the workspace would copy itself next time
+        raise WorkbenchError(f"{out}: is inside the workspace {home}; back it up to somewhere else")
     if out.exists() and any(out.iterdir()):
         raise WorkbenchError(f"{out}: exists and is not empty")
     out.mkdir(parents=True, exist_ok=True)

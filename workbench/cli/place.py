@@ -16,7 +16,7 @@ from .common import echo_json, gripper_option, json_option, units_option
 @click.option("--mass", "mass_kg", type=float, default=None, help="Part mass in kg (gives min_dp_bar).")
 @click.option("--safety", type=float, default=2.0, show_default=True, help="Safety factor on the weight.")
 @click.option("--png", type=click.Path(dir_okay=False), default=None, help="Write the force map as a PNG.")
-@click.option("--jobs", "-j", type=int, default=None, help="Worker processes (default: all cores).")
+@click.option("--jobs", "-j", type=click.IntRange(1), default=None, help="Worker processes (default: all cores).")
 @click.option("--gate/--no-gate", default=True, show_default=True,
               help="Gate each position with the permeability check of the porous area there (paper 4.6).")
 @units_option

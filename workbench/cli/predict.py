@@ -14,7 +14,7 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--dp", "dp_bar", type=float, default=None, help="Pressure difference in bar (default: the gripper's maximum).")
 @units_option
 @json_option
-@click.option("--jobs", "-j", type=int, default=None, help="Worker processes for a batch (default: all cores).")
+@click.option("--jobs", "-j", type=click.IntRange(1), default=None, help="Worker processes for a batch (default: all cores).")
 @click.option("--executor", type=click.Choice(["local", "serial", "dask"]), default=None,
               help="Where batch work runs: local processes (default), serially, or a Dask LocalCluster.")
 @click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="Run a batch on an existing Dask cluster.")
@@ -61,6 +61,9 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         results.append(res)
         if not as_json:
             _print_table(res, g)
+        if _no_answer(res):
+            failed += 1
+            click.echo(f"workbench: error: {path}: no method answered (each one's error is in its row)", err=True)
     if as_json:
         echo_json(results)
     if failed:
@@ -99,6 +102,8 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
                 failed += 1
                 if not as_json:
                     click.echo(f"workbench: error: {res['error']}", err=True)
+            elif _no_answer(res):
+                failed += 1
             if as_json:
                 sys.stdout.write(json.dumps(_jsonable(res)) + "\n")
                 sys.stdout.flush()
@@ -111,6 +116,12 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
                 _print_table(res, g)
     if failed:
         raise SystemExit(2)
+
+
+def _no_answer(res: dict) -> bool:
+    """Every method asked for this part failed: the part failed, whatever the rows say."""
+    preds = list((res.get("predictions") or {}).values())
+    return bool(preds) and all((p.get("error") if isinstance(p, dict) else p.error) for p in preds)
 
 
 def _note(p) -> str:
