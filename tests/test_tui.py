@@ -371,6 +371,8 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
         assert data["diameter_mm"] == 120 and data["porous_diameter_mm"] == 80
         assert data["a_tmax_mm2"] == pytest.approx(np.pi * 60**2)  # recomputed from the new diameter
         assert gripper_mod.get("soft-membrane").dp_max_bar == 0.42
+        # a 120 mm cushion is another gripper: default's calibrations are not its own
+        assert not data.get("methods") and not data.get("intervals")
         # Enter on the new row makes it the active gripper, shown in the top bar and on the assess screen
         assert table.get_row_at(table.cursor_row)[1] == "soft-membrane"
         await pilot.press("enter")
@@ -392,6 +394,27 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
     async with app.run_test(size=SIZE) as pilot:
         await pilot.pause(0.1)
         assert app.gripper_name == "default"
+
+
+async def test_a_copy_differing_only_in_settings_keeps_the_calibrations(fresh_home):
+    """A stricter threshold or a lower Δp limit does not change C_combined: the copy keeps default's tables."""
+    from textual.widgets import DataTable, Input, TabbedContent
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await switch_to(pilot, app, "5")
+        screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
+        await pilot.pause(0.1)
+        screen.query_one("#grippers", DataTable).focus()
+        await pilot.press("c")
+        await pilot.pause(0.2)
+        form = app.screen
+        form.query_one("#f-name", Input).value = "strict"
+        form.query_one("#f-threshold_c", Input).value = "0.25"
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.2)
+    data = tomllib.loads((fresh_home / "grippers" / "strict.toml").read_text())
+    assert data["threshold_c"] == 0.25 and "acs" in data["methods"] and "acs" in data["intervals"]
 
 
 async def test_file_browser_is_rooted_at_the_working_directory(shapes_dir, tmp_path, monkeypatch, no_training):

@@ -19,6 +19,24 @@ from .errors import ConfigError
 SHIPPED_DIR = Path(__file__).parent / "grippers"
 
 
+# a change in any of these is another gripper to the part: its C_combined must be measured again, so a calibration
+# (fitted on the old one's results) does not carry over to it
+PHYSICAL_FIELDS = ("diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "membrane", "granulate", "filling")
+
+
+def physical_changes(old: "Gripper", new: "Gripper") -> list[str]:
+    """The PHYSICAL_FIELDS in which `new` differs from `old` (numbers to 1e-9 relative)."""
+    changed = []
+    for key in PHYSICAL_FIELDS:
+        a, b = getattr(old, key), getattr(new, key)
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+            if not math.isclose(a, b, rel_tol=1e-9):
+                changed.append(key)
+        elif (a or "").strip() != (b or "").strip():
+            changed.append(key)
+    return changed
+
+
 @dataclass
 class Gripper:
     name: str

@@ -30,7 +30,7 @@ GRIPPER_FIELDS = [  # (key, label) of the fields an operator edits; `methods` (c
 ]
 NUMBER_FIELDS = {"diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar", "threshold_c",
                  "gate_max_porous_permeability"}
-COPIED_TABLES = ("methods", "intervals")  # calibrations: kept as they are by an edit or a copy
+COPIED_TABLES = ("methods", "intervals")  # calibrations: kept by an edit or a copy unless the gripper changes physically
 
 
 class BuildDone(Message):
@@ -392,7 +392,7 @@ class DataScreen(WorkbenchScreen):
 
     def _edit(self, g, copy: bool) -> None:
         from ..errors import WorkbenchError
-        from ..gripper import available
+        from ..gripper import available, physical_changes
         from .dialogs import FormDialog
 
         initial = {}
@@ -416,8 +416,16 @@ class DataScreen(WorkbenchScreen):
             return None
 
         def done(values: dict | None) -> None:
-            if values:
-                self._save_gripper(gripper_from_form(values, tables))
+            if not values:
+                return
+            new = gripper_from_form(values, tables)
+            changed = physical_changes(g, new)
+            if changed and any(tables.values()):
+                # another cushion, membrane or filling: the old calibrations say nothing about it
+                new = gripper_from_form(values, {})
+                self.notify(f"calibrations of {g.name} not carried over ({', '.join(changed)} changed): register "
+                            f"results for {new.name} and calibrate it", severity="warning", timeout=10)
+            self._save_gripper(new)
 
         title = f"New gripper from {g.name}" if copy else f"Edit gripper {g.name} (saved in the workspace)"
         self.app.push_screen(FormDialog(title, [(k, label, initial[k]) for k, label in form_fields()], check),
