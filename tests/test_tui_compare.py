@@ -394,3 +394,52 @@ async def test_compare_progress_says_which_method_and_fold(lab):
         assert bar.progress == 7  # slowfit's second fold (step 8 of 10) is running
         await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="comparison")
         assert plain(status).startswith("4 training, 0 validation objects")
+
+
+class StubbornFit(SlowFit):
+    """A fit with a long step that does not look at cancel (as a solver call): cancelling waits for it."""
+
+    name = "stubbornfit"
+    in_long_step = False
+
+    def fit(self, training, gripper, progress=None):
+        for i in range(5):
+            time.sleep(0.01)
+            if progress:
+                progress(i, 10, "warming up")
+        StubbornFit.in_long_step = True
+        time.sleep(2.5)
+        StubbornFit.in_long_step = False
+        if progress:
+            progress(5, 10, "warming up")  # raises Cancelled once cancelled
+        return Mean.fit(self, training, gripper)
+
+
+async def test_compare_keeps_saying_it_is_cancelling_until_the_run_ends(lab):
+    """After Escape the status said "cancelling after the current step …" for less than a second: the 1 s ticker
+    (and the progress messages) wrote the run's position over it."""
+    import asyncio
+
+    from textual.widgets import Select, Static
+
+    install_methods(StubbornFit)
+    StubbornFit.in_long_step = False
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await switch_to(pilot, app, "3")
+        screen.query_one("#dataset", Select).value = "lab"
+        status = screen.query_one("#status", Static)
+        await pilot.press("f5")
+        await wait_until(pilot, lambda: StubbornFit.in_long_step, what="the long step")
+        await pilot.press("escape")
+        await pilot.pause(0.05)
+        loop = asyncio.get_running_loop()
+        end = loop.time() + 1.6  # past the ticker's next two ticks, still within the long step
+        seen = []
+        while loop.time() < end and StubbornFit.in_long_step:
+            seen.append(plain(status))
+            await pilot.pause(0.05)
+        assert len(seen) > 10 and all(s.startswith("cancelling after the current step") for s in seen), seen
+        assert seen[-1].endswith("elapsed")
+        await wait_until(pilot, lambda: "cancelled after" in plain(status), what="cancelled")
+        assert screen.result is None

@@ -303,3 +303,156 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
 def cell_text_of(table, row: int, col_key: str) -> str:
     value = table.get_cell(table.coordinate_to_cell_key((row, 0)).row_key, col_key)
     return value.plain if hasattr(value, "plain") else str(value)
+
+
+# ----------------------------------------------------------------------------- changing object or gripper
+
+
+@pytest.fixture
+def two_objects(lab_object, shapes_dir):
+    """lab/square60 and lab/plate, and a second gripper `small` (100 mm, so another A_tmax)."""
+    from workbench import gripper as gripper_mod
+
+    with Store() as s:
+        s.add_object("lab", "plate", shapes_dir / "plate.stl", category="flat", split="validation")
+    gripper_mod.save(gripper_mod.Gripper("small", diameter_mm=100.0, porous_diameter_mm=60.0))
+    return ("lab", "square60"), ("lab", "plate")
+
+
+def stored(obj: str, grip: str = "default") -> list[tuple[float, float]]:
+    with Store() as s:
+        return [(r["dp_bar"], r["force_n"]) for r in s.attempts(obj, grip, dataset="lab")]
+
+
+async def change_select(pilot, screen, which: str, value):
+    from textual.widgets import Select
+
+    screen.query_one(which, Select).value = value
+    await pilot.pause(0.2)
+
+
+@pytest.mark.parametrize("which", ["#object", "#gripper"])
+async def test_changing_object_or_gripper_with_unsaved_attempts_asks_and_stay_keeps_them(two_objects, which):
+    """An unsaved attempt typed for one object moved silently to the next object (or gripper) chosen, and ctrl+s
+    then saved it for that one: now the operator is asked, and Stay puts the selection back without asking
+    again."""
+    from textual.widgets import Select
+
+    from workbench.tui.dialogs import UnsavedDialog
+
+    square, plate = two_objects
+    other = plate if which == "#object" else "small"
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        await type_attempt(pilot, screen, square, "0.35", "140")
+        fit_before = plain(screen.query_one("#fit"))
+        await change_select(pilot, screen, which, other)
+        dialog = app.screen
+        assert isinstance(dialog, UnsavedDialog)
+        text = plain(dialog.query_one("#unsaved-text"))
+        assert "1 unsaved attempt of lab/square60 with default" in text
+        assert ("lab/plate with default" if which == "#object" else "lab/square60 with small") in text
+        assert all(any(str(b.label) in line for line in screen_lines(app)) for b in dialog.query("Button"))
+        await pilot.press("enter")  # the focus starts on Stay: a stray Enter loses nothing
+        await pilot.pause(0.2)
+        assert app.screen is screen  # asked once: putting the selection back asks nothing
+        assert screen.query_one("#object", Select).value == square
+        assert screen.query_one("#gripper", Select).value == "default"
+        assert [(a.dp_bar, a.force_n, a.saved_id) for a in screen.attempts] == [(0.35, 140.0, None)]
+        assert plain(screen.query_one("#fit")) == fit_before  # C with the default gripper's A_tmax still
+        await pilot.press("ctrl+s")
+        await wait_until(pilot, lambda: screen.attempts and screen.attempts[0].saved_id, what="saved")
+    assert stored("square60") == [(0.35, 140.0)]
+    assert stored("plate") == [] and stored("square60", "small") == []
+
+
+@pytest.mark.parametrize("which", ["#object", "#gripper"])
+async def test_changing_object_or_gripper_can_save_the_attempts_where_they_were_typed(two_objects, which):
+    from textual.widgets import Select
+
+    from workbench.tui.dialogs import UnsavedDialog
+
+    square, plate = two_objects
+    other = plate if which == "#object" else "small"
+    with Store() as s:  # the other one's history is shown after the switch, without the new attempt
+        s.add_attempts(*(("plate", "default") if which == "#object" else ("square60", "small")),
+                       [(0.2, 50.0)], "earlier", dataset="lab")
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        await type_attempt(pilot, screen, square, "0.35", "140")
+        await change_select(pilot, screen, which, other)
+        assert isinstance(app.screen, UnsavedDialog)
+        await pilot.press("s")
+        await pilot.pause(0.3)
+        assert app.screen is screen
+        assert screen.query_one(which, Select).value == other
+        assert [(a.dp_bar, a.force_n, a.saved_id is not None) for a in screen.attempts] == [(0.2, 50.0, True)]
+        await pilot.press("ctrl+s")  # nothing new to save for the other one
+        await pilot.pause(0.2)
+    assert stored("square60") == [(0.35, 140.0)]
+    assert stored("plate") == ([(0.2, 50.0)] if which == "#object" else [])
+    assert stored("square60", "small") == ([] if which == "#object" else [(0.2, 50.0)])
+
+
+@pytest.mark.parametrize("which", ["#object", "#gripper"])
+async def test_changing_object_or_gripper_can_discard_the_attempts(two_objects, which):
+    from textual.widgets import Select
+
+    from workbench.tui.dialogs import UnsavedDialog
+
+    square, plate = two_objects
+    other = plate if which == "#object" else "small"
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        await type_attempt(pilot, screen, square, "0.35", "140")
+        await change_select(pilot, screen, which, other)
+        assert isinstance(app.screen, UnsavedDialog)
+        await pilot.press("d")
+        await pilot.pause(0.3)
+        assert app.screen is screen
+        assert screen.query_one(which, Select).value == other
+        assert screen.attempts == []
+        # and back: nothing is unsaved now, so nothing asks
+        await change_select(pilot, screen, which, square if which == "#object" else "default")
+        assert app.screen is screen
+        assert screen.attempts == []
+    assert stored("square60") == [] and stored("plate") == [] and stored("square60", "small") == []
+
+
+async def test_attempts_typed_before_any_object_is_chosen_go_to_the_object_chosen(two_objects):
+    from workbench.tui.register import Attempt
+
+    square, _ = two_objects
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        screen.attempts.append(Attempt(0.3, 120.0))
+        screen._refresh()
+        await change_select(pilot, screen, "#object", square)
+        assert app.screen is screen  # not typed for any other object: nothing to ask
+        assert [a.saved_id for a in screen.attempts] == [None]
+        await pilot.press("ctrl+s")
+        await wait_until(pilot, lambda: screen.attempts[0].saved_id, what="saved")
+    assert stored("square60") == [(0.3, 120.0)]
+
+
+async def test_add_part_form_takes_the_first_keys_typed(fresh_home, shapes_dir):
+    """The form opened with no field focused: what the operator typed first went nowhere."""
+    from textual.widgets import Input
+
+    from workbench.tui.dialogs import FormDialog
+
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        app.assessed_path = str(shapes_dir / "plate.stl")
+        await open_register(pilot, app)
+        await pilot.press("ctrl+n")
+        await pilot.pause(0.2)
+        form = app.screen
+        assert isinstance(form, FormDialog)
+        assert app.focused is form.query_one("#f-name", Input)
+        await pilot.press(*"disc")  # the initial name is selected: typing replaces it
+        assert form.query_one("#f-name", Input).value == "disc"

@@ -36,12 +36,15 @@ class RunProgress:
     def __init__(self, start: float | None = None):
         self.start = time.monotonic() if start is None else start
         self.text = ""
+        self.cancelling = False  # cancel asked for: the run stops after its current step
 
     def elapsed(self, now: float | None = None) -> str:
         s = int((time.monotonic() if now is None else now) - self.start)
         return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
     def describe(self, now: float | None = None) -> str:
+        if self.cancelling:  # the progress of a run that is stopping is no news: say it is stopping
+            return f"cancelling after the current step … · {self.elapsed(now)} elapsed"
         return f"{self.text or 'starting …'} · {self.elapsed(now)} elapsed"
 
 
@@ -166,7 +169,12 @@ class CompareScreen(WorkbenchScreen):
         for w in self.workers:
             if w.group == "compare" and not w.is_finished:
                 w.cancel()
-                self.query_one("#status", Static).update("cancelling after the current step …")
+                if self._run is not None:
+                    # the ticker and the progress messages keep showing this until the run ends
+                    self._run.cancelling = True
+                    self._show_position()
+                else:
+                    self.query_one("#status", Static).update("cancelling after the current step …")
 
     @thread_worker("compare")
     def _compare(self, g, dataset, fast: bool, gate: bool) -> None:

@@ -1,4 +1,5 @@
-"""Modal dialogs: confirm, ask before quitting, ask for a path, browse for a part file, edit a form of fields."""
+"""Modal dialogs: confirm, ask before quitting or before leaving unsaved work, ask for a path, browse for a part
+file, edit a form of fields."""
 
 from __future__ import annotations
 
@@ -68,6 +69,46 @@ class QuitDialog(ModalScreen[str]):
                     yield Button("Save and quit (s)", id="save", variant="primary", compact=True)
                 yield Button("Quit without saving (d)" if self.unsaved else "Quit anyway (d)", id="discard",
                              variant="error", compact=True)
+                yield Button("Stay (esc)", id="cancel", compact=True)
+
+    def on_mount(self) -> None:
+        self.query_one("#cancel", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        self.action_answer(event.button.id)
+
+    def action_answer(self, choice: str) -> None:
+        if choice == "save" and not self.can_save:
+            return
+        self.dismiss(choice)
+
+
+class UnsavedDialog(ModalScreen[str]):
+    """Leaving unsaved work behind (another object or gripper chosen): "save" (save it where it belongs, then go
+    on), "discard" (go on without it) or "cancel" (stay). `s`, `d` and Escape/`n` answer; the focus starts on
+    Stay, so a stray Enter loses nothing."""
+
+    BINDINGS = [
+        Binding("s", "answer('save')", "Save, then switch", id="unsaved.save"),
+        Binding("d", "answer('discard')", "Discard", id="unsaved.discard"),
+        Binding("n,escape", "answer('cancel')", "Stay", id="unsaved.cancel"),
+    ]
+
+    def __init__(self, title: str, text: str, can_save: bool, save: str = "Save, switch",
+                 discard: str = "Discard, switch"):
+        super().__init__(classes="dialog-screen")
+        self.title_text, self.text, self.can_save = title, text, can_save
+        self.save_label, self.discard_label = save, discard
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog", id="unsaved-dialog"):
+            yield Label(self.title_text, classes="dialog-title")
+            yield Static(self.text, classes="dialog-text", id="unsaved-text")
+            with Horizontal(classes="dialog-buttons"):
+                if self.can_save:
+                    yield Button(f"{self.save_label} (s)", id="save", variant="primary", compact=True)
+                yield Button(f"{self.discard_label} (d)", id="discard", variant="error", compact=True)
                 yield Button("Stay (esc)", id="cancel", compact=True)
 
     def on_mount(self) -> None:
@@ -192,6 +233,12 @@ class FormDialog(ModalScreen[dict | None]):
             with Horizontal(classes="dialog-buttons"):
                 yield Button(f"{self.save_label} (ctrl+s)", id="save", variant="primary", compact=True)
                 yield Button("Cancel (esc)", id="cancel", compact=True)
+
+    def on_mount(self) -> None:
+        # the first field has the focus: what the operator types first goes into the form
+        first = next((i for i in self.query(Input) if not i.disabled), None)
+        if first is not None:
+            first.focus()
 
     def values(self) -> dict:
         return {key: self.query_one(f"#f-{key}", Input).value for key, _, _ in self.fields}

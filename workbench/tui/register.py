@@ -101,6 +101,10 @@ class RegisterScreen(WorkbenchScreen):
         super().__init__()
         self.attempts: list[Attempt] = []
         self._fit = None
+        # the (object, gripper) the table shows, which the unsaved attempts were typed for; the Selects may
+        # differ while the operator is asked what becomes of unsaved attempts (see `_follow_selection`)
+        self._shown: tuple[tuple[str, str] | None, str | None] = (None, None)
+        self._asking = False  # the UnsavedDialog of a selection change is open
 
     def compose_body(self) -> ComposeResult:
         with Horizontal(classes="row"):
@@ -195,10 +199,15 @@ class RegisterScreen(WorkbenchScreen):
         select.set_options(options)
         if current in [v for _, v in options]:
             select.value = current
-        self._load_history()
+        self._follow_selection(reload=True)
 
     def _selection(self) -> tuple[tuple[str, str] | None, str | None]:
-        """((dataset, object), gripper) chosen, each None when nothing is."""
+        """((dataset, object), gripper) the table shows and the unsaved attempts belong to, each None when
+        nothing is; what the Selects show may differ while the operator is asked about unsaved attempts."""
+        return self._shown
+
+    def _chosen(self) -> tuple[tuple[str, str] | None, str | None]:
+        """((dataset, object), gripper) the Selects show, each None when nothing is."""
         obj = self.query_one("#object", Select).value
         grip = self.query_one("#gripper", Select).value
         return (obj if isinstance(obj, tuple) else None, grip if isinstance(grip, str) else None)
@@ -206,15 +215,84 @@ class RegisterScreen(WorkbenchScreen):
     @on(Select.Changed, "#object")
     @on(Select.Changed, "#gripper")
     def _selection_changed(self) -> None:
-        self._load_history()
+        self._follow_selection()
+
+    def _follow_selection(self, reload: bool = False) -> None:
+        """Show the attempts of the object and gripper the Selects show. Unsaved attempts never move to another
+        object or gripper: the operator is asked first (save them where they were typed, discard them, or
+        stay). The Selects' values are read now, not taken from the event: filling a Select posts changes
+        through a blank value, and putting a value back posts one too, which then asks nothing."""
+        chosen = self._chosen()
+        if chosen == self._shown:
+            if reload:
+                self._load_history()
+            return
+        new = [a for a in self.attempts if a.saved_id is None]
+        old_obj, old_grip = self._shown
+        if not new or (old_obj is None and old_grip == chosen[1]):
+            # nothing unsaved; or attempts typed before any object was chosen: they are for the one chosen now
+            self._load_history()
+            return
+        if self._asking:
+            return  # the open question is answered for whatever the Selects show then
+        self._asking = True
+        self.app.push_screen(self._unsaved_dialog(len(new), chosen), self._switch_answered)
+
+    def _unsaved_dialog(self, n: int, chosen: tuple[tuple[str, str] | None, str | None]):
+        from .dialogs import UnsavedDialog
+
+        def where(obj, grip) -> str:
+            return f"{'/'.join(obj) if obj else 'no object'} with {grip or 'no gripper'}"
+
+        old_obj, old_grip = self._shown
+        can_save = bool(old_obj and old_grip)
+        text = (f"{n} unsaved attempt{'s' if n > 1 else ''} of {where(old_obj, old_grip)}"
+                + ("" if can_save else " (no object chosen: cannot be saved)") + ".\n"
+                + ("Save them there, or discard them," if can_save else "Discard them")
+                + f" before showing {where(*chosen)}?")
+        return UnsavedDialog("Switch with unsaved attempts?", text, can_save)
+
+    def _switch_answered(self, choice: str | None) -> None:
+        self._asking = False
+        if choice == "save":
+            problem = self.save_unsaved_work()  # for the object and gripper they were typed for
+            if problem:
+                self.notify(f"not saved, not switched: {problem}", severity="error", timeout=10)
+                self._restore_selection()
+                return
+            self._follow_selection()  # nothing unsaved now (a no-op if saving already showed the new choice)
+        elif choice == "discard":
+            n = sum(a.saved_id is None for a in self.attempts)
+            self.attempts = [a for a in self.attempts if a.saved_id is not None]
+            self.notify(f"{n} unsaved attempt{'s' if n > 1 else ''} discarded", timeout=4)
+            self._follow_selection(reload=True)
+        else:
+            self._restore_selection()
+
+    def _restore_selection(self) -> None:
+        """Put the Selects back on the object and gripper shown (their change events then match and ask
+        nothing)."""
+        from textual.widgets.select import InvalidSelectValueError
+
+        obj, grip = self._shown
+        for select, value in ((self.query_one("#object", Select), obj), (self.query_one("#gripper", Select), grip)):
+            try:
+                if value is None:
+                    if select._allow_blank:
+                        select.clear()
+                elif select.value != value:
+                    select.value = value
+            except InvalidSelectValueError:  # gone from the choices meanwhile
+                self.notify(f"{value} is no longer offered", severity="warning")
 
     def _load_history(self) -> None:
-        """Saved attempts of the object with the gripper, kept ahead of the unsaved ones."""
+        """Saved attempts of the object with the gripper the Selects show, kept ahead of the unsaved ones (which
+        are then theirs: callers ask the operator first when those were typed for another)."""
         from ..errors import WorkbenchError
 
         new = [a for a in self.attempts if a.saved_id is None]
         saved: list[Attempt] = []
-        obj, grip = self._selection()
+        self._shown = obj, grip = self._chosen()
         if obj and grip:
             try:
                 with opened() as s:
