@@ -561,10 +561,12 @@ async def test_the_footer_shows_every_binding_whole(shapes_dir, no_training):
 
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        for mode, focus in [("assess", "#methods"), ("register", "#attempts")]:
+        for mode, focus in [("assess", "#methods"), ("register", "#attempts"), ("compare", "#objects"),
+                            ("calibrate", None), ("data", None)]:
             app.switch_mode(mode)
             await pilot.pause(0.1)
-            app.screen.query_one(focus, DataTable).focus()  # outside a text field every binding is offered
+            if focus:
+                app.screen.query_one(focus, DataTable).focus()  # outside a text field every binding is offered
             await pilot.pause(0.1)
             footer_shows_every_binding(app)
             assert any(b.binding.action == "quit" and b.binding.show for b in app.active_bindings.values())

@@ -61,7 +61,7 @@ class WorkbenchApp(App):
     BINDINGS = [
         # ctrl+q only: a plain letter would quit whenever a path typed outside a text field reached the screen
         Binding("ctrl+q", "quit", "Quit", priority=True, id="app.quit"),
-        Binding("question_mark,f1", "help", "Help", id="app.help"),
+        Binding("f1,question_mark", "help", "Help", id="app.help"),  # f1 first: the footer shows it on every screen
         *[Binding(key, f"switch_mode('{mode}')", label, show=False, id=f"app.mode-{mode}")
           for mode, (key, label) in NAV.items()],
     ]

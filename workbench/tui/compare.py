@@ -86,8 +86,8 @@ class CompareScreen(WorkbenchScreen):
     BINDINGS = [
         Binding("f5", "run", "Run", id="compare.run"),
         Binding("escape", "cancel", "Cancel", id="compare.cancel"),
-        Binding("s", "sort", "Sort by column", id="compare.sort"),
-        Binding("ctrl+e", "export", "Export CSV", id="compare.export"),
+        Binding("s", "sort", "Sort", tooltip="Sort by the column under the cursor", id="compare.sort"),
+        Binding("ctrl+e", "export", "CSV", tooltip="Export the per-object table as CSV", id="compare.export"),
         Binding("o", "tab('tab-objects')", "Objects tab", show=False, id="compare.tab-objects"),
         Binding("r", "tab('tab-rmse')", "RMSE tab", show=False, id="compare.tab-rmse"),
         Binding("p", "tab('tab-scatter')", "Scatter tab", show=False, id="compare.tab-scatter"),
