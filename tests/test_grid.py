@@ -138,6 +138,33 @@ def test_real_holes_in_a_sparse_cloud_stay_holes():
     assert g.permeable[in_slot].all()
 
 
+@pytest.mark.parametrize("pitch_mm", [1.0, 0.5, 0.45])
+def test_one_cell_holes_in_a_regular_lattice_are_kept(pitch_mm):
+    """A perforated plate (1 mm holes every 3 mm, 11 % open) scanned on a regular lattice: its counts are nearly
+    equal, not random, so every empty cell is a real hole and none is filled."""
+    x, y = np.meshgrid(np.arange(-60, 60, pitch_mm) + pitch_mm / 4, np.arange(-60, 60, pitch_mm) + pitch_mm / 4)
+    x, y = x.ravel(), y.ravel()
+    hole = (np.round(x) % 3 == 0) & (np.round(y) % 3 == 0)
+    pts = np.column_stack([x[~hole], y[~hole], np.full(int((~hole).sum()), 3.0)])
+    g = builders.build(Geometry(pts), GridParams())
+    assert g.meta["gaps_filled"] == 0
+    assert g.s_a_permeability(95) == pytest.approx(1 / 9, abs=0.005)
+
+
+def test_scan_lines_further_apart_than_a_cell_are_said_and_left_open(tmp_path):
+    """Rows 1.3 mm apart leave rows of empty 1 mm cells: a regular pattern, so they are not filled, and loading
+    says they count as permeable."""
+    from workbench import geometry
+
+    x, y = np.meshgrid(np.arange(-60, 60, 0.1), np.arange(-60, 60, 1.3))
+    path = tmp_path / "rows.xyz"
+    np.savetxt(path, np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 3.0)]), fmt="%.3f")
+    geom, noted = geometry.load_noting(path)
+    assert len(noted) == 1 and "stay empty and count as air-permeable" in noted[0]
+    g = builders.build(geom, GridParams())
+    assert g.meta["gaps_filled"] == 0 and g.s_a_permeability(95) > 0.15
+
+
 def test_a_dense_cloud_is_not_filled():
     g = builders.build(Geometry(_random_plate_cloud(12.0, side_mm=60.0)), GridParams())
     assert g.meta["gaps_filled"] == 0
@@ -150,7 +177,7 @@ def test_loading_a_sparse_cloud_warns(tmp_path):
     np.savetxt(sparse, _random_plate_cloud(1.5, side_mm=60.0))
     np.savetxt(dense, _random_plate_cloud(12.0, side_mm=60.0))
     _, noted = geometry.load_noting(sparse)
-    assert any("sparse point cloud" in n for n in noted)
+    assert any("sparse point cloud" in n and "the grid fills them" in n for n in noted)
     _, noted = geometry.load_noting(dense)
     assert not noted
     # a stereo camera's regular lattice at 0.7 mm: one or two points per 1 mm cell and no gap, so no warning

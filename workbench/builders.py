@@ -150,28 +150,61 @@ def sampling_gaps(occupied: np.ndarray) -> np.ndarray:
     return ~occupied & (n_occ >= GAP_NEIGHBOURS)
 
 
-def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) -> int:
-    """Give empty cells of a sparse cloud that are nearly surrounded by surface the median height of their
-    occupied neighbours (in place); returns how many were filled. Points land in cells by chance, so at λ points
-    per cell a share e^-λ of the surface comes out empty: holes the part does not have, which would count as
-    air-permeable (the paper's mislabelling). A real hole two or more cells wide is never filled: a cell of it has
-    at most 5 occupied neighbours. A one-cell slot is, which a cloud this sparse cannot resolve anyway."""
+def scattered_at_random(count: np.ndarray) -> bool:
+    """Do the occupied cells' counts look like points scattered at random (so an empty cell among them can be
+    chance)? Random points give zero-truncated Poisson counts, variance m (1 + λ - m) for mean m; a regular
+    lattice (a stereo camera's pixel grid, a perforated plate sampled on a grid) gives nearly equal counts, and
+    every empty cell in it is a real gap in the surface."""
+    occ = count[count > 0].astype(float)
+    if occ.size < 16:
+        return False
+    m, lam = float(occ.mean()), points_per_cell(count)
+    expected_var = m * (1.0 + lam - m)
+    return lam > 0 and expected_var > 0 and float(occ.var()) >= 0.5 * expected_var
+
+
+def chance_gaps(count: np.ndarray, min_count: int) -> tuple[np.ndarray, bool]:
+    """The empty cells nearly surrounded by surface, and whether they are sampling gaps to fill: only in a cloud
+    scattered at random (`scattered_at_random`) and sparse enough that chance leaves more than GAP_MIN_EXPECTED of
+    its cells empty (e^-λ). Otherwise they are real: a hole, or a cloud sparser than the cells in a regular way."""
+    gaps = sampling_gaps(count >= min_count)
+    if not gaps.any():
+        return gaps, False
     lam = points_per_cell(count)
-    if lam > 0 and math.exp(-lam) < GAP_MIN_EXPECTED:
+    return gaps, scattered_at_random(count) and math.exp(-lam) >= GAP_MIN_EXPECTED
+
+
+def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) -> int:
+    """Give the chance gaps of a sparse random cloud (`chance_gaps`) the median height of their occupied
+    neighbours (in place); returns how many were filled. Points land in cells by chance, so at λ points per cell a
+    share e^-λ of the surface comes out empty: holes the part does not have, which would count as air-permeable
+    (the paper's mislabelling). A real hole two or more cells wide is never filled: a cell of it has at most 5
+    occupied neighbours. A one-cell hole in a random cloud this sparse is, which such a cloud cannot tell from
+    chance; in a regular lattice nothing is filled."""
+    gap, fill = chance_gaps(count, min_count)
+    if not fill:
         return 0
     filled = 0
     ny, nx = count.shape
     for _ in range(GAP_PASSES):
-        occ = count >= min_count
-        gap = sampling_gaps(occ)
         if not gap.any():
             break
+        occ = count >= min_count
         h = np.pad(np.where(occ, height, np.nan), 1, constant_values=np.nan)
         stack = np.stack([h[dy:dy + ny, dx:dx + nx][gap] for dy, dx in _NEIGHBOURS])
         height[gap] = np.nanmedian(stack, axis=0)
         count[gap] = min_count
         filled += int(gap.sum())
+        gap = sampling_gaps(count >= min_count)
     return filled
+
+
+def gap_report(points: np.ndarray) -> tuple[float, bool]:
+    """(the empty cells nearly surrounded by points, as a share of the cells with points; whether the builder
+    fills them) for a cloud on the default grid: what loading a cloud warns about."""
+    g = grid_points(points, GridParams())
+    gaps, fill = chance_gaps(g.count, g.min_count)
+    return float(gaps.sum()) / max(int((g.count >= g.min_count).sum()), 1), fill
 
 
 def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGrid:

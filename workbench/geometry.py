@@ -116,23 +116,20 @@ SMALL_PART_UNITS = 20.0  # under this in every direction a part in mm is tiny fo
 
 
 def _warn_if_sparse(geom: Geometry, path) -> None:
-    """A cloud too sparse for 1 mm cells leaves some empty by chance, nearly surrounded by points (the grid
-    builder fills these sampling gaps): say so when they are more than 1 % of the surface. A regular lattice,
-    however coarse its count per cell, leaves none and gets no warning."""
-    from .builders import sampling_gaps
+    """Empty 1 mm cells nearly surrounded by points: say so when they are more than 1 % of the surface, and what
+    the grid builder does with them (the same decision, `builders.chance_gaps`)."""
+    from .builders import gap_report
 
-    v = geom.vertices
-    ix = np.floor(v[:, 0] - v[:, 0].min()).astype(np.int64)
-    iy = np.floor(v[:, 1] - v[:, 1].min()).astype(np.int64)
-    nx, ny = int(ix.max()) + 1, int(iy.max()) + 1
-    if nx * ny > 25_000_000:
+    try:
+        share, filled = gap_report(geom.vertices)
+    except GeometryError:
+        return  # too large a grid: the builder says so itself
+    if share <= 0.01:
         return
-    occupied = np.bincount(iy * nx + ix, minlength=nx * ny).reshape(ny, nx) > 0
-    share = float(sampling_gaps(occupied).sum()) / max(int(occupied.sum()), 1)
-    if share > 0.01:
-        warnings.warn(f"{path}: sparse point cloud: {share:.0%} of its surface's 1 mm cells get no point though "
-                      "nearly surrounded by points; the grid fills these sampling gaps (a denser cloud is exact)",
-                      InputWarning, stacklevel=2)
+    what = ("they are chance gaps of randomly scattered points and the grid fills them" if filled else
+            "the points lie on a regular pattern, so they stay empty and count as air-permeable")
+    warnings.warn(f"{path}: sparse point cloud: empty 1 mm cells nearly surrounded by points make up {share:.0%} of "
+                  f"its surface; {what} (a denser cloud is exact)", InputWarning, stacklevel=2)
 
 
 def load_noting(path: str | Path, units: str = "mm") -> tuple[Geometry, list[str]]:
