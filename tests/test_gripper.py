@@ -91,3 +91,16 @@ def test_a_new_gripper_without_results_is_told_to_register_some():
         assess.state_for(acs, small, lambda g: TrainingSet())
     assert "workbench results add OBJECT --gripper small" in str(exc.value)
     assert "dataset build paper-training" in gripper.training_hint("default")  # the paper's values are default's
+
+
+def test_a_gripper_form_saved_unchanged_is_no_physical_change():
+    """Editing only the description must not drop the calibrations: the form's numbers round-trip."""
+    from workbench.gripper import physical_changes
+    from workbench.tui.datasets import form_values, gripper_from_form
+
+    g = gripper.get("default")
+    values = {**form_values(g), "description": "re-worded"}
+    assert physical_changes(g, gripper_from_form(values, {})) == []
+    assert physical_changes(g, gripper_from_form({**values, "diameter_mm": "120", "a_tmax_mm2": ""}, {})) == [
+        "diameter_mm", "a_tmax_mm2"]
+    assert physical_changes(g, gripper_from_form({**values, "membrane": "silicone"}, {})) == ["membrane"]

@@ -174,6 +174,16 @@ async def test_quitting_with_unsaved_attempts_asks_first(lab_object):
         await pilot.press("enter")  # the focus starts on Stay: a stray Enter loses nothing
         await pilot.pause(0.1)
         assert app.screen is screen and app.is_running and len(screen.attempts) == 1
+        # from another screen too: the Register screen's attempts are still unsaved
+        app.switch_mode("compare")
+        await pilot.pause(0.1)
+        await pilot.press("ctrl+q")
+        await pilot.pause(0.1)
+        assert isinstance(app.screen, QuitDialog) and "1 unsaved attempt" in plain(app.screen.query_one("#quit-text"))
+        await pilot.press("escape")
+        await pilot.pause(0.1)
+        app.switch_mode("register")
+        await pilot.pause(0.1)
         await pilot.press("ctrl+q")
         await pilot.pause(0.1)
         await pilot.press("escape")  # stay
@@ -456,3 +466,40 @@ async def test_add_part_form_takes_the_first_keys_typed(fresh_home, shapes_dir):
         assert app.focused is form.query_one("#f-name", Input)
         await pilot.press(*"disc")  # the initial name is selected: typing replaces it
         assert form.query_one("#f-name", Input).value == "disc"
+
+
+async def test_attempts_being_saved_are_not_saved_twice_and_one_typed_meanwhile_stays(lab_object, monkeypatch):
+    """While the save worker writes, a second save (ctrl+s, or the quit dialog's) is refused, and an attempt typed
+    meanwhile is neither written with them nor dropped when they are."""
+    import threading
+
+    from textual.widgets import Select
+
+    from workbench.tui.register import Attempt, RegisterScreen
+
+    release = threading.Event()
+    real_write = RegisterScreen._write
+
+    def slow_write(obj, grip, rows, operator):
+        release.wait(20)
+        real_write(obj, grip, rows, operator)
+
+    monkeypatch.setattr(RegisterScreen, "_write", staticmethod(slow_write))
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await open_register(pilot, app)
+        screen.query_one("#object", Select).value = lab_object
+        await pilot.pause(0.1)
+        screen.attempts.append(Attempt(0.3, force_n(0.2, 0.3)))
+        screen._refresh()
+        await pilot.press("ctrl+s")
+        await pilot.pause(0.2)
+        assert screen.save_unsaved_work() == "a save is still being written: try again in a moment"
+        screen.attempts.append(Attempt(0.4, force_n(0.2, 0.4)))  # typed while the first is written
+        assert screen.unsaved_work()[0].startswith("1 unsaved attempt ")
+        release.set()
+        await wait_until(pilot, lambda: not screen._saving, what="save done")
+        await pilot.pause(0.1)
+        assert [a.dp_bar for a in screen.attempts if a.saved_id is None] == [0.4]
+    with Store() as s:
+        assert [r["dp_bar"] for r in s.attempts("square60", "default", dataset="lab")] == [0.3]

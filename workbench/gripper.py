@@ -25,12 +25,13 @@ PHYSICAL_FIELDS = ("diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "membrane"
 
 
 def physical_changes(old: "Gripper", new: "Gripper") -> list[str]:
-    """The PHYSICAL_FIELDS in which `new` differs from `old` (numbers to 1e-9 relative)."""
+    """The PHYSICAL_FIELDS in which `new` differs from `old` (numbers to 1e-6 relative: a form's rounding is no
+    change)."""
     changed = []
     for key in PHYSICAL_FIELDS:
         a, b = getattr(old, key), getattr(new, key)
         if isinstance(a, (int, float)) and isinstance(b, (int, float)):
-            if not math.isclose(a, b, rel_tol=1e-9):
+            if not math.isclose(a, b, rel_tol=1e-6):
                 changed.append(key)
         elif (a or "").strip() != (b or "").strip():
             changed.append(key)

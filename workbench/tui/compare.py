@@ -224,7 +224,10 @@ class CompareScreen(WorkbenchScreen):
             return
         self.result = message.result
         r = message.result
-        status.update(f"{r['n_training']} training, {r['n_validation']} validation objects · {r['seconds']:.1f} s")
+        left_out = [lo["object"] for lo in r.get("validation_left_out") or []]
+        status.update(f"{r['n_training']} training, {r['n_validation']} validation objects · {r['seconds']:.1f} s"
+                      + (f" · left out (same geometry as a training object): {', '.join(left_out)}" if left_out
+                         else ""))
         await self._show(r)
 
     # ------------------------------------------------------------------ tables and plot

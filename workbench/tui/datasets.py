@@ -60,6 +60,16 @@ def form_fields() -> list[tuple[str, str]]:
     return [(k, label) for k, label in GRIPPER_FIELDS if k in known]
 
 
+def form_values(g) -> dict:
+    """The form's text for each field of `g`; numbers to 12 digits, so a form saved unchanged gives `g` back
+    (`physical_changes` finds nothing to drop calibrations for)."""
+    out = {}
+    for key, _ in form_fields():
+        value = getattr(g, key)
+        out[key] = "" if value is None else (f"{value:.12g}" if isinstance(value, float) else str(value))
+    return out
+
+
 def gripper_from_form(values: dict, tables: dict):
     """A validated Gripper from the form's text fields and the copied calibration tables (raises ValueError or
     ConfigError with the reason)."""
@@ -395,10 +405,7 @@ class DataScreen(WorkbenchScreen):
         from ..gripper import available, physical_changes
         from .dialogs import FormDialog
 
-        initial = {}
-        for key, _ in form_fields():
-            value = getattr(g, key)
-            initial[key] = "" if value is None else (f"{value:g}" if isinstance(value, float) else str(value))
+        initial = form_values(g)
         if copy:
             initial["name"] = f"{g.name}-copy"
             initial["a_tmax_mm2"] = ""  # recomputed from the diameter unless typed

@@ -105,6 +105,7 @@ class RegisterScreen(WorkbenchScreen):
         # differ while the operator is asked what becomes of unsaved attempts (see `_follow_selection`)
         self._shown: tuple[tuple[str, str] | None, str | None] = (None, None)
         self._asking = False  # the UnsavedDialog of a selection change is open
+        self._saving: list[Attempt] = []  # attempts a save worker is writing now (not to be saved twice)
 
     def compose_body(self) -> ComposeResult:
         with Horizontal(classes="row"):
@@ -156,7 +157,7 @@ class RegisterScreen(WorkbenchScreen):
     def unsaved_work(self) -> tuple[str, bool] | None:
         """What quitting would lose, and whether `save_unsaved_work` can save it (an object and a gripper are
         chosen); None when nothing is unsaved."""
-        n = sum(a.saved_id is None for a in self.attempts)
+        n = len(self._unsaved())
         if not n:
             return None
         obj, grip = self._selection()
@@ -165,7 +166,9 @@ class RegisterScreen(WorkbenchScreen):
 
     def save_unsaved_work(self) -> str | None:
         """Save the new attempts now (one transaction); None once saved, else the problem."""
-        new = [a for a in self.attempts if a.saved_id is None]
+        if self._saving:
+            return "a save is still being written: try again in a moment"
+        new = self._unsaved()
         obj, grip = self._selection()
         if not new:
             return None
@@ -176,8 +179,12 @@ class RegisterScreen(WorkbenchScreen):
             self._write(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
         except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
             return error_text(exc)
-        self._saved(len(new), obj, grip)
+        self._saved(new, obj, grip)
         return None
+
+    def _unsaved(self) -> list[Attempt]:
+        """The attempts typed here and not yet saved, nor being saved."""
+        return [a for a in self.attempts if a.saved_id is None and not any(a is b for b in self._saving)]
 
     # ------------------------------------------------------------------ objects and history
     def _fill_objects(self, select_name: tuple[str, str] | None = None) -> None:
@@ -227,7 +234,11 @@ class RegisterScreen(WorkbenchScreen):
             if reload:
                 self._load_history()
             return
-        new = [a for a in self.attempts if a.saved_id is None]
+        if self._saving:  # the attempts shown are being written for the object shown: switch after that
+            self.notify("a save is still being written: choose again in a moment", severity="warning")
+            self._restore_selection()
+            return
+        new = self._unsaved()
         old_obj, old_grip = self._shown
         if not new or (old_obj is None and old_grip == chosen[1]):
             # nothing unsaved; or attempts typed before any object was chosen: they are for the one chosen now
@@ -262,9 +273,9 @@ class RegisterScreen(WorkbenchScreen):
                 return
             self._follow_selection()  # nothing unsaved now (a no-op if saving already showed the new choice)
         elif choice == "discard":
-            n = sum(a.saved_id is None for a in self.attempts)
-            self.attempts = [a for a in self.attempts if a.saved_id is not None]
-            self.notify(f"{n} unsaved attempt{'s' if n > 1 else ''} discarded", timeout=4)
+            dropped = self._unsaved()
+            self.attempts = [a for a in self.attempts if not any(a is b for b in dropped)]
+            self.notify(f"{len(dropped)} unsaved attempt{'s' if len(dropped) > 1 else ''} discarded", timeout=4)
             self._follow_selection(reload=True)
         else:
             self._restore_selection()
@@ -278,8 +289,7 @@ class RegisterScreen(WorkbenchScreen):
         for select, value in ((self.query_one("#object", Select), obj), (self.query_one("#gripper", Select), grip)):
             try:
                 if value is None:
-                    if select._allow_blank:
-                        select.clear()
+                    select.clear()  # raises InvalidSelectValueError where a blank is not allowed
                 elif select.value != value:
                     select.value = value
             except InvalidSelectValueError:  # gone from the choices meanwhile
@@ -474,7 +484,10 @@ class RegisterScreen(WorkbenchScreen):
     # ------------------------------------------------------------------ save
     @on(Button.Pressed, "#save")
     def action_save(self) -> None:
-        new = [a for a in self.attempts if a.saved_id is None]
+        if self._saving:
+            self.notify("a save is still being written", severity="warning")
+            return
+        new = self._unsaved()
         obj, grip = self._selection()
         if not obj or not grip:
             self.notify("choose an object and a gripper first", severity="error")
@@ -483,7 +496,8 @@ class RegisterScreen(WorkbenchScreen):
             self.notify("no new attempts to save", severity="warning")
             return
         operator = self.query_one("#operator", Input).value.strip() or _user()
-        self._save(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
+        self._saving = new
+        self._save(obj, grip, new, operator)
 
     @staticmethod
     def _write(obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
@@ -492,17 +506,23 @@ class RegisterScreen(WorkbenchScreen):
             s.add_attempts(obj[1], grip, rows, operator, dataset=obj[0])
 
     @thread_worker("register", exclusive=True)
-    def _save(self, obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
+    def _save(self, obj: tuple[str, str], grip: str, attempts: list, operator: str) -> None:
         try:
-            self._write(obj, grip, rows, operator)
+            self._write(obj, grip, [(a.dp_bar, a.force_n) for a in attempts], operator)
         except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
-            self.app.call_from_thread(self.notify, error_text(exc), severity="error", timeout=10)
+            self.app.call_from_thread(self._save_failed, error_text(exc))
             return
-        self.app.call_from_thread(self._saved, len(rows), obj, grip)
+        self.app.call_from_thread(self._saved, attempts, obj, grip)
 
-    def _saved(self, n: int, obj: tuple[str, str], grip: str) -> None:
-        self.attempts = [a for a in self.attempts if a.saved_id is not None]
-        self.notify(f"{n} attempts of {obj[1]} with {grip} saved")
+    def _save_failed(self, problem: str) -> None:
+        self._saving = []
+        self.notify(problem, severity="error", timeout=10)
+
+    def _saved(self, attempts: list, obj: tuple[str, str], grip: str) -> None:
+        """`attempts` are in the store now: drop exactly those (others typed meanwhile stay unsaved)."""
+        self._saving = []
+        self.attempts = [a for a in self.attempts if not any(a is b for b in attempts)]
+        self.notify(f"{len(attempts)} attempts of {obj[1]} with {grip} saved")
         self._load_history()
 
     # ------------------------------------------------------------------ table, fit and plot
