@@ -62,18 +62,22 @@ def line_at(app, widget) -> str:
     return screen_lines(app)[r.y][r.x:r.right]
 
 
-def footer_shows_every_binding(app) -> None:
-    """Every binding the footer offers shows its key and its whole description (none is cut at the edge)."""
+async def footer_shows_every_binding(app, pilot) -> None:
+    """Every binding the footer offers shows its key and its whole description (none is cut at the edge). The
+    footer recomposes after focus moves, so a loaded machine gets a few tries before the line counts."""
     from textual.widgets import Footer
 
-    footer = app.screen.query_one(Footer)
-    text = screen_lines(app)[footer.region.y]
     offered: dict = {}  # (action, description) -> its items "key description" (the footer shows one key of each)
     for active in app.active_bindings.values():
         if active.binding.show and active.binding.description:
             offered.setdefault((active.binding.action, active.binding.description), []).append(
                 f"{app.get_key_display(active.binding)} {active.binding.description}")
     assert offered
+    for _ in range(40):
+        text = screen_lines(app)[app.screen.query_one(Footer).region.y]
+        if text.strip():
+            break
+        await pilot.pause(0.05)
     for items in offered.values():
         assert any(item in text for item in items), f"none of {items} in footer {text!r}"
 
@@ -568,5 +572,5 @@ async def test_the_footer_shows_every_binding_whole(shapes_dir, no_training):
             if focus:
                 app.screen.query_one(focus, DataTable).focus()  # outside a text field every binding is offered
             await pilot.pause(0.1)
-            footer_shows_every_binding(app)
+            await footer_shows_every_binding(app, pilot)
             assert any(b.binding.action == "quit" and b.binding.show for b in app.active_bindings.values())

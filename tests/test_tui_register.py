@@ -299,7 +299,7 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
         assert table.max_scroll_x == 0  # every column fits: none is cut
         saved_at = cell_text_of(table, 0, "state")
         assert len(saved_at) == 11 and any(saved_at in line for line in screen_lines(app))  # "12-15 02:30"
-        footer_shows_every_binding(app)
+        await footer_shows_every_binding(app, pilot)
     app = WorkbenchApp()
     async with app.run_test(size=(120, 30)) as pilot:  # wide: the operator ("by") column too, whole
         screen = await open_register(pilot, app)

@@ -87,7 +87,7 @@ class CompareScreen(WorkbenchScreen):
         Binding("f5", "run", "Run", id="compare.run"),
         Binding("escape", "cancel", "Cancel", id="compare.cancel"),
         Binding("s", "sort", "Sort", tooltip="Sort by the column under the cursor", id="compare.sort"),
-        Binding("ctrl+e", "export", "CSV", tooltip="Export the per-object table as CSV", id="compare.export"),
+        Binding("ctrl+e", "export", "CSV", tooltip="Export CSV (the per-object table)", id="compare.export"),
         Binding("o", "tab('tab-objects')", "Objects tab", show=False, id="compare.tab-objects"),
         Binding("r", "tab('tab-rmse')", "RMSE tab", show=False, id="compare.tab-rmse"),
         Binding("p", "tab('tab-scatter')", "Scatter tab", show=False, id="compare.tab-scatter"),
