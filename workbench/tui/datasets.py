@@ -430,8 +430,10 @@ class DataScreen(WorkbenchScreen):
             if changed and any(tables.values()):
                 # another cushion, membrane or filling: the old calibrations say nothing about it
                 new = gripper_from_form(values, {})
+                stale = "" if copy or new.name != g.name else (
+                    f"; the results stored for {g.name} were measured before this change")
                 self.notify(f"calibrations of {g.name} not carried over ({', '.join(changed)} changed): register "
-                            f"results for {new.name} and calibrate it", severity="warning", timeout=10)
+                            f"results for {new.name} and calibrate it{stale}", severity="warning", timeout=10)
             self._save_gripper(new)
 
         title = f"New gripper from {g.name}" if copy else f"Edit gripper {g.name} (saved in the workspace)"
