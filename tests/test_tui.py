@@ -35,6 +35,25 @@ async def switch_to(pilot, app, key: str):
     return app.screen
 
 
+async def type_path(pilot, path) -> None:
+    """Click the Assess screen's part field and type `path`, Enter: as an operator assesses a part."""
+    await pilot.click("#path")
+    await pilot.press(*str(path), "enter")
+
+
+async def open_copy_gripper_form(pilot, app):
+    """Data screen, Grippers tab, `c` on the first gripper: the copy form (returned)."""
+    from textual.widgets import DataTable, TabbedContent
+
+    screen = await switch_to(pilot, app, "5")
+    screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
+    await pilot.pause(0.1)
+    screen.query_one("#grippers", DataTable).focus()
+    await pilot.press("c")
+    await pilot.pause(0.2)
+    return app.screen
+
+
 def plain(static) -> str:
     """What a Static shows, as plain text."""
     import io
@@ -231,8 +250,7 @@ async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = app.screen
-        await pilot.click("#path")
-        await pilot.press(*str(shapes_dir / "plate.stl"), "enter")
+        await type_path(pilot, shapes_dir / "plate.stl")
         table = screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
                          what="permeability")
@@ -402,17 +420,11 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
 
 async def test_a_copy_differing_only_in_settings_keeps_the_calibrations(fresh_home):
     """A stricter threshold or a lower Δp limit does not change C_combined: the copy keeps default's tables."""
-    from textual.widgets import DataTable, Input, TabbedContent
+    from textual.widgets import Input
 
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        screen = await switch_to(pilot, app, "5")
-        screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
-        await pilot.pause(0.1)
-        screen.query_one("#grippers", DataTable).focus()
-        await pilot.press("c")
-        await pilot.pause(0.2)
-        form = app.screen
+        form = await open_copy_gripper_form(pilot, app)
         form.query_one("#f-name", Input).value = "strict"
         form.query_one("#f-threshold_c", Input).value = "0.25"
         await pilot.press("ctrl+s")
@@ -492,8 +504,7 @@ async def test_after_a_load_error_the_part_path_has_the_focus_again(tmp_path, no
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         path = app.screen.query_one("#path", Input)
-        await pilot.click("#path")
-        await pilot.press(*str(bad), "enter")
+        await type_path(pilot, bad)
         detail = app.screen.query_one("#detail", Static)
         await wait_until(pilot, lambda: "x.stl" in plain(detail) and "loading" not in plain(detail),
                          what="the load error")
@@ -513,8 +524,7 @@ async def test_after_an_assessment_the_part_path_has_the_focus_and_escape_leaves
     async with app.run_test(size=SIZE) as pilot:
         screen = app.screen
         path = screen.query_one("#path", Input)
-        await pilot.click("#path")
-        await pilot.press(*str(shapes_dir / "plate.stl"), "enter")
+        await type_path(pilot, shapes_dir / "plate.stl")
         table = screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: screen._order and len(screen._predictions) == len(screen._order),
                          what="every method")
@@ -533,8 +543,7 @@ async def test_the_focus_stays_where_the_operator_moved_it_during_a_run(shapes_d
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = app.screen
-        await pilot.click("#path")
-        await pilot.press(*str(shapes_dir / "plate.stl"), "enter")
+        await type_path(pilot, shapes_dir / "plate.stl")
         table = screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count == len(get_manager().methods()), what="the rows")
         assert app.focused is table

@@ -6,7 +6,7 @@ from __future__ import annotations
 from textual.app import App
 from textual.widgets import Input
 
-from test_tui import SIZE, plain
+from test_tui import SIZE, open_copy_gripper_form, plain
 from workbench.tui.app import WorkbenchApp
 from workbench.tui.dialogs import FormDialog, UnsavedDialog
 
@@ -52,20 +52,9 @@ async def test_unsaved_dialog_starts_on_stay_and_answers_with_its_keys():
 
 
 async def test_copy_gripper_form_takes_the_first_keys_typed(fresh_home):
-    from textual.widgets import DataTable, TabbedContent
-
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("5")
-        await pilot.pause(0.1)
-        screen = app.screen
-        screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
-        await pilot.pause(0.1)
-        screen.query_one("#grippers", DataTable).focus()
-        await pilot.press("c")
-        await pilot.pause(0.2)
-        form = app.screen
+        form = await open_copy_gripper_form(pilot, app)
         assert isinstance(form, FormDialog)
         assert app.focused is form.query_one("#f-name", Input)
         await pilot.press(*"soft")

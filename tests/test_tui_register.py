@@ -341,6 +341,18 @@ async def change_select(pilot, screen, which: str, value):
     await pilot.pause(0.2)
 
 
+async def type_one_and_switch(pilot, app, typed_for, which: str, other):
+    """On Register: one unsaved attempt typed for `typed_for`, then `which` Select changed to `other`; the
+    question it raises is on screen. Returns the Register screen."""
+    from workbench.tui.dialogs import UnsavedDialog
+
+    screen = await open_register(pilot, app)
+    await type_attempt(pilot, screen, typed_for, "0.35", "140")
+    await change_select(pilot, screen, which, other)
+    assert isinstance(app.screen, UnsavedDialog)
+    return screen
+
+
 @pytest.mark.parametrize("which", ["#object", "#gripper"])
 async def test_changing_object_or_gripper_with_unsaved_attempts_asks_and_stay_keeps_them(two_objects, which):
     """An unsaved attempt typed for one object moved silently to the next object (or gripper) chosen, and ctrl+s
@@ -381,8 +393,6 @@ async def test_changing_object_or_gripper_with_unsaved_attempts_asks_and_stay_ke
 async def test_changing_object_or_gripper_can_save_the_attempts_where_they_were_typed(two_objects, which):
     from textual.widgets import Select
 
-    from workbench.tui.dialogs import UnsavedDialog
-
     square, plate = two_objects
     other = plate if which == "#object" else "small"
     with Store() as s:  # the other one's history is shown after the switch, without the new attempt
@@ -390,10 +400,7 @@ async def test_changing_object_or_gripper_can_save_the_attempts_where_they_were_
                        [(0.2, 50.0)], "earlier", dataset="lab")
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        screen = await open_register(pilot, app)
-        await type_attempt(pilot, screen, square, "0.35", "140")
-        await change_select(pilot, screen, which, other)
-        assert isinstance(app.screen, UnsavedDialog)
+        screen = await type_one_and_switch(pilot, app, square, which, other)
         await pilot.press("s")
         await pilot.pause(0.3)
         assert app.screen is screen
@@ -410,16 +417,11 @@ async def test_changing_object_or_gripper_can_save_the_attempts_where_they_were_
 async def test_changing_object_or_gripper_can_discard_the_attempts(two_objects, which):
     from textual.widgets import Select
 
-    from workbench.tui.dialogs import UnsavedDialog
-
     square, plate = two_objects
     other = plate if which == "#object" else "small"
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        screen = await open_register(pilot, app)
-        await type_attempt(pilot, screen, square, "0.35", "140")
-        await change_select(pilot, screen, which, other)
-        assert isinstance(app.screen, UnsavedDialog)
+        screen = await type_one_and_switch(pilot, app, square, which, other)
         await pilot.press("d")
         await pilot.pause(0.3)
         assert app.screen is screen

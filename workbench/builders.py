@@ -21,9 +21,12 @@ from .hookspecs import hookimpl
 UP_EPS = 1e-9  # |n_z| / |n| below this: a vertical face
 
 
-def _xy_bounds(geom: Geometry) -> list[float]:
-    v = geom.vertices
+def _point_bounds(v: np.ndarray) -> list[float]:
     return [float(v[:, 0].min()), float(v[:, 1].min()), float(v[:, 0].max()), float(v[:, 1].max())]
+
+
+def _xy_bounds(geom: Geometry) -> list[float]:
+    return _point_bounds(geom.vertices)
 
 
 MAX_CELLS = 25_000_000  # 5 m x 5 m at 1 mm: beyond this a part is almost surely in the wrong units
@@ -56,16 +59,21 @@ def _quantile_sorted(values_sorted: np.ndarray, starts: np.ndarray, counts: np.n
     return values_sorted[lo] * (1 - frac) + values_sorted[hi] * frac
 
 
-def grid_points(points: np.ndarray, params: GridParams, bounds=None, meta: dict | None = None) -> HeightGrid:
-    """Steps II-III: each point to its nearest cell centre; per cell the count and the z_stat quantile of z."""
-    d = params.d_grid_mm
-    bounds = bounds or [float(points[:, 0].min()), float(points[:, 1].min()),
-                        float(points[:, 0].max()), float(points[:, 1].max())]
-    kx0, ky0, nx, ny = _lattice(bounds, d, (meta or {}).get("source", ""))
+def _cells(points: np.ndarray, d: float, bounds, source: str = ""):
+    """Each point's cell on the lattice of `bounds` at `d`, and the count per cell:
+    (kx0, ky0, nx, ny, cell index per point, count per cell)."""
+    kx0, ky0, nx, ny = _lattice(bounds, d, source)
     ix = np.clip(np.floor(points[:, 0] / d + 0.5).astype(np.int64) - kx0, 0, nx - 1)
     iy = np.clip(np.floor(points[:, 1] / d + 0.5).astype(np.int64) - ky0, 0, ny - 1)
     cell = iy * nx + ix
-    count = np.bincount(cell, minlength=nx * ny)
+    return kx0, ky0, nx, ny, cell, np.bincount(cell, minlength=nx * ny)
+
+
+def grid_points(points: np.ndarray, params: GridParams, bounds=None, meta: dict | None = None) -> HeightGrid:
+    """Steps II-III: each point to its nearest cell centre; per cell the count and the z_stat quantile of z."""
+    d = params.d_grid_mm
+    bounds = bounds or _point_bounds(points)
+    kx0, ky0, nx, ny, cell, count = _cells(points, d, bounds, (meta or {}).get("source", ""))
     order = np.lexsort((points[:, 2], cell))
     z_sorted = points[order, 2]
     occupied = np.flatnonzero(count)
@@ -150,7 +158,7 @@ def sampling_gaps(occupied: np.ndarray) -> np.ndarray:
     return ~occupied & (n_occ >= GAP_NEIGHBOURS)
 
 
-def scattered_at_random(count: np.ndarray) -> bool:
+def scattered_at_random(count: np.ndarray, lam: float | None = None) -> bool:
     """Do the occupied cells' counts look like points scattered at random (so an empty cell among them can be
     chance)? Random points give zero-truncated Poisson counts, variance m (1 + λ - m) for mean m; a regular
     lattice (a stereo camera's pixel grid, a perforated plate sampled on a grid) gives nearly equal counts, and
@@ -158,7 +166,8 @@ def scattered_at_random(count: np.ndarray) -> bool:
     occ = count[count > 0].astype(float)
     if occ.size < 16:
         return False
-    m, lam = float(occ.mean()), points_per_cell(count)
+    m = float(occ.mean())
+    lam = points_per_cell(count) if lam is None else lam
     expected_var = m * (1.0 + lam - m)
     return lam > 0 and expected_var > 0 and float(occ.var()) >= 0.5 * expected_var
 
@@ -171,7 +180,7 @@ def chance_gaps(count: np.ndarray, min_count: int) -> tuple[np.ndarray, bool]:
     if not gaps.any():
         return gaps, False
     lam = points_per_cell(count)
-    return gaps, scattered_at_random(count) and math.exp(-lam) >= GAP_MIN_EXPECTED
+    return gaps, scattered_at_random(count, lam) and math.exp(-lam) >= GAP_MIN_EXPECTED
 
 
 def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) -> int:
@@ -202,9 +211,11 @@ def fill_sampling_gaps(height: np.ndarray, count: np.ndarray, min_count: int) ->
 def gap_report(points: np.ndarray) -> tuple[float, bool]:
     """(the empty cells nearly surrounded by points, as a share of the cells with points; whether the builder
     fills them) for a cloud on the default grid: what loading a cloud warns about."""
-    g = grid_points(points, GridParams())
-    gaps, fill = chance_gaps(g.count, g.min_count)
-    return float(gaps.sum()) / max(int((g.count >= g.min_count).sum()), 1), fill
+    p = GridParams()
+    _, _, nx, ny, _, count = _cells(points, p.d_grid_mm, _point_bounds(points))  # the counts only: no heights needed
+    count = count.reshape(ny, nx)
+    gaps, fill = chance_gaps(count, p.min_count)
+    return float(gaps.sum()) / max(int((count >= p.min_count).sum()), 1), fill
 
 
 def build_sampled(geom: Geometry, params: GridParams, progress=None) -> HeightGrid:

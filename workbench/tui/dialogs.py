@@ -44,46 +44,6 @@ class ConfirmDialog(ModalScreen[bool]):
         self.dismiss(value)
 
 
-class QuitDialog(ModalScreen[str]):
-    """Quitting would lose something: "save" (save, then quit), "discard" (quit anyway) or "cancel" (stay).
-    `s`, `d` and Escape/`n` answer; the focus starts on Stay, so a stray Enter loses nothing."""
-
-    BINDINGS = [
-        Binding("s", "answer('save')", "Save and quit", id="quit.save"),
-        Binding("d", "answer('discard')", "Quit anyway", id="quit.discard"),
-        Binding("n,escape", "answer('cancel')", "Stay", id="quit.cancel"),
-    ]
-
-    def __init__(self, lines: list[str], can_save: bool, unsaved: bool):
-        """`lines`: what would be lost; `can_save`: offer to save first; `unsaved`: something is unsaved (the
-        quit button then says "without saving")."""
-        super().__init__(classes="dialog-screen")
-        self.lines, self.can_save, self.unsaved = lines, can_save, unsaved
-
-    def compose(self) -> ComposeResult:
-        with Vertical(classes="dialog", id="quit-dialog"):
-            yield Label("Quit Grip Workbench?", classes="dialog-title")
-            yield Static("\n".join(self.lines), classes="dialog-text", id="quit-text")
-            with Horizontal(classes="dialog-buttons"):
-                if self.can_save:
-                    yield Button("Save and quit (s)", id="save", variant="primary", compact=True)
-                yield Button("Quit without saving (d)" if self.unsaved else "Quit anyway (d)", id="discard",
-                             variant="error", compact=True)
-                yield Button("Stay (esc)", id="cancel", compact=True)
-
-    def on_mount(self) -> None:
-        self.query_one("#cancel", Button).focus()
-
-    def on_button_pressed(self, event: Button.Pressed) -> None:
-        event.stop()
-        self.action_answer(event.button.id)
-
-    def action_answer(self, choice: str) -> None:
-        if choice == "save" and not self.can_save:
-            return
-        self.dismiss(choice)
-
-
 class UnsavedDialog(ModalScreen[str]):
     """Leaving unsaved work behind (another object or gripper chosen): "save" (save it where it belongs, then go
     on), "discard" (go on without it) or "cancel" (stay). `s`, `d` and Escape/`n` answer; the focus starts on
@@ -94,6 +54,7 @@ class UnsavedDialog(ModalScreen[str]):
         Binding("d", "answer('discard')", "Discard", id="unsaved.discard"),
         Binding("n,escape", "answer('cancel')", "Stay", id="unsaved.cancel"),
     ]
+    ID = "unsaved"  # the dialog's ids: `#unsaved-dialog`, `#unsaved-text`
 
     def __init__(self, title: str, text: str, can_save: bool, save: str = "Save, switch",
                  discard: str = "Discard, switch"):
@@ -102,9 +63,9 @@ class UnsavedDialog(ModalScreen[str]):
         self.save_label, self.discard_label = save, discard
 
     def compose(self) -> ComposeResult:
-        with Vertical(classes="dialog", id="unsaved-dialog"):
+        with Vertical(classes="dialog", id=f"{self.ID}-dialog"):
             yield Label(self.title_text, classes="dialog-title")
-            yield Static(self.text, classes="dialog-text", id="unsaved-text")
+            yield Static(self.text, classes="dialog-text", id=f"{self.ID}-text")
             with Horizontal(classes="dialog-buttons"):
                 if self.can_save:
                     yield Button(f"{self.save_label} (s)", id="save", variant="primary", compact=True)
@@ -122,6 +83,23 @@ class UnsavedDialog(ModalScreen[str]):
         if choice == "save" and not self.can_save:
             return
         self.dismiss(choice)
+
+
+class QuitDialog(UnsavedDialog):
+    """Quitting would lose something: "save" (save, then quit), "discard" (quit anyway) or "cancel" (stay)."""
+
+    BINDINGS = [
+        Binding("s", "answer('save')", "Save and quit", id="quit.save"),
+        Binding("d", "answer('discard')", "Quit anyway", id="quit.discard"),
+        Binding("n,escape", "answer('cancel')", "Stay", id="quit.cancel"),
+    ]
+    ID = "quit"
+
+    def __init__(self, lines: list[str], can_save: bool, unsaved: bool):
+        """`lines`: what would be lost; `can_save`: offer to save first; `unsaved`: something is unsaved (the
+        quit button then says "without saving")."""
+        super().__init__("Quit Grip Workbench?", "\n".join(lines), can_save, save="Save and quit",
+                         discard="Quit without saving" if unsaved else "Quit anyway")
 
 
 class PathDialog(ModalScreen[str | None]):
