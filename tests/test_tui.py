@@ -54,6 +54,11 @@ async def open_copy_gripper_form(pilot, app):
     return app.screen
 
 
+def toasts(app) -> list[str]:
+    """The notifications shown (the toasts are drawn on a layer the screen's lines do not include)."""
+    return [str(n.message) for n in app._notifications]
+
+
 def plain(static) -> str:
     """What a Static shows, as plain text."""
     import io
@@ -242,6 +247,12 @@ async def test_a_file_opened_in_other_units_is_read_in_them(shapes_dir, no_train
         await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
                          what="permeability")
         assert cell_text(table, "permeability", "s_p") == "0.0%"
+        await pilot.pause(0.2)
+        assert not any("inches" in m for m in toasts(app))
+    # read as millimetres, the loader's warning reaches the operator, as the CLI's reaches stderr
+    app = WorkbenchApp(file=str(path))
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_until(pilot, lambda: any("--units in" in m for m in toasts(app)), what="the units warning")
 
 
 async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes_dir, no_training):

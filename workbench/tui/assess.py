@@ -327,7 +327,10 @@ class AssessScreen(WorkbenchScreen):
             if self._store is not None and key == self._store_key:
                 store = self._store
             else:
-                store = GridStore(geometry.load(p, units))
+                geom, noted = geometry.load_noting(p, units)
+                for w in noted:  # "probably in metres", a sparse cloud, NaN points: the CLI's stderr lines
+                    self.app.call_from_thread(self.notify, w, severity="warning", timeout=10)
+                store = GridStore(geom)
             methods = assess.instantiate()
         except Exception as exc:  # noqa: BLE001 - a bad file is a message, never a crash
             self.post_message(PartFailed(run, error_text(exc)))
