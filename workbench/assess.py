@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from . import cache
+from . import cache, decisions
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .geometry import Geometry
@@ -58,6 +58,9 @@ def finish(pred: Prediction, gripper, porous_permeability: float | None, options
             pred.force_n = 0.0
             pred.interval = [0.0, 0.0] if pred.interval is not None else None
             pred.graspable = False
+    if pred.c_combined is not None:
+        gated = bool(pred.details.get("gate") and not pred.details["gate"]["passed"])
+        pred.decision = decisions.decide(pred.c_combined, pred.interval, gripper.threshold_c, gated)
     return pred
 
 

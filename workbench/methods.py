@@ -24,6 +24,9 @@ class Prediction:
     details: dict = field(default_factory=dict)
     interval: list[float] | None = None  # [low, high] of C_combined
     error: str | None = None
+    # "grasp" | "test" | "reject" from the interval against the gripper's threshold (workbench.decisions);
+    # None when the method gave no C. `graspable` stays the point verdict.
+    decision: str | None = None
     seconds: float = 0.0
 
     def to_dict(self) -> dict:
