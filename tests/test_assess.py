@@ -130,3 +130,46 @@ def test_two_threads_wanting_the_same_fit_share_one():
     for t in threads:
         t.join()
     assert len(calls) == 1 and results == [{"mean": 0.2}] * 3
+
+
+def test_a_gripper_edited_physically_in_the_same_process_gets_a_new_fit():
+    """The fit cache keys on what the gripper is, not its name: 150 mm edited to 120 mm is refitted, and a change
+    that is only its description is not."""
+    from test_calibrate import synthetic_training
+    from workbench.methods import Method
+
+    class Diameter(Method):
+        name = "diameter-fit"
+        needs_training = True
+
+        def fit(self, training, gripper, progress=None):
+            return {"diameter_mm": gripper.diameter_mm}
+
+    training = synthetic_training()
+    g150 = gripper.get("default")
+    assert g150.diameter_mm == 150.0
+    g120 = dataclasses.replace(g150, diameter_mm=120.0, a_tmax_mm2=None)
+    assert assess.state_for(Diameter(), g150, lambda _g: training) == {"diameter_mm": 150.0}
+    assert assess.state_for(Diameter(), g120, lambda _g: training) == {"diameter_mm": 120.0}
+    renamed = dataclasses.replace(g120, description="the same gripper, described")
+    assert assess.state_for(Diameter(), renamed, lambda _g: training) == {"diameter_mm": 120.0}
+
+
+def test_predict_one_asks_a_get_grid_callable_for_every_grid(shapes_dir):
+    """The TUI hands `predict_one` one callable; every grid the method and the gate want comes from it."""
+    from workbench import geometry
+    from workbench.plugins import get_manager
+
+    asked = []
+    geom = geometry.load(shapes_dir / "plate.stl")
+    shared = assess.grid_getter(geom)
+
+    def get_grid(params):
+        asked.append(params)
+        return shared(params)
+
+    m = get_manager().methods()["permeability"]()
+    p = assess.predict_one(m, geom, gripper.get("default"), get_grid=get_grid)
+    from workbench.grid import GridParams
+
+    assert p.error is None and p.graspable is True and asked and set(asked) == {GridParams()}

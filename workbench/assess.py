@@ -80,6 +80,20 @@ def default_training(gripper) -> TrainingSet:
     return training.training_set(gripper)
 
 
+# fields that name or describe a gripper, or that a fit never reads (its conformal half-widths come after the fit)
+_NOT_FIT_INPUTS = ("name", "description", "path", "intervals")
+
+
+def gripper_fit_key(gripper) -> str:
+    """Everything about a gripper a fit may depend on, not its name: a gripper edited from 150 to 120 mm in the
+    same process is another gripper to a fit (its stored calibrations are part of it: `ensemble` reads them)."""
+    import json
+    from dataclasses import asdict
+
+    fields = {k: v for k, v in asdict(gripper).items() if k not in _NOT_FIT_INPUTS}
+    return json.dumps(fields, sort_keys=True, default=repr)
+
+
 def state_for(method, gripper, training_provider: Callable | None = None, progress=None) -> dict | None:
     state = method.stored_state(gripper)
     if state is not None or not method.needs_training:
@@ -88,7 +102,7 @@ def state_for(method, gripper, training_provider: Callable | None = None, progre
     if not training:
         raise MethodError(f"{method.name}: no training objects with measured C_combined for gripper "
                           f"{gripper.name!r} ({training_hint(gripper.name)})")
-    key = (method.name, repr(sorted(method.get_params().items())), gripper.name, training.fingerprint())
+    key = (method.name, repr(sorted(method.get_params().items())), gripper_fit_key(gripper), training.fingerprint())
     with _fit_locks_lock:
         lock = _fit_locks.setdefault(key, threading.Lock())
     # one fit per key: the TUI runs each method in its own thread and `ensemble` fits `cpd` and `acs` as well,
@@ -108,17 +122,27 @@ def grids_for(method, gripper, state, get_grid: Callable):
     return get_grid(params)
 
 
-def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=None, grids=None,
-                options: Options = Options()) -> Prediction:
-    """One method on one part; a failing method becomes that method's error, never the caller's crash."""
-    t0 = time.perf_counter()
+def grid_getter(geom: Geometry, grids: dict | None = None) -> Callable:
+    """`get_grid(params)` for one part: each grid built (or loaded from the disk cache) once, kept in `grids`."""
     grids = {} if grids is None else grids
 
-    def get_grid(params):
+    def get_grid(params: GridParams):
         if params not in grids:
             grids[params] = cache.grid_for(geom, params)
         return grids[params]
 
+    return get_grid
+
+
+def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=None, get_grid: Callable | None = None,
+                options: Options = Options()) -> Prediction:
+    """One method on one part; a failing method becomes that method's error, never the caller's crash.
+
+    `get_grid(params) -> HeightGrid` supplies every grid the method (and the gate) asks for; by default each is
+    built or loaded from the cache once for this call. A caller running several methods on one part passes one
+    getter to share grids (the TUI's is thread-safe)."""
+    t0 = time.perf_counter()
+    get_grid = get_grid or grid_getter(geom)
     try:
         state = state_for(method, gripper, training_provider)
         pred = method.predict(grids_for(method, gripper, state, get_grid), gripper, state, dp_bar)
@@ -138,9 +162,9 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
     t0 = time.perf_counter()
     methods = instantiate(methods) if methods is None or isinstance(methods[0], str) else methods
     grids: dict = {}
+    get_grid = grid_getter(geom, grids)
     base_params = grid_params or GridParams()
-    base = cache.grid_for(geom, base_params)
-    grids[base_params] = base
+    base = get_grid(base_params)
     n_total, n_perm = base.count_in_disc(gripper.diameter_mm)
     summary = {
         "d_grid_mm": base.d_grid_mm,
@@ -154,7 +178,7 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
     for i, m in enumerate(methods):
         if progress:
             progress(i, len(methods), f"method {m.name}")
-        preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, grids, options)
+        preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
     if progress:
         progress(len(methods), len(methods), "done")
     return {"file": geom.source, "gripper": gripper.name, "grid": summary, "predictions": preds,

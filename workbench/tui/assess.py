@@ -73,24 +73,18 @@ class GridStore:
 
 
 class GridView:
-    """The `grids` mapping `predict_one` fills, for one method: every grid comes from the run's shared GridStore
-    (built once under its lock), and the view remembers which it handed out, the method's own grid first."""
+    """The `get_grid` callable `predict_one` asks, for one method: every grid comes from the run's shared
+    GridStore (built once under its lock), and the view remembers which it handed out, the method's own first."""
 
     def __init__(self, store: GridStore):
         self.store = store
         self.used: list = []
 
-    def __contains__(self, params) -> bool:
-        return True  # every grid is available: __getitem__ builds or loads it
-
-    def __getitem__(self, params):
+    def __call__(self, params):
         grid = self.store.get(params)
         if params not in self.used:
             self.used.append(params)
         return grid
-
-    def __setitem__(self, params, grid) -> None:
-        pass  # never needed: the store holds every grid
 
     def first(self):
         return self.store.get(self.used[0]) if self.used else None
@@ -372,7 +366,7 @@ class AssessScreen(WorkbenchScreen):
         view = GridView(store)
         # predict_one turns any failure into this method's error and times everything, a first fit included
         kwargs = {"options": self._options} if self._options is not None else {}
-        pred = assess.predict_one(method, store.geom, g, dp_bar, grids=view, **kwargs)
+        pred = assess.predict_one(method, store.geom, g, dp_bar, get_grid=view, **kwargs)
         if not worker.is_cancelled:
             self.post_message(MethodDone(run, method.name, pred, view.first()))
 
