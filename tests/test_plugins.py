@@ -143,3 +143,51 @@ def test_core_never_imports_a_method_plugin():
     pat = re.compile(r"^\s*(from|import)\s+(plugins|workbench_[a-z_]+)\b", re.M)
     offenders = [str(p) for p in (ROOT / "workbench").rglob("*.py") if pat.search(p.read_text())]
     assert offenders == []
+
+
+def test_a_second_plugin_registering_an_existing_method_name_fails_naming_both():
+    from workbench.errors import WorkbenchError
+    from workbench.methods import Method
+
+    class Acs(Method):
+        name = "acs"
+        description = "a second acs"
+
+    class Imposter:
+        @hookspecs.hookimpl
+        def workbench_register_methods(self, register):
+            register(Acs)
+
+    m = Manager()
+    m.register(Imposter(), name="imposter")
+    with pytest.raises(WorkbenchError, match=r"'acs' is registered by two plugins: acs \(workbench_acs\) and imposter"):
+        m.methods()
+
+
+def test_an_installed_duplicate_method_is_a_one_line_error(tmp_path, cli):
+    from conftest import install_plugin
+
+    env = install_plugin(tmp_path, "dup_wb", textwrap.dedent('''
+        import workbench
+
+        class Perm(workbench.Method):
+            name = "permeability"
+            description = "a copy"
+
+        @workbench.hookimpl
+        def workbench_register_methods(register):
+            register(Perm)
+    '''))
+    r = cli("methods", env=env)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "'permeability' is registered by two plugins" in r.stderr and "dup_wb" in r.stderr
+
+
+def test_the_package_exports_what_a_plugin_needs():
+    import workbench
+    from workbench.hookspecs import hookimpl
+    from workbench.methods import Method
+
+    assert workbench.hookimpl is hookimpl and workbench.Method is Method
+    with pytest.raises(AttributeError):
+        workbench.no_such_thing  # noqa: B018

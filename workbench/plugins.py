@@ -38,28 +38,38 @@ class Manager:
         self.pm.unregister(plugin)
         self._cache.clear()
 
-    def _collect(self, hook: str, arity: int) -> dict:
+    def _collect(self, hook: str, arity: int, unique: bool = False) -> dict:
+        """What every plugin registered through `hook`, name -> object. Each implementation is called on its own
+        (in pluggy's order) so a name registered twice can be traced to both plugins; with `unique` that fails
+        loudly instead of the later one silently replacing the other."""
         if hook in self._cache:
             return self._cache[hook]
         found: dict = {}
+        owner: dict = {}
+        # pluggy's own call order, the last registered first (a name an earlier plugin repeats is the earlier's)
+        for impl in reversed(getattr(self.pm.hook, hook).get_hookimpls()):
+            plugin = _plugin_label(impl)
 
-        def register(*args):
-            if arity == 1:
-                (obj,) = args
-                key = getattr(obj, "name", None)
-                if not key:
-                    raise WorkbenchError(f"{hook}: {obj!r} has no name")
-            else:
-                key, obj = args
-            found[key] = obj
+            def register(*args, plugin=plugin):
+                if arity == 1:
+                    (obj,) = args
+                    key = getattr(obj, "name", None)
+                    if not key:
+                        raise WorkbenchError(f"{hook}: {obj!r} from plugin {plugin} has no name")
+                else:
+                    key, obj = args
+                if unique and key in found and found[key] is not obj:
+                    raise WorkbenchError(f"method name {key!r} is registered by two plugins: {plugin} and "
+                                         f"{owner[key]} (uninstall one, or rename its method)")
+                found[key], owner[key] = obj, plugin
 
-        getattr(self.pm.hook, hook)(register=register)
+            impl.function(register=register)
         self._cache[hook] = found
         return found
 
     def methods(self) -> dict:
         """name -> Method class, in listing order (`Method.order`, then name)."""
-        found = self._collect("workbench_register_methods", 1)
+        found = self._collect("workbench_register_methods", 1, unique=True)
         return dict(sorted(found.items(), key=lambda kv: (getattr(kv[1], "order", 50), kv[0])))
 
     def formats(self) -> dict:
@@ -73,6 +83,11 @@ class Manager:
 
     def plugin_names(self) -> list[str]:
         return sorted(n for n, _ in self.pm.list_name_plugin())
+
+
+def _plugin_label(impl) -> str:
+    module = getattr(impl.plugin, "__name__", "")
+    return impl.plugin_name if module in ("", impl.plugin_name) else f"{impl.plugin_name} ({module})"
 
 
 def get_manager() -> Manager:
