@@ -24,7 +24,7 @@ def test_ensemble_fits_weights_out_of_fold_and_predicts(fresh_home):
     assert cv_rmse < np.sqrt(np.mean((c - c.mean()) ** 2))
     assert all(np.isfinite(state["weights"]))
     obj = train[-1]
-    grids = {k: obj.grid(p) for k, p in ens.grid_params(g, state).items()}
+    grids = {k: obj.grid(p) for k, p in ens.grid_requests(g, state).items()}
     p = ens.predict(grids, g, state)
     assert p.c_combined == pytest.approx(obj.c_combined, abs=0.08)
     assert set(p.details["base_c"]) == {"acs"}

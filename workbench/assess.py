@@ -114,12 +114,12 @@ def state_for(method, gripper, training_provider: Callable | None = None, progre
 
 
 def grids_for(method, gripper, state, get_grid: Callable):
-    """The grid(s) a method asked for: `grid_params` returns one GridParams, or a dict name -> GridParams for a
-    method that combines others (it then receives a dict of grids). `get_grid(params)` builds or loads one."""
-    params = method.grid_params(gripper, state)
-    if isinstance(params, dict):
-        return {k: get_grid(p) for k, p in params.items()}
-    return get_grid(params)
+    """The grid(s) a method asked for: the dict of `grid_requests` (name -> grid) for a method that needs several,
+    else the one grid of `grid_params`. `get_grid(params)` builds or loads one."""
+    requests = method.grid_requests(gripper, state)
+    if requests is not None:
+        return {k: get_grid(p) for k, p in requests.items()}
+    return get_grid(method.grid_params(gripper, state))
 
 
 def grid_getter(geom: Geometry, grids: dict | None = None) -> Callable:

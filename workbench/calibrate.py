@@ -39,7 +39,7 @@ def _method(method_name: str, fast: bool):
     if not method.stores_state:
         raise MethodError(f"{method_name}: this method keeps no calibration in the gripper "
                           f"(it is fitted on the training set when needed)")
-    if fast and hasattr(method, "fast_params"):
+    if fast:
         method = type(method)(**method.fast_params())
     return method
 

@@ -2,7 +2,8 @@
 
 Like a scikit-learn estimator: keyword hyperparameters in `__init__` (settings), `fit` learns and returns the
 learned state (kept apart from the settings, JSON/TOML-serialisable where the method wants it stored in the
-gripper's calibration), `predict` answers for one grid.
+gripper's calibration), `predict` answers for one grid. Every optional part of the contract is a method of
+`Method` with a default and a docstring; docs/plugins.md is the written form and `workbench.testing` checks it.
 """
 
 from __future__ import annotations
@@ -12,6 +13,16 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 from .grid import GridParams, HeightGrid
+
+
+# Keys of `Prediction.details` that the core, the CLI and the TUI read (a method may add any other key; numbers
+# among them are shown as the method's figures).
+SUMMARY = "summary"  # str: one line the CLI table and the TUI show instead of the method's numbers
+MASK_PREFIX = "mask_"  # mask_<layer>: bool array on the method's grid, a picture layer in the TUI; not in JSON
+# written by the core (assess.finish), never by a method:
+GATE = "gate"  # {"passed", "s_a_permeability_porous", "max"[, "ungated_c_combined"]}
+VERDICT = "verdict"  # "point" | "conservative": which C decided `graspable`
+INTERVAL_LEVEL = "interval_level"  # coverage of the conformal interval (e.g. 0.9)
 
 
 @dataclass
@@ -32,7 +43,7 @@ class Prediction:
     def to_dict(self) -> dict:
         """JSON-ready; `mask_*` details (per-cell pictures for the TUI's layers) stay out of it."""
         d = asdict(self)
-        d["details"] = {k: v for k, v in d["details"].items() if not k.startswith("mask_")}
+        d["details"] = {k: v for k, v in d["details"].items() if not k.startswith(MASK_PREFIX)}
         return _jsonable(d)
 
 
@@ -107,7 +118,17 @@ class TrainingSet(list):
 
 
 class Method:
-    """Base class for methods. Subclasses set `name`, `description` and implement `fit` and `predict`."""
+    """Base class for methods. A subclass sets `name` and `description` and implements `predict`; everything
+    else has a default that suits a method without training on the default grid.
+
+    Lifecycle, as the core drives it (`assess.predict_one`, `validate`, `calibrate`):
+    1. `cls(**hyperparameters)`: unknown names raise TypeError; `default_params()` lists them all.
+    2. state: `stored_state(gripper)` (a calibration) or, if `needs_training`, `fit(training, gripper)` (cached
+       by the core per hyperparameters, physical gripper and training set).
+    3. grids: `grid_requests(gripper, state)` if it returns a mapping (the method then gets a dict of grids by
+       those names), else the one grid of `grid_params(gripper, state)`; the core builds or loads them.
+    4. `predict(grid, gripper, state, dp_bar)` -> `Prediction` (use `answer`), or raise a WorkbenchError.
+    """
 
     name: str = ""
     description: str = ""
@@ -125,16 +146,30 @@ class Method:
 
     @classmethod
     def default_params(cls) -> dict:
+        """Every hyperparameter with its default; `__init__` accepts exactly these names."""
+        return {}
+
+    @classmethod
+    def fast_params(cls) -> dict:
+        """Hyperparameters for `--fast` (validate, calibrate): a smaller search with the same kind of answer. The
+        default is the method's defaults, for a method that is fast already."""
         return {}
 
     def get_params(self) -> dict:
         return dict(self.params)
 
-    def grid_params(self, gripper, state: dict | None) -> GridParams:
-        """The grid `predict` wants; the core builds (or loads) it before calling `predict`."""
+    def grid_params(self, gripper=None, state: dict | None = None) -> GridParams:
+        """The one grid `predict` wants (always a GridParams); the core builds (or loads) it before `predict`.
+        A calibrated method reads its grid size from `state`."""
         return GridParams()
 
+    def grid_requests(self, gripper, state: dict | None) -> dict[str, GridParams] | None:
+        """For a method that needs several grids (one that combines others): name -> GridParams; `predict` then
+        receives a dict of grids by the same names. None (the default): the one grid of `grid_params`."""
+        return None
+
     def stored_state(self, gripper) -> dict | None:
+        """The state kept in the gripper's calibration (`stores_state`), or None to fit."""
         return gripper.calibration(self.name) if self.stores_state else None
 
     def storable(self, state: dict) -> dict:
@@ -143,9 +178,13 @@ class Method:
         return {k: v for k, v in state.items() if k != "report"}
 
     def fit(self, training: TrainingSet, gripper, progress=None) -> dict:
+        """Learn a state from objects with measured C_combined (never the one being predicted: validate leaves it
+        out). `progress(done, total, text)` may be called; raising `Cancelled` from it stops the fit."""
         return {}
 
     def predict(self, grid: HeightGrid, gripper, state: dict | None, dp_bar: float | None = None) -> Prediction:
+        """The answer for one part: a Prediction from `answer(c, gripper, dp_bar, details)`. A part the method
+        cannot judge raises a WorkbenchError with a sentence for the operator."""
         raise NotImplementedError
 
     def predict_positions(self, grid: HeightGrid, gripper, state: dict | None, centres_mm, dp_bar=None) -> list:

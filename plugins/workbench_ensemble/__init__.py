@@ -12,7 +12,7 @@ from workbench.atomic import write_text
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.hookspecs import hookimpl
-from workbench.methods import Method
+from workbench.methods import SUMMARY, Method
 
 BASE_GRID = "_base"  # the default grid, for the permeability feature
 
@@ -44,11 +44,11 @@ class Ensemble(Method):
         out = {}
         for n in self.params["base"]:
             cls = registered[n]
-            kw = cls.fast_params() if self.params["base_fast"] and hasattr(cls, "fast_params") else {}
+            kw = cls.fast_params() if self.params["base_fast"] else {}
             out[n] = cls(**kw)
         return out
 
-    def grid_params(self, gripper, state):
+    def grid_requests(self, gripper, state):
         bases = self._bases()
         states = self._states(bases, state or {}, gripper) if state else {}
         params = {n: m.grid_params(gripper, states.get(n)) for n, m in bases.items()}
@@ -133,7 +133,7 @@ class Ensemble(Method):
         c = float(self._features(raw, s_por) @ np.asarray(state["weights"]))
         details = {"weights": dict(zip(state["features"], state["weights"])),
                    "base_c": dict(zip(bases, raw)), "s_a_permeability_porous": s_por,
-                   "summary": " ".join(f"{n}={v:.2f}" for n, v in zip(bases, raw))}
+                   SUMMARY: " ".join(f"{n}={v:.2f}" for n, v in zip(bases, raw))}
         return self.answer(c, gripper, dp_bar, details)
 
 

@@ -40,10 +40,9 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     geom = geometry.load(file, units)
     with rich_progress("placing", enabled=None if not as_json else False) as progress:
         state = assess.state_for(method, g)
-        params = method.grid_params(g, state)
-        if not isinstance(params, GridParams):  # a combiner asks for several grids; positions cut one
+        if method.grid_requests(g, state) is not None:  # a combiner asks for several grids; positions cut one
             raise WorkbenchError(f"place: method {method.name!r} combines other methods' grids; place one of them")
-        grid = cache.grid_for(geom, params)
+        grid = cache.grid_for(geom, method.grid_params(g, state))
         # the gate is judged on predict's grid (the default one), so a position gates as predict would there
         gate_grid = cache.grid_for(geom, GridParams()) if gate else None
         with get_executor("local", jobs) as ex:
