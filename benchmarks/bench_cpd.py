@@ -59,14 +59,14 @@ def main(argv=None):
     if not os.environ.get("WORKBENCH_HOME"):
         os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="bench-cpd-")
 
-    from workbench import gripper as gripper_mod, store
+    from workbench import gripper as gripper_mod, training
     from workbench_cpd import CPD
     from workbench_cpd.clouds import make_cloud
     from workbench_cpd.pairs import PairCache, similarity
     from workbench_cpd.registration import CPDParams, register_reference
 
     g = gripper_mod.get("default")
-    ts = store.training_set(g, progress=lambda *a: None)
+    ts = training.training_set(g, progress=lambda *a: None)
     print(f"{len(ts)} training objects, gripper {g.name} ({g.diameter_mm:g} mm), {os.cpu_count()} cores, "
           f"WORKBENCH_HOME={os.environ['WORKBENCH_HOME']}")
     m = CPD()

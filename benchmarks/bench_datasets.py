@@ -14,7 +14,8 @@ import time
 def main() -> None:
     os.environ["WORKBENCH_HOME"] = tempfile.mkdtemp(prefix="bench-datasets-")
     from workbench import datasets, gripper
-    from workbench.store import Store, training_set
+    from workbench.store import Store
+    from workbench.training import training_set
 
     rows = []
 

@@ -128,10 +128,10 @@ def test_first_use_builds_the_shipped_dataset(fresh_home, monkeypatch, tmp_path)
         params = { diameter_mm = 70.0 }
     """))
     monkeypatch.setattr(datasets, "SHIPPED_DIR", shipped)
-    from workbench import gripper, store
+    from workbench import gripper, training
 
     calls = []
-    ts = store.training_set(gripper.get("default"), progress=lambda d, t, m: calls.append((d, t)))
+    ts = training.training_set(gripper.get("default"), progress=lambda d, t, m: calls.append((d, t)))
     assert sorted(ts.names) == ["Flat surface", "Small flat surface 70 mm"]
     assert calls[-1] == (2, 2)
     with Store() as st:

@@ -8,6 +8,7 @@ workspace's `datasets/` folder overrides it, and a path to a .toml file works to
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -19,12 +20,14 @@ from pathlib import Path
 
 from . import workspace
 from .errors import GeometryError, WorkbenchError
-from .store import SPLITS, Store
+from .methods import TrainingSet
+from .store import PAPER_DATASET, SPLITS, Store
 
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "datasets"
 OBJECTS_CSV = "objects.csv"
 RESULTS_CSV = "results.csv"
 DATASET_JSON = "dataset.json"
+BUILD_LOCK = "build.lock"
 
 
 def manifest_dirs() -> list[Path]:
@@ -99,12 +102,34 @@ def generate(shape: str, params: dict):
         raise WorkbenchError(f"shape {shape!r} with {params}: {exc}") from None
 
 
+@contextlib.contextmanager
+def build_lock():
+    """The workspace's build lock (an fcntl lock on a file): one dataset build at a time, across processes and
+    threads, so concurrent first uses wait for one build instead of each fitting on what another wrote so far."""
+    import fcntl
+
+    path = workspace.home() / BUILD_LOCK
+    with open(path, "a+b") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
 def build_dataset(name: str, store: Store | None = None, progress=None) -> dict:
     """Materialise a manifest's geometries in the workspace and register its objects and their C_combined for
-    the manifest's gripper. Idempotent: an object whose recipe (shape + parameters) is unchanged is not rebuilt."""
+    the manifest's gripper. Idempotent and resumable: an object whose recipe (shape + parameters) is unchanged is
+    not rebuilt, so a build killed part-way is finished by the next one. Each object (geometry and C_combined)
+    is one transaction, and the whole build holds the build lock."""
     if store is None:
         with Store() as st:
             return build_dataset(name, st, progress)
+    with build_lock():
+        return _build(name, store, progress)
+
+
+def _build(name: str, store: Store, progress=None) -> dict:
     t0 = time.perf_counter()
     man = load_manifest(name)
     store.add_dataset(man["name"], man["description"])
@@ -118,26 +143,120 @@ def build_dataset(name: str, store: Store | None = None, progress=None) -> dict:
         recipe = {"shape": o["shape"], "params": o["params"]}
         old = existing.get(o["name"])
         notes = o["assumptions"]
-        if (old is not None and old["recipe"] == json.loads(json.dumps(recipe)) and Path(old["geometry"]).is_file()
-                and old["category"] == o["category"] and old["split"] == o["split"] and old["notes"] == notes):
-            skipped += 1
-        else:
-            mesh = generate(o["shape"], o["params"])
-            fd, tmp = tempfile.mkstemp(dir=tmpdir, suffix=".stl")
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(mesh.export(file_type="stl"))
-            store.add_object(man["name"], o["name"], tmp, category=o["category"], split=o["split"], notes=notes,
-                             replace=True, validate=False, recipe=recipe, _move=True)
-            built += 1
-        if o["c_combined"] is not None:
-            cur = store.results(object=o["name"], gripper=man["gripper"], dataset=man["name"])
-            if not cur or cur[0]["c_direct"] != o["c_combined"] or cur[0]["direct_source"] != "paper":
-                store.set_c_combined(o["name"], man["gripper"], o["c_combined"], source="paper",
-                                     dataset=man["name"])
+        # an object and its C_combined are written together: a kill between them cannot leave an unlabelled one
+        with store.transaction():
+            if (old is not None and old["recipe"] == json.loads(json.dumps(recipe))
+                    and Path(old["geometry"]).is_file() and old["category"] == o["category"]
+                    and old["split"] == o["split"] and old["notes"] == notes):
+                skipped += 1
+            else:
+                mesh = generate(o["shape"], o["params"])
+                fd, tmp = tempfile.mkstemp(dir=tmpdir, suffix=".stl")
+                try:
+                    with os.fdopen(fd, "wb") as fh:
+                        fh.write(mesh.export(file_type="stl"))
+                    store.add_object(man["name"], o["name"], tmp, category=o["category"], split=o["split"],
+                                     notes=notes, replace=True, validate=False, recipe=recipe, _move=True)
+                finally:
+                    Path(tmp).unlink(missing_ok=True)
+                built += 1
+            if o["c_combined"] is not None:
+                cur = store.results(object=o["name"], gripper=man["gripper"], dataset=man["name"])
+                if not cur or cur[0]["c_direct"] != o["c_combined"] or cur[0]["direct_source"] != "paper":
+                    store.set_c_combined(o["name"], man["gripper"], o["c_combined"], source="paper",
+                                         dataset=man["name"])
     if progress:
         progress(n, n, "done")
     return {"dataset": man["name"], "objects": n, "built": built, "unchanged": skipped,
             "gripper": man["gripper"], "seconds": time.perf_counter() - t0}
+
+
+def build_state(store: Store, name: str) -> dict | None:
+    """How complete a stored dataset built from a manifest is: {dataset, expected, present, missing (names of
+    objects, or of labels, the manifest has and the store lacks), complete}. None for a dataset that is not a
+    manifest's build (no manifest of that name, or an imported dataset: objects without a recipe)."""
+    if name not in available_manifests():
+        return None
+    objs = store.list_objects(name)
+    if objs and not any(o.get("recipe") for o in objs):
+        return None  # a folder imported under a manifest's name: not a build
+    try:
+        man = load_manifest(name)
+    except WorkbenchError:
+        return None
+    have = {o["name"] for o in objs}
+    labelled = {r["object"] for r in store.results(gripper=man["gripper"], dataset=name)
+                if r["c_combined"] is not None}
+    missing = [o["name"] for o in man["objects"]
+               if o["name"] not in have or (o["c_combined"] is not None and o["name"] not in labelled)]
+    expected = len(man["objects"])
+    return {"dataset": name, "expected": expected, "present": expected - len(missing), "missing": missing,
+            "complete": not missing}
+
+
+def partial_builds(store: Store) -> list[dict]:
+    """The build states of the stored datasets that a killed or failed build left incomplete."""
+    out = []
+    for d in store.list_datasets():
+        state = build_state(store, d["name"])
+        if state is not None and not state["complete"]:
+            out.append(state)
+    return out
+
+
+def partial_message(state: dict) -> str:
+    return (f"dataset {state['dataset']!r} is only partly built ({state['present']} of {state['expected']} "
+            f"objects): run `workbench dataset build {state['dataset']}` or `workbench doctor --repair`")
+
+
+def _default_progress():
+    """A bar only on a real terminal: inside the TUI, stderr is Textual's capture (which claims a tty)."""
+    import sys
+
+    from .progress import rich_progress
+
+    real_tty = sys.stderr is sys.__stderr__ and bool(sys.stderr) and sys.stderr.isatty()
+    return rich_progress(f"building the shipped {PAPER_DATASET} dataset (first use)", enabled=real_tty)
+
+
+def ensure_training_data(progress=None) -> dict | None:
+    """The first-use build, for the CLI and the TUI alike: a workspace without any dataset gets the shipped
+    paper-training dataset, and a paper-training build left partial (a killed first use) is finished. Under the
+    build lock, so concurrent first uses wait for one build. Returns the build's summary, or None when there was
+    nothing to do. `progress(done, total, text)`; without one, a bar on a real terminal."""
+    with Store() as st:
+        if not _first_use_needed(st):
+            return None
+        with build_lock():
+            if not _first_use_needed(st):  # another process built it while this one waited
+                return None
+            if progress is not None:
+                return _build(PAPER_DATASET, st, progress)
+            with _default_progress() as bar:
+                return _build(PAPER_DATASET, st, bar)
+
+
+def _first_use_needed(st: Store) -> bool:
+    if not st.list_datasets():
+        return True
+    if PAPER_DATASET not in {d["name"] for d in st.list_datasets()}:
+        return False
+    state = build_state(st, PAPER_DATASET)
+    return state is not None and not state["complete"]
+
+
+def training_set(gripper, dataset: str | None = None, progress=None) -> TrainingSet:
+    """Objects of split 'training' with a C_combined for the gripper, never from a partly built dataset: the
+    first use builds (or finishes) paper-training; any other partial build is refused with what to run."""
+    ensure_training_data(progress)
+    with Store() as st:
+        bad = [s for s in partial_builds(st) if dataset is None or s["dataset"] == dataset]
+        if bad:
+            with build_lock():  # a build under way elsewhere: wait for it, then look again
+                bad = [s for s in partial_builds(st) if dataset is None or s["dataset"] == dataset]
+        if bad:
+            raise WorkbenchError(partial_message(bad[0]))
+        return st.training_objects(gripper, dataset)
 
 
 def _safe_file_name(name: str) -> str:

@@ -52,6 +52,18 @@ def check(repair: bool = False, progress=None) -> dict:
                                                 "the file or import its dataset again)")
             problem(f"object {obj['dataset']}/{obj['name']}: geometry file {bad}: {path}{how}", fixed,
                     repairable=bool(obj.get("recipe")))
+        from . import datasets
+
+        for state in datasets.partial_builds(st):
+            fixed = None
+            if repair:
+                try:
+                    datasets.build_dataset(state["dataset"], st)
+                    fixed = f"finished building dataset {state['dataset']!r} ({state['expected']} objects)"
+                except WorkbenchError as exc:
+                    report["problems"].append(f"dataset {state['dataset']!r}: cannot finish the build: {exc}")
+            problem(f"dataset {state['dataset']!r} is only partly built ({state['present']} of {state['expected']} "
+                    "objects, a build was stopped part-way): --repair finishes it", fixed)
         if repair:
             st.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     cache_dir = home / "cache"

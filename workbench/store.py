@@ -643,24 +643,3 @@ class Store:
 
 def open_store(path: str | Path | None = None) -> Store:
     return Store(path)
-
-
-def training_set(gripper, dataset: str | None = None, progress=None) -> TrainingSet:
-    """Objects of split 'training' with a C_combined for the gripper. A workspace without any dataset gets the
-    shipped paper-training dataset built first (with a progress bar on a terminal)."""
-    with Store() as st:
-        if not st.list_datasets():
-            from . import datasets
-            from .progress import rich_progress
-
-            if progress is not None:
-                datasets.build_dataset(PAPER_DATASET, store=st, progress=progress)
-            else:
-                import sys
-
-                # a bar only on a real terminal: inside the TUI, stderr is Textual's capture (which claims a tty)
-                real_tty = sys.stderr is sys.__stderr__ and bool(sys.stderr) and sys.stderr.isatty()
-                with rich_progress(f"building the shipped {PAPER_DATASET} dataset (first use)",
-                                   enabled=real_tty) as bar:
-                    datasets.build_dataset(PAPER_DATASET, store=st, progress=bar)
-        return st.training_objects(gripper, dataset)

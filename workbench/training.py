@@ -1,5 +1,6 @@
 """Where training sets come from: the results store (objects of split 'training' with a C_combined for the
-gripper). A workspace without any dataset gets the shipped paper-training dataset built on first use."""
+gripper). A workspace without any dataset gets the shipped paper-training dataset built on first use
+(`datasets.ensure_training_data`); a partly built dataset is never used."""
 
 from __future__ import annotations
 
@@ -7,6 +8,6 @@ from .methods import TrainingSet
 
 
 def training_set(gripper, dataset: str | None = None, progress=None) -> TrainingSet:
-    from . import store
+    from . import datasets
 
-    return store.training_set(gripper, dataset, progress=progress)
+    return datasets.training_set(gripper, dataset, progress=progress)

@@ -29,6 +29,13 @@ def list_(as_json):
     with _store() as st:
         rows = [{"name": d["name"], "description": d["description"], "n_objects": d["n_objects"], "built": True,
                  "created": d["created"]} for d in st.list_datasets()]
+        partial = {s["dataset"]: s for s in datasets.partial_builds(st)}
+    for r in rows:
+        s = partial.get(r["name"])
+        r["partial"] = s is not None
+        if s is not None:  # a killed build: listed as such, never as built
+            r["built"] = False
+            r["expected_objects"] = s["expected"]
     have = {r["name"] for r in rows}
     for name, path in datasets.available_manifests().items():
         if name not in have:
@@ -40,6 +47,7 @@ def list_(as_json):
                 rows.append({"name": name, "description": f"unreadable manifest: {exc}", "n_objects": 0,
                              "built": False, "created": None})
     for r in rows:
+        r.setdefault("partial", False)
         r["manifest"] = str(datasets.available_manifests().get(r["name"], "")) or None
     if as_json:
         echo_json(rows)
@@ -50,8 +58,11 @@ def list_(as_json):
 
     t = Table("dataset", "objects", "in workspace", "description")
     for r in rows:
-        t.add_row(r["name"], str(r["n_objects"]), "yes" if r["built"] else "no (`workbench dataset build`)",
-                  r["description"])
+        if r["partial"]:
+            state = f"partly: {r['n_objects']} of {r['expected_objects']} (`workbench dataset build {r['name']}`)"
+        else:
+            state = "yes" if r["built"] else "no (`workbench dataset build`)"
+        t.add_row(r["name"], str(r["n_objects"]), state, r["description"])
     console().print(t)
 
 

@@ -341,18 +341,14 @@ class AssessScreen(WorkbenchScreen):
         self.post_message(PartLoaded(run, store, methods, g, dp_bar))
 
     def _first_use_dataset(self) -> None:
-        """A workspace without any dataset gets the shipped training dataset before a method is fitted on it (the
-        store would build it anyway); built here so its progress shows on the screen."""
+        """The first-use build (`datasets.ensure_training_data`, as the CLI's), before a method is fitted, so its
+        progress shows on the screen."""
         from ..errors import WorkbenchError
 
         try:
             from .. import datasets
-            from .data_access import opened
 
-            with opened() as s:
-                if s.list_datasets():
-                    return
-                datasets.build_dataset("paper-training", store=s, progress=worker_progress(self, "first-use"))
+            datasets.ensure_training_data(progress=worker_progress(self, "first-use"))
         except (ImportError, WorkbenchError, OSError) as exc:
             self.post_message(WorkProgress("first-use", 0, 0, f"cannot build the training dataset: {exc}"))
 
