@@ -14,7 +14,6 @@ import time
 import pytest
 from click.testing import CliRunner
 
-from workbench.cli import cli as root
 
 
 def _manifest(name: str, n: int) -> str:
@@ -34,11 +33,22 @@ def _write_manifest(home, name: str, n: int) -> None:
     (home / "datasets" / f"{name}.toml").write_text(_manifest(name, n))
 
 
-def _invoke(*args):
-    from workbench.cli import _load_commands
+class _Result:
+    def __init__(self, code, out, err):
+        self.exit_code, self.stdout, self.stderr, self.output = code, out, err, out + err
 
-    _load_commands()
-    return CliRunner().invoke(root, list(args), catch_exceptions=False)
+
+def _invoke(*args, input=None):
+    """The real `main` (its one-line errors and exit codes) in this process: output and exit status."""
+    from workbench.cli import main
+
+    with CliRunner().isolation(input=input) as (out, err, _):
+        try:
+            main(list(args))
+            code = 0
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        return _Result(code, out.getvalue().decode(), err.getvalue().decode())
 
 
 def _n_objects(db) -> int:
@@ -115,3 +125,69 @@ def test_concurrent_first_uses_wait_for_one_build(fresh_home):
     assert all(a == answers[0] for a in answers)
     assert answers[0][0] == [f"plate {i}" for i in range(5)]
     assert _n_objects(fresh_home / "workbench.db") == 5
+
+
+# -- validation at the boundary ------------------------------------------------------------------------------
+@pytest.fixture
+def one_object(fresh_home, shapes_dir):
+    from workbench.store import Store
+
+    with Store() as st:
+        st.add_dataset("mine")
+        st.add_object("mine", "plate", shapes_dir / "plate.stl")
+    return fresh_home
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--dp", "0.4", "--force", "1e308"], "is not physical for gripper 'default'"),
+    (["--dp", "0.4", "--force", "1e300"], "below 10 x Δp_max·A_tmax"),
+    (["--dp", "1e-200", "--force", "10"], "Δp = 1e-200 bar is outside"),
+    (["--dp", "0.4", "--force", "inf"], "must be a finite number"),
+    (["--dp", "0.4", "--force", "10", "--gripper", ""], "gripper name cannot be empty"),
+    (["--c", "0.2", "--gripper", ""], "gripper name cannot be empty"),
+])
+def test_bad_attempts_are_refused_in_one_line(one_object, args, message):
+    res = _invoke("results", "add", "plate", *args)
+    assert res.exit_code == 2 and message in res.output and res.output.count("\n") == 1, res.output
+    from workbench.store import Store
+
+    with Store() as st:
+        assert st.results() == []
+
+
+def test_an_attempt_id_out_of_range_is_an_error(one_object):
+    res = _invoke("results", "delete", "--attempt", str(2**63), "--yes")
+    assert res.exit_code == 2 and "out of range" in res.output
+
+
+@pytest.mark.parametrize("body,message", [
+    ("diameter_mm = true", "diameter_mm must be a positive number, not True"),
+    ("methods = 5", "methods must be a table"),
+    ("[intervals.acs]\nq_c = -5.0", "intervals.acs.q_c must be a half-width >= 0"),
+    ("threshold_c = false", "threshold_c must be a number in [0, 1]"),
+])
+def test_gripper_fields_are_typed_and_ranged(fresh_home, body, message):
+    (fresh_home / "grippers").mkdir()
+    (fresh_home / "grippers" / "bad.toml").write_text(f'name = "bad"\n{body}\n')
+    res = _invoke("predict", "--gripper", "bad", "x.stl")
+    assert res.exit_code == 2 and message in res.output, res.output
+    assert _invoke("grippers").exit_code == 0  # the list still works, naming the broken file
+
+
+def test_a_broken_workspace_default_is_reported_not_replaced(fresh_home):
+    (fresh_home / "grippers").mkdir()
+    (fresh_home / "grippers" / "default.toml").write_text("name = 'default'\ndiameter_mm = [")
+    from workbench import gripper
+    from workbench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="default.toml: cannot read gripper configuration"):
+        gripper.get("default")
+
+
+def test_a_deeply_nested_gripper_toml_is_one_error(fresh_home):
+    (fresh_home / "grippers").mkdir()
+    (fresh_home / "grippers" / "deep.toml").write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    res = _invoke("grippers")
+    assert res.exit_code == 0 and "deep.toml" in res.output
+    res = _invoke("predict", "--gripper", "deep", "x.stl")
+    assert res.exit_code == 2 and "nested too deeply" in res.output

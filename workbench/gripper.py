@@ -62,22 +62,9 @@ class Gripper:
         self.validate()
 
     def validate(self) -> None:
-        problems = []
-        if not self.name or not all(ch.isalnum() or ch in "-_." for ch in self.name):
-            problems.append("name must be non-empty letters, digits, '-', '_' or '.'")
-        for key in ("diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar"):
-            val = getattr(self, key)
-            if not isinstance(val, (int, float)) or not math.isfinite(val) or val <= 0:
-                problems.append(f"{key} must be a positive number")
-        if not problems and self.porous_diameter_mm > self.diameter_mm:
-            problems.append("porous_diameter_mm cannot exceed diameter_mm")
-        if not isinstance(self.threshold_c, (int, float)) or not 0 <= self.threshold_c <= 1:
-            problems.append("threshold_c must be in [0, 1]")
-        g = self.gate_max_porous_permeability
-        if not isinstance(g, (int, float)) or not 0 <= g <= 1:
-            problems.append("gate_max_porous_permeability must be in [0, 1]")
-        if problems:
-            raise ConfigError(f"gripper {self.name!r}: " + "; ".join(problems))
+        from .validation import check_gripper
+
+        check_gripper(self)  # the rules live in workbench/validation.py, shared with the CLI, TUI and imports
 
     def check_dp(self, dp_bar: float | None) -> float:
         """The pressure difference to use: the maximum by default, else dp_bar within (0, dp_max_bar]."""
@@ -124,6 +111,8 @@ def load_file(path: str | Path) -> Gripper:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read gripper configuration: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: cannot read gripper configuration: nested too deeply") from None
     data.setdefault("name", path.stem)
     try:
         return Gripper.from_dict(data, str(path))
@@ -155,13 +144,16 @@ def available(errors: list | None = None) -> dict[str, Gripper]:
 
 
 def get(name: str = "default") -> Gripper:
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError("a gripper name cannot be empty (give --gripper NAME; the shipped one is 'default')")
     errors: list = []
     grippers = available(errors)
-    if name in grippers:
-        return grippers[name]
-    for exc in errors:  # the file that would be `name` is broken: say what is wrong with it, not "unknown"
+    for exc in errors:  # the file that would be `name` is broken: say what is wrong with it, never "unknown" and
+        # never the shipped gripper of that name in its place (a broken workspace default.toml is not replaced)
         if getattr(exc, "path", None) is not None and exc.path.stem == name:
             raise exc
+    if name in grippers:
+        return grippers[name]
     raise ConfigError(f"unknown gripper {name!r} (available: {', '.join(sorted(grippers))})")
 
 

@@ -43,6 +43,8 @@ def fit_c_combined(dp_bar, force_n, a_tmax_mm2: float) -> FitResult:
         raise WorkbenchError("fit: A_tmax must be positive")
     x = dp * forces.N_PER_MM2_PER_BAR * a_tmax_mm2  # dp * A_tmax in N
     sxx = float(x @ x)
+    if not (sxx > 0 and math.isfinite(sxx)):  # Δp so small (or large) that Δp·A_tmax squared under/overflows
+        raise WorkbenchError("fit: the pressure differences are too small to fit C_combined (Δp·A_tmax underflows)")
     c = float(x @ f) / sxx
     n = len(x)
     ss_res = float(np.sum((f - c * x) ** 2))

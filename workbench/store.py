@@ -24,7 +24,7 @@ import threading
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import workspace
+from . import validation, workspace
 from .errors import WorkbenchError
 from .methods import TrainingObject, TrainingSet
 from .results import FitResult, fit_c_combined
@@ -355,21 +355,18 @@ class Store:
     # -- results -------------------------------------------------------------------------------------------
     def _check_attempt(self, label, row, g) -> tuple[float, float]:
         try:
-            dp, force = (float(v) for v in row)
+            dp, force = row
         except (TypeError, ValueError):
             raise WorkbenchError(f"row {label}: expected a pressure difference in bar and a force in N, "
-                                 f"got {tuple(row)!r}") from None
-        if not math.isfinite(dp) or dp <= 0 or dp > g.dp_max_bar:
-            raise WorkbenchError(f"row {label}: Δp = {dp:g} bar is outside (0, {g.dp_max_bar:g}] bar, "
-                                 f"the range of gripper {g.name!r}")
-        if not math.isfinite(force) or force < 0:
-            raise WorkbenchError(f"row {label}: force = {force:g} N must be a number >= 0")
-        return dp, force
+                                 f"got {row!r}") from None
+        return validation.attempt(dp, force, g, f"row {label}")
 
     def add_attempts(self, object_name: str, gripper_name, attempts, operator: str | None = None,
                      dataset: str | None = None, row_numbers: list | None = None) -> FitResult:
         """Register raw attempts [(dp_bar, force_n), ...] and refit C_combined. Every row is checked first; a bad
         one raises a WorkbenchError naming its row number (1-based, or `row_numbers[i]`) and nothing is stored."""
+        if isinstance(gripper_name, str):
+            gripper_name = validation.name(gripper_name, "gripper name")  # "" never means the default gripper
         rows = list(attempts)
         labels = list(row_numbers) if row_numbers is not None else list(range(1, len(rows) + 1))
         entries = [{"object": object_name, "gripper": gripper_name, "dp_bar": r[0] if len(r) > 0 else None,
@@ -393,6 +390,8 @@ class Store:
         value stores as many copies as it holds, minus the copies already stored. A direct value equal to the
         stored one (value and source) is skipped too. `stats`, if given, receives `added`, `skipped` (rows) and
         `pairs` (sorted (dataset, object, gripper) of every row)."""
+        if isinstance(gripper_default, str):
+            gripper_default = validation.name(gripper_default, "gripper name")
         objs: dict = {}
         grips: dict = {}
         attempts: list = []
@@ -418,17 +417,12 @@ class Store:
             if c not in (None, "") and has_attempt:
                 raise WorkbenchError(f"row {label}: give dp_bar and force_n, or c_combined, not both")
             if c not in (None, ""):
-                try:
-                    c = float(c)
-                except (TypeError, ValueError):
-                    raise WorkbenchError(f"row {label}: C_combined {c!r} is not a number") from None
-                if not math.isfinite(c) or not 0 <= c <= 1:
-                    raise WorkbenchError(f"row {label}: C_combined = {c:g} must lie in [0, 1]")
-                directs.append((obj["id"], g.name, c, e.get("source") or "direct"))
+                c = validation.c_combined(c, f"row {label}")
+                directs.append((obj["id"], g.name, c, validation.text(e.get("source"), "source") or "direct"))
                 continue
             raw = e.get("_raw", (e.get("dp_bar"), e.get("force_n")))
             dp, force = self._check_attempt(label, raw, g)
-            given_op = e.get("operator") or None
+            given_op = validation.text(e.get("operator"), "operator") or None
             attempts.append((obj["id"], g, dp, force, given_op or operator or default_operator(),
                              e.get("timestamp") or None, given_op))
         now = _now()
@@ -495,6 +489,7 @@ class Store:
                       (object_id, g.name))
             return None
         fit = fit_c_combined([r[0] for r in rows], [r[1] for r in rows], g.a_tmax_mm2)
+        validation.fitted_c(fit.c_combined, f"{g.name}")
         c.execute("""INSERT INTO results (object_id, gripper, c_fit, r2, se, n_attempts, updated)
                      VALUES (?, ?, ?, ?, ?, ?, ?)
                      ON CONFLICT (object_id, gripper) DO UPDATE SET c_fit = excluded.c_fit, r2 = excluded.r2,
@@ -506,13 +501,8 @@ class Store:
                        dataset: str | None = None) -> dict:
         """Register a directly known C_combined (used while the pair has no attempts)."""
         obj = self.get_object(object_name, dataset)
-        g = _gripper(gripper_name)
-        try:
-            c = float(c)
-        except (TypeError, ValueError):
-            raise WorkbenchError(f"C_combined must be a number, not {c!r}") from None
-        if not math.isfinite(c) or not 0 <= c <= 1:
-            raise WorkbenchError(f"C_combined = {c:g} must lie in [0, 1] (paper, section 2.2)")
+        g = _gripper(validation.name(gripper_name, "gripper name") if isinstance(gripper_name, str) else gripper_name)
+        c = validation.c_combined(c)
         with self.transaction() as conn:
             conn.execute("""INSERT INTO results (object_id, gripper, c_direct, direct_source, updated)
                             VALUES (?, ?, ?, ?, ?)
@@ -573,7 +563,7 @@ class Store:
 
     def get_attempts(self, attempt_ids) -> list[dict]:
         """The attempts with these ids (with object, dataset, gripper); an unknown id is an error."""
-        ids = list(dict.fromkeys(int(a) for a in attempt_ids))
+        ids = list(dict.fromkeys(validation.record_id(a) for a in attempt_ids))
         rows = {r["id"]: dict(r) for r in self._q(
             f"""SELECT a.id, a.object_id, o.name AS object, d.name AS dataset, a.gripper, a.dp_bar, a.force_n,
                        a.timestamp, a.operator FROM attempts a JOIN objects o ON o.id = a.object_id
