@@ -83,6 +83,42 @@ MIGRATIONS: list[tuple[int, str]] = [
     CREATE INDEX results_gripper ON results (gripper);
     CREATE INDEX objects_hash ON objects (geometry_hash);
     """),
+    # 3: every assessment on record (predict, batch, place, TUI), with what it was judged with, so a part measured
+    # later can be scored against what the workbench had said (workbench.history)
+    (3, """
+    CREATE TABLE assessments (
+        id            INTEGER PRIMARY KEY,
+        created       TEXT NOT NULL,
+        operator      TEXT NOT NULL DEFAULT '',
+        source        TEXT NOT NULL,   -- predict | batch | place | report | tui
+        file          TEXT NOT NULL,   -- the path as given
+        file_name     TEXT NOT NULL,
+        geometry_hash TEXT NOT NULL,   -- content hash of the file as read (with its units)
+        geometry_file TEXT,            -- the workspace's copy, relative to the store's directory
+        units         TEXT,            -- JSON {"unit", "source"}
+        pose          TEXT,            -- JSON {"name", "approach", "rotation", "probability"}
+        gripper       TEXT NOT NULL,
+        calibration   TEXT NOT NULL,   -- fingerprint of the gripper's physical fields, calibration and intervals
+        dp_bar        REAL,
+        versions      TEXT NOT NULL,   -- JSON {"workbench": ..., "plugins": {...}}
+        options       TEXT,            -- JSON: gate, conservative, mass, ...
+        summary       TEXT             -- JSON: grid permeability, placement best, warnings
+    );
+    CREATE TABLE assessment_methods (
+        assessment_id INTEGER NOT NULL REFERENCES assessments(id) ON DELETE CASCADE,
+        method        TEXT NOT NULL,
+        c_combined    REAL,
+        c_low         REAL,
+        c_high        REAL,
+        force_n       REAL,
+        graspable     INTEGER,
+        decision      TEXT,
+        error         TEXT,
+        PRIMARY KEY (assessment_id, method)
+    );
+    CREATE INDEX assessments_hash ON assessments (geometry_hash, gripper);
+    CREATE INDEX assessments_created ON assessments (created);
+    """),
 ]
 
 SCHEMA_VERSION = MIGRATIONS[-1][0]
@@ -629,6 +665,86 @@ class Store:
         return [dict(r) for r in self._q("""SELECT o.id, o.name, d.name AS dataset FROM objects o
                                            JOIN datasets d ON d.id = o.dataset_id WHERE o.geometry_hash = ?
                                            ORDER BY d.id, o.id""", (geometry_hash,))]
+
+
+    # -- assessments (workbench.history) --------------------------------------------------------------------
+    def add_assessment(self, row: dict, methods: list[dict], geometry_path: str | Path | None = None) -> int:
+        """Store one assessment and its methods' answers in one transaction; the part's file is kept under its
+        content hash (as objects' are), so the assessment can be reopened after the original has moved."""
+        cols = ("created", "operator", "source", "file", "file_name", "geometry_hash", "units", "pose", "gripper",
+                "calibration", "dp_bar", "versions", "options", "summary")
+        with self.transaction() as c:
+            rel = None
+            if geometry_path is not None and Path(geometry_path).is_file():
+                _, rel = self._store_geometry(Path(geometry_path))
+            vals = [row.get(k) for k in cols]
+            vals[0] = vals[0] or _now()
+            vals[1] = vals[1] or default_operator()
+            cur = c.execute(f"INSERT INTO assessments ({', '.join(cols)}, geometry_file) "
+                            f"VALUES ({', '.join('?' * len(cols))}, ?)", (*vals, rel))
+            aid = int(cur.lastrowid)
+            c.executemany("""INSERT INTO assessment_methods (assessment_id, method, c_combined, c_low, c_high, force_n,
+                             graspable, decision, error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                          [(aid, m["method"], m.get("c_combined"), m.get("c_low"), m.get("c_high"), m.get("force_n"),
+                            None if m.get("graspable") is None else int(bool(m["graspable"])), m.get("decision"),
+                            m.get("error")) for m in methods])
+        return aid
+
+    def assessments(self, part: str | None = None, since: str | None = None, geometry_hash: str | None = None,
+                    gripper: str | None = None, ids=None) -> list[dict]:
+        """Assessments, oldest first, each with `methods` (a list of dicts); `part` matches the file name, the
+        path as given or the start of the content hash; `since` is an ISO date or time (UTC)."""
+        sql, cond, args = "SELECT * FROM assessments", [], []
+        if part:
+            cond.append("(file_name = ? OR file = ? OR geometry_hash LIKE ?)")
+            args += [part, part, part.lower() + "%"]
+        if since:
+            cond.append("created >= ?")
+            args.append(since)
+        if geometry_hash:
+            cond.append("geometry_hash = ?")
+            args.append(geometry_hash)
+        if gripper:
+            cond.append("gripper = ?")
+            args.append(gripper)
+        if ids is not None:
+            ids = [int(i) for i in ids]
+            cond.append(f"id IN ({','.join('?' * len(ids))})" if ids else "0")
+            args += ids
+        if cond:
+            sql += " WHERE " + " AND ".join(cond)
+        rows = [dict(r) for r in self._q(sql + " ORDER BY created, id", args)]
+        if not rows:
+            return []
+        by_id = {r["id"]: r for r in rows}
+        for r in rows:
+            r["methods"] = []
+            for k in ("units", "pose", "versions", "options", "summary"):
+                r[k] = json.loads(r[k]) if r[k] else None
+        for i in range(0, len(rows), 500):  # SQLite's bound-parameter limit
+            chunk = [r["id"] for r in rows[i:i + 500]]
+            for m in self._q(f"""SELECT * FROM assessment_methods WHERE assessment_id IN ({','.join('?' * len(chunk))})
+                                 ORDER BY rowid""", chunk):
+                m = dict(m)
+                m["graspable"] = None if m["graspable"] is None else bool(m["graspable"])
+                by_id[m.pop("assessment_id")]["methods"].append(m)
+        return rows
+
+    def get_assessment(self, assessment_id: int) -> dict:
+        rows = self.assessments(ids=[assessment_id])
+        if not rows:
+            raise WorkbenchError(f"no assessment with id {assessment_id}")
+        return rows[0]
+
+    def measured(self, gripper: str | None = None) -> list[dict]:
+        """C_combined of every measured (geometry, gripper), for scoring assessments of the same content hash:
+        geometry_hash, gripper, object, dataset, c_combined, source, updated."""
+        out = []
+        for r in self.results(gripper=gripper):
+            if r["c_combined"] is not None:
+                out.append({k: r[k] for k in ("geometry_hash", "gripper", "object", "dataset", "c_combined", "source",
+                                              "updated", "n_attempts")})
+        return out
 
 
 def open_store(path: str | Path | None = None) -> Store:

@@ -19,9 +19,11 @@ from .common import echo_json, gripper_option, json_option, units_option
 @click.option("--jobs", "-j", type=click.IntRange(1), default=None, help="Worker processes (default: all cores).")
 @click.option("--gate/--no-gate", default=True, show_default=True,
               help="Gate each position with the permeability check of the porous area there (paper 4.6).")
+@click.option("--no-record", is_flag=True, help="Do not store this assessment in the workspace's history.")
 @units_option
 @json_option
-def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, gate, units, as_json):
+def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, gate, no_record, units,
+          as_json):
     """Slide the gripper over FILE and map the predicted force at each position."""
     from .. import assess, cache, geometry, gripper as gripper_mod, placement, render
     from ..errors import WorkbenchError
@@ -56,6 +58,10 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     if png:
         render.save_png(placement.map_rgb(pm), png, scale=6)
         out["png"] = png
+    if not no_record:
+        from .. import history
+
+        out["assessment_id"] = history.record_placement(out, g, geom, units)
     if as_json:
         echo_json(out)
         return

@@ -22,7 +22,11 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
               help="Gate every method with the permeability check at the porous-area diameter (paper 4.6).")
 @click.option("--conservative", is_flag=True,
               help="Graspable only if the lower end of the prediction interval reaches the threshold.")
-def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler, gate, conservative):
+@click.option("--no-record", is_flag=True, help="Do not store the assessments in the workspace's history.")
+@click.option("--report-dir", type=click.Path(file_okay=False), default=None,
+              help="Write each part's HTML report into this folder, with an index.html.")
+def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler, gate, conservative,
+            no_record, report_dir):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
@@ -37,8 +41,14 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
     g.check_dp(dp_bar)
     meths = assess.instantiate(list(methods) or None)
     options = assess.Options(gate=gate, conservative=conservative)
+    from ..history import Recorder
+
+    rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
     if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
-        _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options)
+        try:
+            _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options, rec)
+        finally:
+            rec.finish()
         return
     results, failed = [], 0
     for path in files:
@@ -59,18 +69,20 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         for p in res["predictions"].values():
             p.pop("method", None)
         results.append(res)
+        rec.add(res, "predict")
         if not as_json:
             _print_table(res, g)
         if _no_answer(res):
             failed += 1
             click.echo(f"workbench: error: {path}: no method answered (each one's error is in its row)", err=True)
+    rec.finish()
     if as_json:
         echo_json(results)
     if failed:
         raise SystemExit(2)
 
 
-def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler, options) -> None:
+def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler, options, rec) -> None:
     import json
     import sys
     from pathlib import Path
@@ -104,6 +116,7 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
                     click.echo(f"workbench: error: {res['error']}", err=True)
             elif _no_answer(res):
                 failed += 1
+            rec.add(res, "batch")
             if as_json:
                 sys.stdout.write(json.dumps(_jsonable(res)) + "\n")
                 sys.stdout.flush()

@@ -1,0 +1,369 @@
+"""Every assessment on record, and what it was worth once the part was measured.
+
+An assessment (one part judged by every asked method with one gripper) is stored by `record` with what a quality
+department needs to trace it: the part's content hash and a copy of its file, units and pose, the gripper and a
+fingerprint of its calibration, the workbench's and plugins' versions, time and operator, and each method's C,
+interval, verdict, decision and error.
+
+When results are later registered for an object of the same content hash, `scored` compares the last prediction
+made before the part was measured with the measured C_combined: the deployment's own accuracy, on the operator's
+parts, apart from the paper-set figures of `workbench validate`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from datetime import datetime, timezone
+from pathlib import Path
+
+from .errors import WorkbenchError
+
+SOURCES = ("predict", "batch", "place", "report", "tui")
+
+
+def calibration_fingerprint(gripper) -> str:
+    """12 hex digits that change whenever anything a prediction depends on changes: the gripper's physical and
+    verdict fields, each method's calibration and the conformal intervals."""
+    d = gripper.to_dict()
+    d.pop("description", None)
+    blob = json.dumps(d, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def versions() -> dict:
+    """{"workbench": version, "plugins": {plugin: version}} of what is installed and loaded now."""
+    from . import __version__
+    from .plugins import get_manager
+
+    plugins = {}
+    pm = get_manager().pm
+    for plugin, dist in pm.list_plugin_distinfo():
+        name = pm.get_name(plugin) or getattr(plugin, "__name__", "?")
+        plugins[name] = getattr(plugin, "__version__", None) or dist.version
+    for name, plugin in pm.list_name_plugin():  # on PYTHONPATH without a dist-info: the package's version
+        if name not in plugins and not name.startswith("workbench."):
+            plugins[name] = getattr(plugin, "__version__", None) or __version__
+    return {"workbench": __version__, "plugins": dict(sorted(plugins.items()))}
+
+
+def _part_hash(path: str, geometry_hash: str | None) -> str:
+    """The file's own content hash: what an object registered from the same file carries (`Store.add_object`)."""
+    from .geometry import file_hash
+
+    try:
+        return file_hash(path)
+    except OSError:
+        if geometry_hash:
+            return geometry_hash
+        raise WorkbenchError(f"{path}: cannot read the part to record it") from None
+
+
+def _get(p, key, default=None):
+    return p.get(key, default) if isinstance(p, dict) else getattr(p, key, default)
+
+
+def _finite(x):
+    return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) else None
+
+
+def method_rows(predictions: dict) -> list[dict]:
+    rows = []
+    for name, p in predictions.items():
+        iv = _get(p, "interval")
+        rows.append({"method": name, "c_combined": _finite(_get(p, "c_combined")),
+                     "c_low": _finite(iv[0]) if iv else None, "c_high": _finite(iv[1]) if iv else None,
+                     "force_n": _finite(_get(p, "force_n")), "graspable": _get(p, "graspable"),
+                     "decision": _get(p, "decision"), "error": _get(p, "error")})
+    return rows
+
+
+def record(result: dict, gripper, source: str = "predict", operator: str | None = None, store=None,
+           geometry_hash: str | None = None, extra: dict | None = None) -> int:
+    """Store the assessment `result` (what `assess.assess` returns, predictions as Prediction or dicts) of the
+    gripper; returns its id. `extra` goes into the options (mass, safety, method, step ...)."""
+    from . import store as store_mod
+    from .methods import _jsonable
+
+    if source not in SOURCES:
+        raise WorkbenchError(f"unknown assessment source {source!r}")
+    path = str(Path(str(result["file"])).expanduser().resolve())
+    preds = result.get("predictions") or {}
+    dp = next((_get(p, "dp_bar") for p in preds.values() if _get(p, "dp_bar") is not None), None)
+    summary = {k: result[k] for k in ("grid", "warnings", "placement", "openings", "recommendation")
+               if result.get(k) is not None}
+    row = {
+        "operator": operator, "source": source, "file": path, "file_name": Path(path).name,
+        "geometry_hash": _part_hash(path, geometry_hash),
+        "units": json.dumps(_jsonable(result.get("units"))) if result.get("units") else None,
+        "pose": json.dumps(_jsonable(result.get("pose"))) if result.get("pose") else None,
+        "gripper": gripper.name, "calibration": calibration_fingerprint(gripper),
+        "dp_bar": _finite(dp if dp is not None else result.get("dp_bar")),
+        "versions": json.dumps(versions()),
+        "options": json.dumps(_jsonable({**(result.get("options") or {}), **(extra or {})})),
+        "summary": json.dumps(_jsonable(summary)) if summary else None,
+    }
+    own = store is None
+    st = store_mod.Store() if own else store
+    try:
+        return st.add_assessment(row, method_rows(preds), geometry_path=path)
+    finally:
+        if own:
+            st.close()
+
+
+def parse_since(text: str | None) -> str | None:
+    """An ISO date or date-time (UTC unless it says otherwise) as the stored timestamps' form; `7d` = 7 days ago."""
+    if not text:
+        return None
+    from datetime import timedelta
+
+    t = text.strip()
+    if t[:-1].isdigit() and t[-1:] in ("d", "h"):
+        delta = timedelta(days=int(t[:-1])) if t[-1] == "d" else timedelta(hours=int(t[:-1]))
+        return (datetime.now(timezone.utc) - delta).isoformat(timespec="seconds")
+    try:
+        when = datetime.fromisoformat(t)
+    except ValueError:
+        raise WorkbenchError(f"--since {text!r}: give a date (2026-12-01), a date and time "
+                             "(2026-12-01T08:00) or an age (7d, 12h)") from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=timezone.utc)
+    return when.astimezone(timezone.utc).isoformat(timespec="seconds")
+
+
+def assessments(part: str | None = None, since: str | None = None, store=None, **kw) -> list[dict]:
+    from . import store as store_mod
+
+    own = store is None
+    st = store_mod.Store() if own else store
+    try:
+        return st.assessments(part=part, since=parse_since(since), **kw)
+    finally:
+        if own:
+            st.close()
+
+
+def reopen(assessment_id: int, store=None) -> dict:
+    """A past assessment, with `path`: the file to assess again (the workspace's copy when it has one, so a part
+    moved or changed since still opens as it was judged), `units` as a units option and `same_file` (whether the
+    original path still holds the same content)."""
+    from . import store as store_mod
+    from .geometry import file_hash
+
+    own = store is None
+    st = store_mod.Store() if own else store
+    try:
+        a = st.get_assessment(assessment_id)
+        copy = st.root / a["geometry_file"] if a.get("geometry_file") else None
+    finally:
+        if own:
+            st.close()
+    try:
+        same = Path(a["file"]).is_file() and file_hash(a["file"]) == a["geometry_hash"]
+    except OSError:
+        same = False
+    if copy is not None and copy.is_file():
+        a["path"] = str(copy)
+    elif same:
+        a["path"] = a["file"]
+    else:
+        raise WorkbenchError(f"assessment {assessment_id}: the part {a['file']} is gone and the workspace holds "
+                             "no copy of it")
+    a["same_file"] = same
+    a["units_option"] = (a.get("units") or {}).get("unit") or (a.get("options") or {}).get("units") or "mm"
+    return a
+
+
+# -- predicted vs measured -----------------------------------------------------------------------------------
+def _measured_map(st, gripper: str | None = None) -> dict:
+    """(geometry_hash, gripper) -> the measured row (the first registered object of that content)."""
+    out: dict = {}
+    for m in st.measured(gripper):
+        out.setdefault((m["geometry_hash"], m["gripper"]), m)
+    return out
+
+
+def earlier_predictions(geometry_hash: str, gripper: str, store) -> dict | None:
+    """The last assessment of this content with this gripper: {"id", "created", "methods": {name: row}}."""
+    rows = store.assessments(geometry_hash=geometry_hash, gripper=gripper)
+    if not rows:
+        return None
+    last = rows[-1]
+    return {"id": last["id"], "created": last["created"], "calibration": last["calibration"],
+            "methods": {m["method"]: m for m in last["methods"]}}
+
+
+def scored(gripper: str | None = None, store=None, threshold_c: float | None = None) -> dict:
+    """Per method, over the measured parts that were assessed before: n, RMSE of C, false grasps (said grasp or
+    graspable, measured below the threshold: the part would be dropped), missed grasps (said reject or not
+    graspable, measured at or above it), and the running RMSE part by part in the order they were measured.
+
+    For each measured (part, gripper) the last assessment is the one scored (the latest word the workbench gave);
+    a part measured with a gripper it was never assessed with is not scored. The threshold is the gripper's own
+    unless given."""
+    from . import gripper as gripper_mod
+    from . import store as store_mod
+
+    own = store is None
+    st = store_mod.Store() if own else store
+    try:
+        measured = _measured_map(st, gripper)
+        rows = st.assessments(gripper=gripper)
+    finally:
+        if own:
+            st.close()
+    last: dict = {}
+    for a in rows:  # oldest first: the last one per (hash, gripper) stays
+        last[(a["geometry_hash"], a["gripper"])] = a
+    pairs = sorted(((m, last[k]) for k, m in measured.items() if k in last),
+                   key=lambda ma: (ma[0]["updated"], ma[1]["id"]))
+    thresholds: dict = {}
+    per: dict = {}
+    parts = []
+    for m, a in pairs:
+        g = m["gripper"]
+        if g not in thresholds:
+            try:
+                thresholds[g] = threshold_c if threshold_c is not None else gripper_mod.get(g).threshold_c
+            except WorkbenchError:
+                thresholds[g] = 0.15 if threshold_c is None else threshold_c
+        thr = thresholds[g]
+        measured_ok = m["c_combined"] >= thr
+        part = {"file_name": a["file_name"], "object": m["object"], "dataset": m["dataset"], "gripper": g,
+                "assessment": a["id"], "assessed": a["created"], "measured": m["updated"],
+                "c_measured": m["c_combined"], "methods": {}}
+        for mr in a["methods"]:
+            if mr["c_combined"] is None:
+                continue
+            s = per.setdefault(mr["method"], {"n": 0, "sse": 0.0, "false_grasps": 0, "missed_grasps": 0,
+                                              "running_rmse": []})
+            err = mr["c_combined"] - m["c_combined"]
+            said_grasp = mr["decision"] == "grasp" if mr["decision"] else bool(mr["graspable"])
+            said_reject = mr["decision"] == "reject" if mr["decision"] else mr["graspable"] is False
+            s["n"] += 1
+            s["sse"] += err * err
+            s["false_grasps"] += int(said_grasp and not measured_ok)
+            s["missed_grasps"] += int(said_reject and measured_ok)
+            s["running_rmse"].append(math.sqrt(s["sse"] / s["n"]))
+            part["methods"][mr["method"]] = {"c_predicted": mr["c_combined"], "error": err,
+                                             "decision": mr["decision"], "graspable": mr["graspable"]}
+        parts.append(part)
+    methods = {}
+    for name, s in sorted(per.items()):
+        methods[name] = {"n": s["n"], "rmse": math.sqrt(s["sse"] / s["n"]), "false_grasps": s["false_grasps"],
+                         "missed_grasps": s["missed_grasps"], "running_rmse": s["running_rmse"]}
+    return {"n_parts": len(parts), "methods": methods, "parts": parts, "thresholds": thresholds}
+
+
+class Recorder:
+    """What `predict` does with each finished part besides printing it: record it in the history (unless told
+    not to) and, with a report folder, write its HTML report; `finish` writes the folder's index.html. A
+    workspace that cannot be written is a warning on stderr, never a lost prediction."""
+
+    def __init__(self, gripper, units: str = "mm", record: bool = True, report_dir=None, warn=None):
+        self.gripper, self.units, self.record = gripper, units, record
+        self.report_dir = Path(report_dir) if report_dir else None
+        self.entries: list[dict] = []
+        self._taken: set = set()
+        self._store = None
+        self._warned = False
+        if warn is None:
+            import click
+
+            warn = lambda msg: click.echo(f"workbench: warning: {msg}", err=True)  # noqa: E731
+        self.warn = warn
+        if self.report_dir is not None:
+            self.report_dir.mkdir(parents=True, exist_ok=True)
+
+    def add(self, res: dict, source: str) -> None:
+        if "error" in res:
+            self.entries.append({"file_name": Path(str(res["file"])).name, "report": None, "methods": [],
+                                 "error": res["error"]})
+            return
+        aid = None
+        if self.record:
+            try:
+                if self._store is None:
+                    from .store import Store
+
+                    self._store = Store()
+                aid = record(res, self.gripper, source, store=self._store, extra={"units": self.units})
+                res["assessment_id"] = aid
+            except (WorkbenchError, OSError, __import__("sqlite3").Error) as exc:
+                if not self._warned:
+                    self.warn(f"assessments not recorded in the history: {exc}")
+                    self._warned = True
+        if self.report_dir is not None:
+            self._report(res, aid)
+
+    def _report(self, res: dict, aid) -> None:
+        from . import geometry, report
+
+        name = report.report_name(str(res["file"]), self._taken)
+        pm = None
+        try:
+            geom = geometry.load(res["file"], self.units)
+            opts = res.get("options") or {}
+            from .assess import Options
+
+            pm = report.placement_for(geom, self.gripper, options=Options(opts.get("gate", True),
+                                                                           opts.get("conservative", False)))
+        except WorkbenchError:
+            pass
+        report.write_report(res, self.gripper, self.report_dir / name, placement=pm, assessment_id=aid)
+        self.entries.append({"file_name": Path(str(res["file"])).name, "report": name, "error": None,
+                             "methods": report.method_rows(res, self.gripper, None, None)})
+
+    def finish(self) -> None:
+        if self._store is not None:
+            self._store.close()
+            self._store = None
+        if self.report_dir is not None and self.entries:
+            from . import report
+
+            self.entries.sort(key=lambda e: e["file_name"])
+            index = report.write_index(self.entries, self.report_dir / "index.html",
+                                       f"Assessments with gripper {self.gripper.name}")
+            import click
+
+            click.echo(f"workbench: {len(self.entries)} report(s) in {index}", err=True)
+            self.entries = []
+
+
+def record_placement(out: dict, gripper, geom, units: str = "mm", warn=None) -> int | None:
+    """Record a `place` run: the best position's answer is the method's prediction for the part (where the
+    operator will put the gripper), the position and the least vacuum go into the summary. A workspace that
+    cannot be written is a warning, as for predict."""
+    from .decisions import decide
+    from .methods import Prediction
+
+    best = out.get("best")
+    pred = Prediction(out["method"], None, out["dp_bar"], None, None)
+    if best:
+        pred.c_combined, pred.force_n = best["c_combined"], best["force_n"]
+        pred.graspable = best.get("graspable")
+        pred.decision = decide(best["c_combined"], None, gripper.threshold_c, bool(best.get("gated")))
+    else:
+        pred.error = "no position gives a prediction"
+    res = {"file": out["file"], "predictions": {out["method"]: pred}, "options": {"gate": out["gate"]},
+           "placement": {k: out.get(k) for k in ("best", "step_mm", "n_positions", "n_evaluated", "n_gated",
+                                                   "min_dp_bar", "mass_kg", "safety") if out.get(k) is not None}}
+    for k in ("units", "pose"):
+        if getattr(geom, k, None) is not None and not callable(getattr(geom, k)):
+            res[k] = getattr(geom, k) if isinstance(getattr(geom, k), dict) else _asdict(getattr(geom, k))
+    try:
+        return record(res, gripper, "place", extra={"units": units})
+    except (WorkbenchError, OSError, __import__("sqlite3").Error) as exc:
+        import click
+
+        (warn or (lambda m: click.echo(f"workbench: warning: {m}", err=True)))(
+            f"assessment not recorded in the history: {exc}")
+        return None
+
+
+def _asdict(obj):
+    from dataclasses import asdict, is_dataclass
+
+    return asdict(obj) if is_dataclass(obj) else getattr(obj, "__dict__", str(obj))

@@ -1,0 +1,291 @@
+"""A part's assessment as one self-contained HTML file an operator can forward or attach to a work order.
+
+Everything is inside the file: inline CSS (with an A4 print stylesheet, so a browser prints it cleanly to PDF) and
+the pictures as PNG data URIs: the height grid with the gripper and porous-area circles and, for a part larger than
+the gripper, the placement map. The page is a Jinja2 template with autoescaping: a name read from a file (a part
+called `<script>.stl`, an object name, a method's error text) is text on the page, never markup.
+
+The core knows no method: the most similar training objects are whatever a method's details list under
+`neighbours` (cpd gives them), the recommendation whatever `result["recommendation"]` holds.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+from datetime import datetime, timezone
+from pathlib import Path
+
+from . import forces
+
+TEMPLATES = Path(__file__).parent / "templates"
+
+
+def _env():
+    from jinja2 import Environment, FileSystemLoader, StrictUndefined, select_autoescape
+
+    env = Environment(loader=FileSystemLoader(TEMPLATES), autoescape=select_autoescape(["html", "j2"]),
+                      undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    env.filters["num"] = num
+    return env
+
+
+def num(value, spec: str = ".3f", none: str = "–") -> str:
+    """A number as the report prints it (the tests read the same format back)."""
+    if value is None or isinstance(value, bool):
+        return none
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return none if not math.isfinite(v) else format(v, spec)
+
+
+def png_data_uri(rgb, scale: int = 3, max_px: int = 640) -> str:
+    """An (ny, nx, 3) uint8 image as a data: URI of a PNG, scaled up by whole pixels to at most max_px."""
+    from PIL import Image
+
+    img = Image.fromarray(rgb, "RGB")
+    s = max(1, min(scale, max_px // max(img.width, img.height, 1)))
+    if s > 1:
+        img = img.resize((img.width * s, img.height * s), Image.NEAREST)
+    buf = io.BytesIO()
+    img.save(buf, "PNG", optimize=True)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _pred_dict(p) -> dict:
+    return p if isinstance(p, dict) else p.to_dict()
+
+
+def required_dp_bar(mass_kg: float, safety: float, c_combined: float | None, gripper) -> float | None:
+    """Least Δp that holds mass × g × safety with this C (F = m g S = C Δp A_tmax, Eq. 1); None without a C, inf
+    when C is 0. #13's `forces.required_dp_bar` is used once it exists."""
+    if c_combined is None:
+        return None
+    fn = getattr(forces, "required_dp_bar", None)
+    if fn is not None:
+        try:
+            return float(fn(mass_kg, safety, c_combined, gripper.a_tmax_mm2))
+        except TypeError:
+            pass
+    return float(forces.min_dp_bar(mass_kg, safety, c_combined, gripper.a_tmax_mm2))
+
+
+def method_rows(result: dict, gripper, mass_kg: float | None, safety: float | None) -> list[dict]:
+    rows = []
+    for name, p in result["predictions"].items():
+        p = _pred_dict(p)
+        c = p.get("c_combined")
+        row = {"method": name, "c": c, "interval": p.get("interval"), "force_n": p.get("force_n"),
+               "dp_bar": p.get("dp_bar"), "force_max_n": gripper.force_n(c) if c is not None else None,
+               "graspable": p.get("graspable"), "decision": p.get("decision"), "error": p.get("error"),
+               "gated": bool((p.get("details") or {}).get("gate")
+                             and not p["details"]["gate"].get("passed", True)),
+               "required_dp_bar": None, "holds": None}
+        if mass_kg is not None and c is not None:
+            dp = required_dp_bar(mass_kg, safety, c, gripper)
+            row["required_dp_bar"] = dp
+            row["holds"] = dp is not None and dp <= gripper.dp_max_bar
+        rows.append(row)
+    return rows
+
+
+def neighbours(result: dict, limit: int = 8) -> list[dict]:
+    """The most similar training objects as the methods' details give them (`neighbours`), by method."""
+    out = []
+    for name, p in result["predictions"].items():
+        d = _pred_dict(p).get("details") or {}
+        for n in (d.get("neighbours") or [])[:limit]:
+            if isinstance(n, dict) and "object" in n:
+                out.append({"method": name, "object": str(n["object"]), "category": str(n.get("category", "")),
+                            "similarity": n.get("similarity"), "c_combined": n.get("c_combined"),
+                            "weight": n.get("weight")})
+    return out
+
+
+def grid_picture(grid, gripper) -> str:
+    """The height grid with the gripper (white) and porous-area (orange) circles, as a data URI. A part smaller
+    than the gripper is shown cut a little wider than the gripper, so both circles show."""
+    from . import render
+
+    circles = [(gripper.diameter_mm, render.CIRCLE_RGB), (gripper.porous_diameter_mm, render.POROUS_RGB)]
+    ny, nx = grid.shape
+    if max(nx, ny) * grid.d_grid_mm < gripper.diameter_mm + 4 * grid.d_grid_mm:
+        grid = grid.cut(gripper.diameter_mm + 4 * grid.d_grid_mm)
+    return png_data_uri(render.grid_rgb(grid, circles=circles), scale=4, max_px=560)
+
+
+def is_large(grid, gripper) -> bool:
+    """A part the gripper can be placed on at more than one position: wider than the gripper in x or y."""
+    b = grid.meta.get("xy_bounds_mm")
+    if b is not None:
+        w, h = b[2] - b[0], b[3] - b[1]
+    else:
+        w, h = grid.shape[1] * grid.d_grid_mm, grid.shape[0] * grid.d_grid_mm
+    return max(w, h) > gripper.diameter_mm
+
+
+def context(result: dict, gripper, mass_kg=None, safety=None, grid=None, placement=None, assessment_id=None,
+            operator: str | None = None, when: datetime | None = None) -> dict:
+    """Everything the template shows, as plain values (the HTML and the tests read the same dict)."""
+    from . import history
+
+    if mass_kg is not None and safety is None:
+        safety = 2.0
+    when = when or datetime.now(timezone.utc)
+    legend = []
+    picture = None
+    if grid is not None:
+        from . import render
+
+        picture = grid_picture(grid, gripper)
+        legend = [(label, "#%02x%02x%02x" % tuple(int(x) for x in rgb)) for label, rgb in render.legend(grid)]
+    place = None
+    if placement is not None:
+        from . import placement as placement_mod
+
+        pm = placement
+        best = pm.best()
+        place = {"picture": png_data_uri(placement_mod.map_rgb(pm), scale=8, max_px=480), "method": pm.method,
+                 "best": best, "dp_bar": pm.dp_bar, "n_positions": int(pm.force_n.size),
+                 "step_mm": float(pm.x_mm[1] - pm.x_mm[0]) if len(pm.x_mm) > 1 else None,
+                 "min_dp_bar": (placement_mod.min_dp_for(best, gripper, mass_kg, safety)
+                                if mass_kg is not None else None)}
+    g = gripper
+    from .gripper import PHYSICAL_FIELDS
+
+    gripper_rows = [(k, getattr(g, k)) for k in ("diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar",
+                                                  "threshold_c", "gate_max_porous_permeability")]
+    gripper_rows += [(k, getattr(g, k)) for k in PHYSICAL_FIELDS if k not in dict(gripper_rows) and getattr(g, k)]
+    calibrated = sorted(g.methods)
+    intervals = {m: iv for m, iv in sorted(g.intervals.items())}
+    v = history.versions()
+    return {
+        "title": f"{Path(str(result['file'])).name} · {g.name}",
+        "file": str(result["file"]), "file_name": Path(str(result["file"])).name,
+        "when": when.isoformat(timespec="seconds"), "operator": operator,
+        "assessment_id": assessment_id,
+        "units": result.get("units"), "pose": result.get("pose"),
+        "grid": result.get("grid"), "warnings": result.get("warnings") or [],
+        "options": result.get("options") or {}, "recommendation": result.get("recommendation"),
+        "methods": method_rows(result, g, mass_kg, safety), "neighbours": neighbours(result),
+        "mass_kg": mass_kg, "safety": safety, "weight_n": mass_kg * 9.81 if mass_kg is not None else None,
+        "picture": picture, "legend": legend, "placement": place,
+        "gripper": {"name": g.name, "description": g.description, "rows": gripper_rows,
+                    "fingerprint": history.calibration_fingerprint(g), "calibrated": calibrated,
+                    "intervals": intervals, "dp_max_bar": g.dp_max_bar, "threshold_c": g.threshold_c},
+        "versions": v,
+    }
+
+
+def render_html(ctx: dict) -> str:
+    return _env().get_template("report.html.j2").render(**ctx)
+
+
+def write_report(result: dict, gripper, path, mass_kg: float | None = None, safety: float | None = None,
+                 grid=None, placement=None, assessment_id: int | None = None, operator: str | None = None) -> Path:
+    """Write the report of one assessment (`assess.assess`'s result, predictions as Prediction or dicts) to
+    `path` atomically; returns the path. Without `grid`, the part's default grid is loaded (from the cache when it
+    was assessed) for the picture, if its file is still there."""
+    from .atomic import write_bytes
+
+    if grid is None:
+        grid = _default_grid(result)
+    html = render_html(context(result, gripper, mass_kg, safety, grid, placement, assessment_id, operator))
+    path = Path(path)
+    write_bytes(path, html.encode("utf-8"))
+    return path
+
+
+def _default_grid(result: dict):
+    from . import cache, geometry
+    from .errors import WorkbenchError
+    from .grid import GridParams
+
+    unit = (result.get("units") or {}).get("unit") or (result.get("options") or {}).get("units") or "mm"
+    try:
+        geom = geometry.load(result["file"], unit)
+        return cache.grid_for(geom, GridParams())
+    except (WorkbenchError, OSError):
+        return None
+
+
+def write_index(entries: list[dict], path, title: str = "Assessments") -> Path:
+    """An index.html listing each part's report: entries of {"file_name", "report" (relative href), "methods"
+    (the method rows), "error"}."""
+    from .atomic import write_bytes
+
+    html = _env().get_template("index.html.j2").render(
+        title=title, entries=entries, when=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        versions=__import__("workbench.history", fromlist=["versions"]).versions())
+    path = Path(path)
+    write_bytes(path, html.encode("utf-8"))
+    return path
+
+
+def report_name(file: str, taken: set) -> str:
+    """A report file name for a part: its stem, made safe for any file system, unique among `taken`."""
+    import re
+
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", Path(file).stem).strip("._") or "part"
+    name, k = f"{stem}.html", 2
+    while name in taken or name == "index.html":
+        name, k = f"{stem}-{k}.html", k + 1
+    taken.add(name)
+    return name
+
+
+def placement_for(geom, gripper, method_name: str = "acs", step_mm: float = 10.0, dp_bar=None, options=None,
+                  progress=None):
+    """The placement map of a part larger than the gripper (None for a smaller one, or when the method cannot
+    place: it is missing, or it combines other methods' grids)."""
+    from . import assess, cache, placement
+    from .errors import WorkbenchError
+    from .grid import GridParams
+
+    base = cache.grid_for(geom, GridParams())
+    if not is_large(base, gripper):
+        return None
+    try:
+        method = assess.instantiate([method_name])[0]
+        state = assess.state_for(method, gripper)
+        params = method.grid_params(gripper, state)
+        if not isinstance(params, GridParams):
+            return None
+        grid = cache.grid_for(geom, params)
+        return placement.place(grid, method, gripper, state, step_mm, dp_bar, None, progress, options,
+                               base if (options is None or options.gate) else None)
+    except WorkbenchError:
+        return None
+
+
+def assess_and_report(part, gripper_name: str, methods: list, out, mass_kg=None, safety=None, dp_bar=None,
+                      place_method: str = "acs", step_mm: float = 10.0, gate: bool = True,
+                      conservative: bool = False, units: str = "mm", record: bool = True,
+                      progress=None) -> tuple[Path, dict]:
+    """`workbench report`: load and assess the part, map its placement when it is larger than the gripper,
+    record the assessment (unless not `record`) and write the report. Returns (path, result)."""
+    from . import assess, cache, geometry, history
+    from . import gripper as gripper_mod
+    from .grid import GridParams
+
+    g = gripper_mod.get(gripper_name)
+    g.check_dp(dp_bar)
+    geom, noted = geometry.load_noting(part, units)
+    options = assess.Options(gate=gate, conservative=conservative)
+    res = assess.assess(geom, g, methods or None, dp_bar, progress=progress, options=options)
+    if noted:
+        res["warnings"] = noted
+    res.setdefault("units", {"unit": units, "source": "option" if units != "mm" else "assumed"})
+    res["options"]["units"] = units
+    pm = placement_for(geom, g, place_method, step_mm, dp_bar, options)
+    if pm is not None:
+        res["placement"] = {"method": pm.method, "best": pm.best(), "dp_bar": pm.dp_bar}
+    extra = {"mass_kg": mass_kg, "safety": safety} if mass_kg is not None else None
+    aid = history.record(res, g, "report", extra=extra) if record else None
+    res["assessment_id"] = aid
+    path = write_report(res, g, out, mass_kg, safety, grid=cache.grid_for(geom, GridParams()), placement=pm,
+                        assessment_id=aid)
+    return path, res
