@@ -146,9 +146,9 @@ def assessments(part: str | None = None, since: str | None = None, store=None, *
 
 
 def reopen(assessment_id: int, store=None) -> dict:
-    """A past assessment, with `path`: the file to assess again (the workspace's copy when it has one, so a part
-    moved or changed since still opens as it was judged), `units` as a units option and `same_file` (whether the
-    original path still holds the same content)."""
+    """A past assessment, with `path`: the file to assess again (the original while it holds the same content,
+    else the workspace's copy, so a part moved or changed since still opens as it was judged), `units_option` for
+    reading it and `same_file` (whether the original path still holds the same content)."""
     from . import store as store_mod
     from .geometry import file_hash
 
@@ -164,10 +164,10 @@ def reopen(assessment_id: int, store=None) -> dict:
         same = Path(a["file"]).is_file() and file_hash(a["file"]) == a["geometry_hash"]
     except OSError:
         same = False
-    if copy is not None and copy.is_file():
-        a["path"] = str(copy)
-    elif same:
+    if same:  # the operator's own file: the Assess screen shows its name
         a["path"] = a["file"]
+    elif copy is not None and copy.is_file():
+        a["path"] = str(copy)
     else:
         raise WorkbenchError(f"assessment {assessment_id}: the part {a['file']} is gone and the workspace holds "
                              "no copy of it")
@@ -367,3 +367,33 @@ def _asdict(obj):
     from dataclasses import asdict, is_dataclass
 
     return asdict(obj) if is_dataclass(obj) else getattr(obj, "__dict__", str(obj))
+
+
+def attach_predictions(rows: list[dict], store) -> list[dict]:
+    """Give each results row (`Store.results`) `predicted`: the last assessment of the same content with the
+    same gripper, per method {c_predicted, error (predicted − measured), decision}, or None if never assessed."""
+    cache: dict = {}
+    for r in rows:
+        key = (r.get("geometry_hash"), r["gripper"])
+        if key not in cache:
+            cache[key] = earlier_predictions(key[0], key[1], store) if key[0] else None
+        last = cache[key]
+        if last is None or r.get("c_combined") is None:
+            r["predicted"] = None
+            continue
+        r["predicted"] = {"assessment": last["id"], "assessed": last["created"], "methods": {
+            name: {"c_predicted": m["c_combined"], "decision": m["decision"],
+                   "error": None if m["c_combined"] is None else m["c_combined"] - r["c_combined"]}
+            for name, m in last["methods"].items() if m["error"] is None}}
+    return rows
+
+
+def predicted_text(predicted: dict | None) -> str:
+    """`acs 0.281 (+0.031), cpd 0.240 (−0.010)`: earlier predictions and their errors, for a table cell."""
+    if not predicted:
+        return "-"
+    parts = []
+    for name, m in predicted["methods"].items():
+        if m["c_predicted"] is not None:
+            parts.append(f"{name} {m['c_predicted']:.3f} ({m['error']:+.3f})")
+    return ", ".join(parts) or "-"

@@ -289,3 +289,70 @@ def assess_and_report(part, gripper_name: str, methods: list, out, mass_kg=None,
     path = write_report(res, g, out, mass_kg, safety, grid=cache.grid_for(geom, GridParams()), placement=pm,
                         assessment_id=aid)
     return path, res
+
+
+def default_path(file: str, assessment_id: int | None = None) -> Path:
+    """Where the TUI writes a report: the workspace's `reports` folder, named after the part (and assessment)."""
+    from . import workspace
+
+    taken = {p.name for p in workspace.subdir("reports").glob("*.html")}
+    base = Path(file).stem + (f"-{assessment_id}" if assessment_id is not None else "")
+    name = report_name(base + ".x", taken)
+    return workspace.subdir("reports") / name
+
+
+def result_of_record(a: dict) -> dict:
+    """A stored assessment (`Store.get_assessment`) in the shape of `assess.assess`'s result, predictions as
+    dicts: what the report shows of it without running any method again (no method details are stored)."""
+    preds = {}
+    for m in a["methods"]:
+        iv = [m["c_low"], m["c_high"]] if m["c_low"] is not None else None
+        preds[m["method"]] = {"c_combined": m["c_combined"], "dp_bar": a["dp_bar"], "force_n": m["force_n"],
+                              "graspable": m["graspable"], "decision": m["decision"], "error": m["error"],
+                              "interval": iv, "details": {}}
+    summary = a.get("summary") or {}
+    out = {"file": a["file"], "gripper": a["gripper"], "predictions": preds, "options": a.get("options") or {},
+           "units": a.get("units"), "pose": a.get("pose"), "grid": summary.get("grid"),
+           "warnings": summary.get("warnings"), "recommendation": summary.get("recommendation")}
+    return out
+
+
+def report_of_record(assessment_id: int, path=None, store=None) -> Path:
+    """The report of an assessment on record, as it was judged (the stored answers, the part's stored copy for
+    the picture); the gripper as it is now, noted when its calibration has changed since."""
+    from . import cache, geometry, history
+    from . import gripper as gripper_mod
+    from . import store as store_mod
+    from .errors import WorkbenchError
+    from .grid import GridParams
+
+    own = store is None
+    st = store_mod.Store() if own else store
+    try:
+        a = st.get_assessment(assessment_id)
+        copy = st.root / a["geometry_file"] if a.get("geometry_file") else None
+    finally:
+        if own:
+            st.close()
+    g = gripper_mod.get(a["gripper"])
+    res = result_of_record(a)
+    if history.calibration_fingerprint(g) != a["calibration"]:
+        res["warnings"] = list(res.get("warnings") or []) + [
+            f"gripper {g.name!r} has been recalibrated since this assessment (calibration {a['calibration']} then, "
+            f"{history.calibration_fingerprint(g)} now): the gripper table shows it as it is now"]
+    grid = None
+    src = copy if copy is not None and copy.is_file() else Path(a["file"])
+    unit = (a.get("units") or {}).get("unit") or (a.get("options") or {}).get("units") or "mm"
+    try:
+        geom = geometry.load(src, unit)
+        grid = cache.grid_for(geom, GridParams())
+    except (WorkbenchError, OSError):
+        pass
+    when = datetime.fromisoformat(a["created"])
+    html = render_html(context(res, g, (a.get("options") or {}).get("mass_kg"), (a.get("options") or {}).get("safety"),
+                               grid, None, assessment_id, a["operator"], when))
+    from .atomic import write_bytes
+
+    path = Path(path) if path else default_path(a["file"], assessment_id)
+    write_bytes(path, html.encode("utf-8"))
+    return path

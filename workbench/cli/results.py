@@ -101,7 +101,10 @@ def list_(object_name, gripper_name, dataset, as_json):
     with _store() as st:
         _check_filters(st, object_name, gripper_name, dataset)
         rows = st.results(object=object_name, gripper=gripper_name, dataset=dataset)
-    rows = [_public(r) for r in rows]
+        from ..history import attach_predictions
+
+        attach_predictions(rows, st)  # what the workbench had predicted for the same part, and its error
+    rows = [{**_public(r), "predicted": r["predicted"]} for r in rows]
     if as_json:
         echo_json(rows)
         return
@@ -134,10 +137,15 @@ def _print_results(rows) -> None:
     if not rows:
         click.echo("no results")
         return
+    predicted = any(r.get("predicted") for r in rows)
     t = Table("object", "gripper", "dataset", "C_combined", "R²", "SE", "attempts", "source")
+    if predicted:
+        from ..history import predicted_text
+
+        t.add_column("predicted before (error)", overflow="fold")
     for r in rows:
         t.add_row(r["object"], r["gripper"], r["dataset"], fmt(r["c_combined"]), fmt(r["r2"]), fmt(r["se"], ".4f"),
-                  str(r["n_attempts"]), r["source"])
+                  str(r["n_attempts"]), r["source"], *([predicted_text(r.get("predicted"))] if predicted else []))
     console().print(t)
 
 

@@ -62,6 +62,8 @@ class WorkbenchApp(App):
         # ctrl+q only: a plain letter would quit whenever a path typed outside a text field reached the screen
         Binding("ctrl+q", "quit", "Quit", priority=True, id="app.quit"),
         Binding("f1,question_mark", "help", "Help", id="app.help"),  # f1 first: the footer shows it on every screen
+        Binding("f6", "history", "History", tooltip="History: every assessment on record", show=False,
+                id="app.history"),
         *[Binding(key, f"switch_mode('{mode}')", label, show=False, id=f"app.mode-{mode}")
           for mode, (key, label) in NAV.items()],
     ]
@@ -188,6 +190,17 @@ class WorkbenchApp(App):
         if not isinstance(self.screen, HelpScreen):
             self.push_screen(HelpScreen())
 
+    def action_history(self) -> None:
+        from .history import HistoryScreen
+
+        if not isinstance(self.screen, HistoryScreen):
+            self.push_screen(HistoryScreen())
+
+    def reopen_assessment(self, found: dict) -> None:
+        """A past assessment from the History screen, assessed again on the Assess screen."""
+        self.switch_mode("assess")
+        self.call_after_refresh(lambda: self.screen.reopen(found))
+
     def set_active_gripper(self, name: str) -> None:
         from ..workspace import save_setting
 
@@ -205,6 +218,8 @@ class WorkbenchApp(App):
             yield SystemCommand(f"Go to {label}", f"Switch to the {label} screen (key {key})",
                                 lambda mode=mode: self.switch_mode(mode))
         yield SystemCommand("Help", "Every key binding of every screen (?)", self.action_help)
+        yield SystemCommand("History", "Every assessment on record; reopen one or write its report (F6)",
+                            self.action_history)
         yield SystemCommand("Open a part", "Browse for a part file and assess it (ctrl+o)", self._open_part)
         yield SystemCommand("Build the paper's training dataset", "Datasets screen: build paper-training",
                             self._build_paper)

@@ -118,6 +118,8 @@ class AssessScreen(WorkbenchScreen):
         Binding("ctrl+r", "run", "Assess", show=False, id="assess.run2"),
         Binding("z", "zoom", "Zoom", tooltip="Zoom picture", id="assess.zoom"),
         Binding("ctrl+n", "register", "Register", tooltip="Register results", id="assess.register"),
+        Binding("ctrl+e", "report", "Report", tooltip="Write the HTML report of this assessment", show=False,
+                id="assess.report"),
         Binding("escape", "leave_field", "Leave field", show=False, id="assess.leave-field"),
     ]
 
@@ -433,6 +435,71 @@ class AssessScreen(WorkbenchScreen):
             n_ok = sum(1 for q in self._predictions.values() if not q.error)
             self.notify(f"{n_ok}/{len(self._order)} methods answered", timeout=3)
             self._run_ended()
+            self._record(message.run, self._result(), g)
+
+    # ------------------------------------------------------------------ history and report (workbench.history)
+    def _result(self) -> dict:
+        """The finished run as `assess.assess` returns it, for the history and the report."""
+        geom = self._store.geom
+        options = self._options
+        return {"file": geom.source, "gripper": self._gripper.name,
+                "predictions": {n: self._predictions[n] for n in self._order if n in self._predictions},
+                "options": {"gate": options.gate, "conservative": options.conservative} if options else {},
+                "units": getattr(geom, "units", None) if isinstance(getattr(geom, "units", None), dict) else None}
+
+    @thread_worker("history", ask_before_quit=False)
+    def _record(self, run: int, result: dict, g) -> None:
+        from .. import history
+
+        self._recorded = None
+        try:
+            units = self.app.call_from_thread(lambda: self.query_one("#units", Select).value)
+            aid = history.record(result, g, "tui", extra={"units": units})
+        except Exception as exc:  # noqa: BLE001 - the assessment stands; only its record is missing
+            self.app.call_from_thread(self.notify, f"not recorded in the history: {error_text(exc)}",
+                                      severity="warning", timeout=6)
+            return
+        if run == self._run_id:
+            self._recorded = (run, aid)
+
+    def action_report(self) -> None:
+        if not self._order or len(self._predictions) < len(self._order):
+            self._problem("Assess a part first: the report is written once every method has answered.")
+            return
+        recorded = getattr(self, "_recorded", None)
+        aid = recorded[1] if recorded and recorded[0] == self._run_id else None
+        self._write_report(self._result(), self._gripper, self._store, aid)
+
+    @thread_worker("report", ask_before_quit=False)
+    def _write_report(self, result: dict, g, store: GridStore, aid) -> None:
+        from .. import report
+        from ..grid import GridParams
+
+        try:
+            path = report.write_report(result, g, report.default_path(result["file"], aid), grid=store.get(GridParams()),
+                                       placement=report.placement_for(store.geom, g, options=self._options),
+                                       assessment_id=aid)
+            self.app.call_from_thread(self.notify, f"report written to {path}", title="report", timeout=15)
+        except Exception as exc:  # noqa: BLE001
+            self.app.call_from_thread(self.notify, f"report not written: {error_text(exc)}", severity="error",
+                                      timeout=10)
+
+    def reopen(self, found: dict) -> None:
+        """Assess a past assessment's part again, with its gripper and units (History screen, Enter)."""
+        from ..gripper import available
+
+        self.query_one("#path", Input).value = found["path"]
+        units = self.query_one("#units", Select)
+        if found.get("units_option"):
+            units.value = found["units_option"]
+        grippers = self.query_one("#gripper", Select)
+        if found["gripper"] in available():
+            grippers.value = found["gripper"]
+            self._fill_dp(force=True)
+        else:
+            self.notify(f"gripper {found['gripper']!r} no longer exists; assessing with {grippers.value}",
+                        severity="warning", timeout=8)
+        self.action_run()
 
     @staticmethod
     def _permeability(p, grid, g):

@@ -19,6 +19,7 @@ SCREENS = [
     ("Compare methods (3)", "compare", "CompareScreen"),
     ("Calibrate (4)", "calibrate", "CalibrateScreen"),
     ("Datasets and grippers (5)", "datasets", "DataScreen"),
+    ("History (F6)", "history", "HistoryScreen"),
 ]
 
 INTRO = (
