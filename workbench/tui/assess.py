@@ -118,7 +118,7 @@ class AssessScreen(WorkbenchScreen):
         Binding("ctrl+r", "run", "Assess", show=False, id="assess.run2"),
         Binding("z", "zoom", "Zoom", tooltip="Zoom picture", id="assess.zoom"),
         Binding("ctrl+n", "register", "Register", tooltip="Register results", id="assess.register"),
-        Binding("ctrl+e", "report", "Report", tooltip="Write the HTML report of this assessment", show=False,
+        Binding("f7", "report", "Report", tooltip="Write the HTML report of this assessment", show=False,
                 id="assess.report"),
         Binding("escape", "leave_field", "Leave field", show=False, id="assess.leave-field"),
     ]

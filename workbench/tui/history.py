@@ -137,6 +137,10 @@ class HistoryScreen(Screen):
             lines.append("error " + ", ".join(errs) if errs else "no method gave a C")
         self.query_one("#history-detail", Static).update(lines)
 
+    def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
+        event.stop()  # Enter on a row is the table's "select": it reopens the assessment
+        self.action_reopen()
+
     def action_back(self) -> None:
         self.app.pop_screen()
 
