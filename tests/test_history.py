@@ -72,14 +72,11 @@ def test_batch_and_place_record_and_history_filters(parts, cli, fresh_home):
     assert rows[2]["summary"]["placement"]["min_dp_bar"] == pytest.approx(placed["min_dp_bar"])
     from workbench import history
 
-    with_env = pytest.MonkeyPatch.context()
-    with with_env as mp:
-        mp.setenv("WORKBENCH_HOME", str(fresh_home))
-        assert [a["source"] for a in history.assessments("sq100.stl")] == ["batch", "place"]
-        h = next(a["geometry_hash"] for a in rows if a["file_name"] == "sq60.stl")
-        assert [a["file_name"] for a in history.assessments(h[:10])] == ["sq60.stl"]  # a content-hash prefix
-        assert history.assessments(since="2999-01-01") == []
-        assert len(history.assessments(since="1d")) == 3
+    assert [a["source"] for a in history.assessments("sq100.stl")] == ["batch", "place"]  # fresh_home's store
+    h = next(a["geometry_hash"] for a in rows if a["file_name"] == "sq60.stl")
+    assert [a["file_name"] for a in history.assessments(h[:10])] == ["sq60.stl"]  # a content-hash prefix
+    assert history.assessments(since="2999-01-01") == []
+    assert len(history.assessments(since="1d")) == 3
     r = cli("history", "--since", "yesterday", env=env)
     assert r.returncode == 2 and "--since" in r.stderr and "Traceback" not in r.stderr
     r = cli("history", "--show", str(placed["assessment_id"]), env=env)
