@@ -12,6 +12,7 @@ parts, apart from the paper-set figures of `workbench validate`.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -21,6 +22,28 @@ from pathlib import Path
 from .errors import WorkbenchError
 
 SOURCES = ("predict", "batch", "place", "report", "tui")
+
+
+@contextlib.contextmanager
+def using(store=None):
+    """The given store, or the workspace's opened for the block and closed after it."""
+    from . import store as store_mod
+
+    if store is not None:
+        yield store
+        return
+    st = store_mod.Store()
+    try:
+        yield st
+    finally:
+        st.close()
+
+
+def get_record(assessment_id: int, store=None) -> tuple[dict, Path | None]:
+    """A stored assessment and the path of the workspace's copy of its part (None without one)."""
+    with using(store) as st:
+        a = st.get_assessment(assessment_id)
+        return a, (st.root / a["geometry_file"] if a.get("geometry_file") else None)
 
 
 def calibration_fingerprint(gripper) -> str:
@@ -83,7 +106,6 @@ def record(result: dict, gripper, source: str = "predict", operator: str | None 
            geometry_hash: str | None = None, extra: dict | None = None) -> int:
     """Store the assessment `result` (what `assess.assess` returns, predictions as Prediction or dicts) of the
     gripper; returns its id. `extra` goes into the options (mass, safety, method, step ...)."""
-    from . import store as store_mod
     from .methods import _jsonable
 
     if source not in SOURCES:
@@ -104,13 +126,8 @@ def record(result: dict, gripper, source: str = "predict", operator: str | None 
         "options": json.dumps(_jsonable({**(result.get("options") or {}), **(extra or {})})),
         "summary": json.dumps(_jsonable(summary)) if summary else None,
     }
-    own = store is None
-    st = store_mod.Store() if own else store
-    try:
+    with using(store) as st:
         return st.add_assessment(row, method_rows(preds), geometry_path=path)
-    finally:
-        if own:
-            st.close()
 
 
 def parse_since(text: str | None) -> str | None:
@@ -134,32 +151,17 @@ def parse_since(text: str | None) -> str | None:
 
 
 def assessments(part: str | None = None, since: str | None = None, store=None, **kw) -> list[dict]:
-    from . import store as store_mod
-
-    own = store is None
-    st = store_mod.Store() if own else store
-    try:
+    with using(store) as st:
         return st.assessments(part=part, since=parse_since(since), **kw)
-    finally:
-        if own:
-            st.close()
 
 
 def reopen(assessment_id: int, store=None) -> dict:
     """A past assessment, with `path`: the file to assess again (the original while it holds the same content,
     else the workspace's copy, so a part moved or changed since still opens as it was judged), `units_option` for
     reading it and `same_file` (whether the original path still holds the same content)."""
-    from . import store as store_mod
     from .geometry import file_hash
 
-    own = store is None
-    st = store_mod.Store() if own else store
-    try:
-        a = st.get_assessment(assessment_id)
-        copy = st.root / a["geometry_file"] if a.get("geometry_file") else None
-    finally:
-        if own:
-            st.close()
+    a, copy = get_record(assessment_id, store)
     try:
         same = Path(a["file"]).is_file() and file_hash(a["file"]) == a["geometry_hash"]
     except OSError:
@@ -204,16 +206,10 @@ def scored(gripper: str | None = None, store=None, threshold_c: float | None = N
     a part measured with a gripper it was never assessed with is not scored. The threshold is the gripper's own
     unless given."""
     from . import gripper as gripper_mod
-    from . import store as store_mod
 
-    own = store is None
-    st = store_mod.Store() if own else store
-    try:
+    with using(store) as st:
         measured = _measured_map(st, gripper)
         rows = st.assessments(gripper=gripper)
-    finally:
-        if own:
-            st.close()
     last: dict = {}
     for a in rows:  # oldest first: the last one per (hash, gripper) stays
         last[(a["geometry_hash"], a["gripper"])] = a

@@ -322,18 +322,10 @@ def report_of_record(assessment_id: int, path=None, store=None) -> Path:
     the picture); the gripper as it is now, noted when its calibration has changed since."""
     from . import cache, geometry, history
     from . import gripper as gripper_mod
-    from . import store as store_mod
     from .errors import WorkbenchError
     from .grid import GridParams
 
-    own = store is None
-    st = store_mod.Store() if own else store
-    try:
-        a = st.get_assessment(assessment_id)
-        copy = st.root / a["geometry_file"] if a.get("geometry_file") else None
-    finally:
-        if own:
-            st.close()
+    a, copy = history.get_record(assessment_id, store)
     g = gripper_mod.get(a["gripper"])
     res = result_of_record(a)
     if history.calibration_fingerprint(g) != a["calibration"]:
