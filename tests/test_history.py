@@ -99,6 +99,12 @@ def test_round_trip_assess_history_reopen_even_after_the_part_moved(parts, fresh
     again = assess.assess(geometry.load(found["path"]), g, ["acs"])
     (m,) = history.assessments(ids=[aid])[0]["methods"]
     assert again["predictions"]["acs"].c_combined == pytest.approx(m["c_combined"])
+    # a backup keeps the copy: the restored history still reopens the part
+    from workbench import doctor
+
+    doctor.backup(parts.parent / "backup")
+    (a,) = history.assessments(ids=[aid])
+    assert (parts.parent / "backup" / a["geometry_file"]).is_file()
 
 
 async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monkeypatch):

@@ -128,6 +128,11 @@ def backup(out: str | Path) -> dict:
     finally:
         src.close()
     files = [r[0] for r in dst.execute("SELECT geometry_file FROM objects").fetchall()]
+    n_objects = len(files)
+    if dst.execute("SELECT 1 FROM sqlite_master WHERE name = 'assessments'").fetchone():
+        # the copies of assessed parts, so a restored history still reopens them
+        files += [r[0] for r in dst.execute("SELECT DISTINCT geometry_file FROM assessments "
+                                            "WHERE geometry_file IS NOT NULL").fetchall()]
     n_attempts = dst.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
     dst.close()
     copied = 0
@@ -139,6 +144,6 @@ def backup(out: str | Path) -> dict:
             copied += 1
     if (home / "grippers").exists():
         shutil.copytree(home / "grippers", out / "grippers", dirs_exist_ok=True)
-    manifest = {"source": str(home), "objects": len(files), "geometry_files": copied, "attempts": n_attempts}
+    manifest = {"source": str(home), "objects": n_objects, "geometry_files": copied, "attempts": n_attempts}
     (out / "backup.json").write_text(json.dumps(manifest, indent=2))
     return {"out": str(out), **manifest}
