@@ -49,7 +49,7 @@ def history(part, since, gripper_name, show_id, scored, as_json):
         echo_json(rows)
         return
     if not rows:
-        click.echo("no assessments on record" + (" matching" if part or since or gripper_name else ""))
+        click.echo("no assessments on record" + (" match these filters" if part or since or gripper_name else ""))
         return
     _print_list(rows)
 

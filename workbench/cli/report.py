@@ -39,6 +39,8 @@ def report(part, gripper_name, methods, out_file, mass_kg, safety, dp_bar, place
     if safety is not None and (safety <= 0 or mass_kg is None):
         raise WorkbenchError("--safety needs --mass and must be positive")
     out = Path(out_file) if out_file else Path(Path(part).stem + ".html")
+    if not out.parent.resolve().is_dir():  # before any work, and naming the folder rather than a temporary file
+        raise WorkbenchError(f"--out {out}: folder {out.parent} does not exist")
     path, res = report_mod.assess_and_report(part, gripper_name, list(methods), out, mass_kg, safety, dp_bar,
                                               place_method, step_mm, gate, conservative, units,
                                               record=not no_record)

@@ -44,7 +44,7 @@ def answers_text(a: dict) -> Text:
 class HistoryScreen(Screen):
     CSS = """
     HistoryScreen { layout: vertical; }
-    #history-title { height: 1; padding: 0 1; background: $panel; }
+    #history-title { height: auto; max-height: 3; padding: 0 1; background: $panel; }
     #assessments { height: 1fr; }
     #history-detail { height: auto; max-height: 8; padding: 0 1; }
     """
@@ -110,12 +110,16 @@ class HistoryScreen(Screen):
             detail.update("No assessments yet: assess a part (Assess screen, or `workbench predict`).")
             return
         sc = message.scored or {}
-        if sc.get("n_parts"):
-            parts = [f"{name} RMSE {s['rmse']:.3f}, {s['false_grasps']} false / {s['missed_grasps']} missed grasps"
+        title = self.query_one("#history-title", Static)
+        if sc.get("n_parts"):  # the deployment's own accuracy, as `workbench history --scored`
+            parts = [f"{name} RMSE {s['rmse']:.3f}, {s['false_grasps']} false/{s['missed_grasps']} missed"
                      for name, s in sc["methods"].items()]
-            detail.update(Text(f"On {sc['n_parts']} of your measured parts: " + "; ".join(parts)))
+            title.update(Text(f"History · {len(self._rows)} assessments · on {sc['n_parts']} measured parts: "
+                              + "; ".join(parts)))
         else:
-            detail.update(Text(f"{len(self._rows)} assessments; none of their parts measured yet", style="dim"))
+            title.update(Text(f"History · {len(self._rows)} assessments · none of their parts measured yet "
+                              "(Enter reopens, w writes its report)"))
+        self.on_data_table_row_highlighted(None)
 
     def _current(self) -> dict | None:
         table = self.query_one("#assessments", DataTable)
