@@ -123,13 +123,15 @@ def test_a_script_in_a_file_name_is_text_not_markup(tmp_path, fresh_home):
     g = gripper.get("default")
     res = assess.assess(geometry.load(p), g, ["acs", "permeability"])
     res["warnings"] = ["<b>bold</b> claim from a reader"]
-    out = report.write_report(res, g, tmp_path / "x.html")
+    out = report.write_report(res, g, tmp_path / "x.html", mass_kg=1.0)
     html = out.read_text(encoding="utf-8")
     assert "<script>" not in html and "<b>bold" not in html
     assert "&lt;script&gt;alert(&#39;x&#39;)" in html and "&lt;b&gt;bold&lt;/b&gt;" in html
     page = parse(out)
     assert "script" not in page.tags and page.tags.count("b") == 1  # the gripper's name only
     assert any("<script>alert('x')" in t for t in page.text)  # the operator still reads the real name
+    # the 60 mm square is gated (C = 0): no vacuum holds it
+    assert page.rows["acs"][1] == "0.000" and page.rows["acs"][6] == "none (C = 0)"
 
 
 def test_predict_report_dir_writes_a_report_per_part_and_an_index(tmp_path, cli, fresh_home):

@@ -86,8 +86,8 @@ def method_rows(result: dict, gripper, mass_kg: float | None, safety: float | No
                "required_dp_bar": None, "holds": None}
         if mass_kg is not None and c is not None:
             dp = required_dp_bar(mass_kg, safety, c, gripper)
-            row["required_dp_bar"] = dp
             row["holds"] = dp is not None and dp <= gripper.dp_max_bar
+            row["required_dp_bar"] = dp if dp is not None and math.isfinite(dp) else None  # C = 0: no vacuum holds
         rows.append(row)
     return rows
 
