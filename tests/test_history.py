@@ -51,6 +51,13 @@ def test_predict_records_each_part_and_no_record_does_not(parts, cli, fresh_home
     assert by["acs"]["decision"] == acs["decision"] and by["acs"]["graspable"] == acs["graspable"]
     assert by["permeability"]["c_combined"] is None and by["permeability"]["graspable"] is True
     assert a["options"] == {"gate": True, "conservative": False, "units": "mm"}
+    r = cli("history", "--csv", env=env)
+    import csv
+    import io
+
+    lines = list(csv.DictReader(io.StringIO(r.stdout)))
+    assert [(x["id"], x["method"]) for x in lines] == [(str(a["id"]), "acs"), (str(a["id"]), "permeability")]
+    assert float(lines[0]["c_combined"]) == pytest.approx(acs["c_combined"]) and lines[0]["unit"] == "mm"
     # the table names the part, its id and each method's word
     r = cli("history", env=env)
     assert r.returncode == 0 and "sq100.stl" in r.stdout and "acs" in r.stdout and "sq60" not in r.stdout

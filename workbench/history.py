@@ -16,12 +16,18 @@ import contextlib
 import hashlib
 import json
 import math
+import sqlite3
+import warnings
 from datetime import datetime, timezone
 from pathlib import Path
 
 from .errors import WorkbenchError
 
 SOURCES = ("predict", "batch", "place", "report", "tui")
+
+
+class RecordWarning(UserWarning):
+    """An assessment could not be recorded (the prediction itself stands)."""
 
 
 @contextlib.contextmanager
@@ -265,11 +271,7 @@ class Recorder:
         self._taken: set = set()
         self._store = None
         self._warned = False
-        if warn is None:
-            import click
-
-            warn = lambda msg: click.echo(f"workbench: warning: {msg}", err=True)  # noqa: E731
-        self.warn = warn
+        self.warn = warn or (lambda msg: warnings.warn(msg, RecordWarning, stacklevel=3))
         if self.report_dir is not None:
             self.report_dir.mkdir(parents=True, exist_ok=True)
 
@@ -287,7 +289,7 @@ class Recorder:
                     self._store = Store()
                 aid = record(res, self.gripper, source, store=self._store, extra={"units": self.units})
                 res["assessment_id"] = aid
-            except (WorkbenchError, OSError, __import__("sqlite3").Error) as exc:
+            except (WorkbenchError, OSError, sqlite3.Error) as exc:
                 if not self._warned:
                     self.warn(f"assessments not recorded in the history: {exc}")
                     self._warned = True
@@ -312,20 +314,20 @@ class Recorder:
         self.entries.append({"file_name": Path(str(res["file"])).name, "report": name, "error": None,
                              "methods": report.method_rows(res, self.gripper, None, None)})
 
-    def finish(self) -> None:
+    def finish(self) -> Path | None:
+        """Close the store; with a report folder, write its index.html (returned)."""
         if self._store is not None:
             self._store.close()
             self._store = None
-        if self.report_dir is not None and self.entries:
-            from . import report
+        if self.report_dir is None or not self.entries:
+            return None
+        from . import report
 
-            self.entries.sort(key=lambda e: e["file_name"])
-            index = report.write_index(self.entries, self.report_dir / "index.html",
-                                       f"Assessments with gripper {self.gripper.name}")
-            import click
-
-            click.echo(f"workbench: {len(self.entries)} report(s) in {index}", err=True)
-            self.entries = []
+        self.entries.sort(key=lambda e: e["file_name"])
+        index = report.write_index(self.entries, self.report_dir / "index.html",
+                                   f"Assessments with gripper {self.gripper.name}")
+        self.entries = []
+        return index
 
 
 def record_placement(out: dict, gripper, geom, units: str = "mm", warn=None) -> int | None:
@@ -351,10 +353,8 @@ def record_placement(out: dict, gripper, geom, units: str = "mm", warn=None) -> 
             res[k] = getattr(geom, k) if isinstance(getattr(geom, k), dict) else _asdict(getattr(geom, k))
     try:
         return record(res, gripper, "place", extra={"units": units})
-    except (WorkbenchError, OSError, __import__("sqlite3").Error) as exc:
-        import click
-
-        (warn or (lambda m: click.echo(f"workbench: warning: {m}", err=True)))(
+    except (WorkbenchError, OSError, sqlite3.Error) as exc:
+        (warn or (lambda m: warnings.warn(m, RecordWarning, stacklevel=3)))(
             f"assessment not recorded in the history: {exc}")
         return None
 
@@ -393,3 +393,23 @@ def predicted_text(predicted: dict | None) -> str:
         if m["c_predicted"] is not None:
             parts.append(f"{name} {m['c_predicted']:.3f} ({m['error']:+.3f})")
     return ", ".join(parts) or "-"
+
+
+CSV_COLUMNS = ("id", "created", "operator", "source", "file", "file_name", "geometry_hash", "unit", "pose",
+               "gripper", "calibration", "dp_bar", "workbench_version", "method", "c_combined", "c_low", "c_high",
+               "force_n", "graspable", "decision", "error")
+
+
+def csv_rows(assessments_: list[dict]) -> list[dict]:
+    """One row per (assessment, method), the columns of CSV_COLUMNS: for a spreadsheet or a quality system."""
+    out = []
+    for a in assessments_:
+        base = {k: a[k] for k in ("id", "created", "operator", "source", "file", "file_name", "geometry_hash",
+                                  "gripper", "calibration", "dp_bar")}
+        base["unit"] = (a.get("units") or {}).get("unit") or (a.get("options") or {}).get("units") or ""
+        base["pose"] = (a.get("pose") or {}).get("name") or ""
+        base["workbench_version"] = (a.get("versions") or {}).get("workbench") or ""
+        for m in a["methods"] or [{}]:
+            out.append({**base, **{k: m.get(k) for k in ("method", "c_combined", "c_low", "c_high", "force_n",
+                                                          "graspable", "decision", "error")}})
+    return out

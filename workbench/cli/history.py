@@ -14,13 +14,15 @@ from .common import echo_json, fmt, json_option
 @click.option("--show", "show_id", type=int, default=None, metavar="ID", help="One assessment in full.")
 @click.option("--scored", is_flag=True,
               help="Per method: RMSE, false and missed grasps on the measured parts assessed before.")
+@click.option("--csv", "as_csv", is_flag=True, help="CSV, one line per assessment and method.")
 @json_option
-def history(part, since, gripper_name, show_id, scored, as_json):
+def history(part, since, gripper_name, show_id, scored, as_csv, as_json):
     """Every assessment made with `predict`, `place`, `report` and the TUI, oldest first.
 
     \b
     workbench history --since 7d
     workbench history --part bracket.stl --json
+    workbench history --since 2026-12-01 --csv > assessments.csv
     workbench history --show 12
     workbench history --scored
     """
@@ -45,6 +47,14 @@ def history(part, since, gripper_name, show_id, scored, as_json):
             _print_one(a[0])
         return
     rows = hist.assessments(part, since, gripper=gripper_name)
+    if as_csv:
+        import csv
+        import sys
+
+        w = csv.DictWriter(sys.stdout, fieldnames=hist.CSV_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(hist.csv_rows(rows))
+        return
     if as_json:
         echo_json(rows)
         return

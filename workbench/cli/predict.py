@@ -48,7 +48,7 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         try:
             _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options, rec)
         finally:
-            rec.finish()
+            _finish(rec)
         return
     results, failed = [], 0
     for path in files:
@@ -75,7 +75,7 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         if _no_answer(res):
             failed += 1
             click.echo(f"workbench: error: {path}: no method answered (each one's error is in its row)", err=True)
-    rec.finish()
+    _finish(rec)
     if as_json:
         echo_json(results)
     if failed:
@@ -129,6 +129,12 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
                 _print_table(res, g)
     if failed:
         raise SystemExit(2)
+
+
+def _finish(rec) -> None:
+    index = rec.finish()
+    if index is not None:
+        click.echo(f"workbench: reports in {index}", err=True)
 
 
 def _no_answer(res: dict) -> bool:
