@@ -348,9 +348,7 @@ def record_placement(out: dict, gripper, geom, units: str = "mm", warn=None) -> 
     res = {"file": out["file"], "predictions": {out["method"]: pred}, "options": {"gate": out["gate"]},
            "placement": {k: out.get(k) for k in ("best", "step_mm", "n_positions", "n_evaluated", "n_gated",
                                                    "min_dp_bar", "mass_kg", "safety") if out.get(k) is not None}}
-    for k in ("units", "pose"):
-        if getattr(geom, k, None) is not None and not callable(getattr(geom, k)):
-            res[k] = getattr(geom, k) if isinstance(getattr(geom, k), dict) else _asdict(getattr(geom, k))
+    res.update(geometry_fields(geom))
     try:
         return record(res, gripper, "place", extra={"units": units})
     except (WorkbenchError, OSError, sqlite3.Error) as exc:
@@ -359,10 +357,18 @@ def record_placement(out: dict, gripper, geom, units: str = "mm", warn=None) -> 
         return None
 
 
-def _asdict(obj):
+def geometry_fields(geom) -> dict:
+    """`units` and `pose` of a Geometry as plain dicts, for a result that does not carry them yet (#12 gives
+    Geometry these fields; a Geometry without them gives {})."""
     from dataclasses import asdict, is_dataclass
 
-    return asdict(obj) if is_dataclass(obj) else getattr(obj, "__dict__", str(obj))
+    out = {}
+    for k in ("units", "pose"):
+        v = getattr(geom, k, None)
+        if v is None or callable(v):
+            continue
+        out[k] = v if isinstance(v, dict) else asdict(v) if is_dataclass(v) else {"name": str(v)}
+    return out
 
 
 def attach_predictions(rows: list[dict], store) -> list[dict]:

@@ -278,6 +278,8 @@ def assess_and_report(part, gripper_name: str, methods: list, out, mass_kg=None,
     res = assess.assess(geom, g, methods or None, dp_bar, progress=progress, options=options)
     if noted:
         res["warnings"] = noted
+    for k, v in history.geometry_fields(geom).items():
+        res.setdefault(k, v)
     res.setdefault("units", {"unit": units, "source": "option" if units != "mm" else "assumed"})
     res["options"]["units"] = units
     pm = placement_for(geom, g, place_method, step_mm, dp_bar, options)

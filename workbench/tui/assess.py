@@ -440,12 +440,14 @@ class AssessScreen(WorkbenchScreen):
     # ------------------------------------------------------------------ history and report (workbench.history)
     def _result(self) -> dict:
         """The finished run as `assess.assess` returns it, for the history and the report."""
+        from ..history import geometry_fields
+
         geom = self._store.geom
         options = self._options
         return {"file": geom.source, "gripper": self._gripper.name,
                 "predictions": {n: self._predictions[n] for n in self._order if n in self._predictions},
                 "options": {"gate": options.gate, "conservative": options.conservative} if options else {},
-                "units": getattr(geom, "units", None) if isinstance(getattr(geom, "units", None), dict) else None}
+                **geometry_fields(geom)}
 
     @thread_worker("history", ask_before_quit=False)
     def _record(self, run: int, result: dict, g) -> None:
