@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from . import cache, decisions
+from . import cache, decisions, leak, openings as openings_mod
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .geometry import Geometry
@@ -24,9 +24,10 @@ _fit_locks_lock = threading.Lock()
 class Options:
     """How raw method answers become verdicts, the same in `predict`, the TUI and `validate`.
 
-    gate: the permeability check at the porous-area diameter gates every method (paper 4.6): a part whose porous
-    area is more open than the gripper's `gate_max_porous_permeability` is not graspable, C = 0 (the method's own
-    answer stays in details["gate"]["ungated_c_combined"]).
+    gate: the permeability check at the porous-area diameter gates every method (paper 4.6), with two rules
+    (leak.gate): an uncovered margin over the gripper's `gate_max_porous_permeability`, or holes through the part
+    under the porous area without pump data, make the part not graspable, C = 0; with pump data the holes' leak
+    scales C by the reached/set Δp (the method's own answer stays in details["gate"]["ungated_c_combined"]).
     conservative: graspable only if the lower end of the prediction's interval reaches the threshold (a false
     positive drops parts in production, paper 3.3); without an interval, the point prediction decides.
     """
@@ -35,8 +36,10 @@ class Options:
     conservative: bool = False
 
 
-def finish(pred: Prediction, gripper, porous_permeability: float | None, options: Options = Options()) -> Prediction:
-    """Add the conformal interval, apply the gate and the verdict rule to a method's raw prediction."""
+def finish(pred: Prediction, gripper, porous_permeability: float | None, options: Options = Options(),
+           openings: dict | None = None) -> Prediction:
+    """Add the conformal interval, apply the gate and the verdict rule to a method's raw prediction.
+    `openings` (openings.measure) tells holes from margin for the gate's two rules (leak.gate)."""
     if pred.error is not None:
         return pred
     iv = gripper.intervals.get(pred.method)
@@ -49,15 +52,23 @@ def finish(pred: Prediction, gripper, porous_permeability: float | None, options
         pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
         pred.details["verdict"] = "conservative" if (options.conservative and pred.interval) else "point"
     if options.gate and porous_permeability is not None and pred.c_combined is not None:
-        passed = porous_permeability <= gripper.gate_max_porous_permeability
-        pred.details["gate"] = {"passed": bool(passed), "s_a_permeability_porous": float(porous_permeability),
-                                "max": gripper.gate_max_porous_permeability}
-        if not passed:
-            pred.details["gate"]["ungated_c_combined"] = pred.c_combined
+        gate = leak.gate(porous_permeability, openings, gripper, pred.dp_bar)
+        pred.details["gate"] = gate
+        if not gate["passed"]:
+            gate["ungated_c_combined"] = pred.c_combined
             pred.c_combined = 0.0
             pred.force_n = 0.0
             pred.interval = [0.0, 0.0] if pred.interval is not None else None
             pred.graspable = False
+        elif gate["dp_factor"] < 1.0:  # a leak: the pump holds less than the set dp, the force falls with it
+            f = gate["dp_factor"]
+            gate["ungated_c_combined"] = pred.c_combined
+            pred.c_combined *= f
+            pred.interval = [pred.interval[0] * f, pred.interval[1] * f] if pred.interval is not None else None
+            pred.force_n = gripper.force_n(pred.c_combined, pred.dp_bar)
+            gate["leak"] += f": {pred.force_n:.0f} N"
+            c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
+            pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
     if pred.c_combined is not None:
         gated = bool(pred.details.get("gate") and not pred.details["gate"]["passed"])
         pred.decision = decisions.decide(pred.c_combined, pred.interval, gripper.threshold_c, gated)
@@ -122,8 +133,12 @@ def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=
     try:
         state = state_for(method, gripper, training_provider)
         pred = method.predict(grids_for(method, gripper, state, get_grid), gripper, state, dp_bar)
-        porous = get_grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
-        pred = finish(pred, gripper, porous, options)
+        op = porous = None
+        if options.gate:
+            base = get_grid(GridParams())
+            porous = base.s_a_permeability(gripper.porous_diameter_mm)
+            op = openings_mod.cached(base, gripper, geom)
+        pred = finish(pred, gripper, porous, options, op)
     except Exception as exc:  # noqa: BLE001 - reported as this method's error
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
         pred = Prediction(method.name, None, gripper.dp_max_bar if dp_bar is None else dp_bar, None, None,
@@ -150,6 +165,8 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         "s_a_permeability": n_perm / n_total if n_total else 1.0,
         "s_a_permeability_porous": base.s_a_permeability(gripper.porous_diameter_mm),
     }
+    default = grids.setdefault(GridParams(), base if base_params == GridParams() else cache.grid_for(geom, GridParams()))
+    found = openings_mod.cached(default, gripper, geom)
     preds = {}
     for i, m in enumerate(methods):
         if progress:
@@ -157,7 +174,7 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, grids, options)
     if progress:
         progress(len(methods), len(methods), "done")
-    return {"file": geom.source, "gripper": gripper.name, "grid": summary, "predictions": preds,
+    return {"file": geom.source, "gripper": gripper.name, "grid": summary, "openings": found, "predictions": preds,
             "options": {"gate": options.gate, "conservative": options.conservative},
             "seconds": time.perf_counter() - t0}
 

@@ -12,7 +12,7 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from . import forces, workspace
+from . import forces, leak, workspace
 from .atomic import write_text
 from .errors import ConfigError
 
@@ -49,6 +49,11 @@ class Gripper:
     threshold_c: float = 0.15  # success threshold on C_combined (paper, 3.3)
     # gating pre-filter (paper 4.6): more open porous area than this and every method answers "not graspable"
     gate_max_porous_permeability: float = 0.10
+    # the pump, optional (workbench/leak.py): without it, holes under the porous area reject a part
+    pump_flow_m3_h: float | None = None  # suction capacity at 0 bar
+    pump_ultimate_vacuum_bar: float | None = None  # where the capacity falls to 0 (linear in between)
+    pump_curve: list | None = None  # or [[dp_bar, m3_h], ...], dp rising
+    leak_cd: float = 0.61  # orifice discharge coefficient of holes (calibrated from attempts' reached dp)
     membrane: str = ""
     granulate: str = ""
     filling: str = ""
@@ -76,6 +81,7 @@ class Gripper:
         g = self.gate_max_porous_permeability
         if not isinstance(g, (int, float)) or not 0 <= g <= 1:
             problems.append("gate_max_porous_permeability must be in [0, 1]")
+        problems += leak.pump_problems(self)
         if problems:
             raise ConfigError(f"gripper {self.name!r}: " + "; ".join(problems))
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 
-from . import assess
+from . import assess, openings
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .methods import TrainingSet
@@ -76,7 +76,8 @@ def _predict(method, obj, gripper, state, options=None) -> tuple[float | None, b
 
         pred = method.predict(assess.grids_for(method, gripper, state, obj.grid), gripper, state)
         porous = obj.grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
-        pred = assess.finish(pred, gripper, porous, options)
+        found = openings.cached(obj.grid(GridParams()), gripper) if options.gate else None
+        pred = assess.finish(pred, gripper, porous, options, found)
         return pred.c_combined, pred.graspable, None
     except Exception as exc:  # noqa: BLE001 - one object's failure is that row's error, not the run's
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"

@@ -128,7 +128,9 @@ def _note(p) -> str:
     """One short line per method: the gate if it closed, else the method's own `summary`, else a number."""
     gate = p["details"].get("gate")
     if gate and not gate["passed"]:
-        return f"gated: porous area {gate['s_a_permeability_porous']:.0%} open"
+        return "gated: " + (gate.get("reason") or f"porous area {gate['s_a_permeability_porous']:.0%} open")
+    if gate and gate.get("leak"):
+        return str(gate["leak"])
     if p["details"].get("summary"):
         return str(p["details"]["summary"])
     for k, v in p["details"].items():
@@ -160,6 +162,10 @@ def _print_table(res, g) -> None:
     console().print(f"permeable: {s['s_a_permeability']:.1%} of the {g.diameter_mm:g} mm disc, "
                     f"{s['s_a_permeability_porous']:.1%} of the {g.porous_diameter_mm:g} mm porous area "
                     f"({s['n_perm']}/{s['n_total']} cells of {s['d_grid_mm']:g} mm)")
+    if res.get("openings"):
+        from ..openings import summary
+
+        console().print(f"openings: {summary(res['openings'])}")
 
 
 COMMANDS = [predict]

@@ -42,8 +42,9 @@ def note(p) -> str:
     gate = d.get("gate")
     if isinstance(gate, dict) and gate.get("passed") is False:
         ungated = gate.get("ungated_c_combined")
-        parts.append(f"gated: porous area {gate.get('s_a_permeability_porous', 0):.0%} open "
-                     f"(> {gate.get('max', 0):.0%})" + (f", ungated C {ungated:.3f}" if ungated is not None else ""))
+        why = gate.get("reason") or (f"porous area {gate.get('s_a_permeability_porous', 0):.0%} open "
+                                     f"(> {gate.get('max', 0):.0%})")
+        parts.append(f"gated: {why}" + (f", ungated C {ungated:.3f}" if ungated is not None else ""))
     elif isinstance(d.get("summary"), str):
         parts.append(d["summary"])
     else:

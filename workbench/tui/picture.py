@@ -16,7 +16,9 @@ from textual.widgets import Static
 
 MASK_PREFIX = "mask_"
 # colours for mask layers: the two the paper's figures use by their meaning, then a palette for any other
-MASK_COLOURS = {"ungraspable": (220, 50, 47), "contact": (38, 139, 210)}
+# holes through the part and the uncovered margin (the permeability layer) apart: a hole is a leak, a margin is not
+MASK_COLOURS = {"ungraspable": (220, 50, 47), "contact": (38, 139, 210), "holes": (236, 0, 140),
+                "margin": (181, 137, 0)}
 PALETTE = [(211, 54, 130), (133, 153, 0), (42, 161, 152), (203, 75, 22), (108, 113, 196)]
 BASE_LAYERS = [("height", "Height"), ("permeable", "Permeable cells"), ("circles", "Gripper/porous circles")]
 
