@@ -39,8 +39,10 @@ def test_gate_closes_on_an_open_porous_area_and_can_be_switched_off():
     g = gripper.get("default")
     p = assess.finish(raw(0.35), g, porous_permeability=0.4)
     assert p.c_combined == 0.0 and p.force_n == 0.0 and p.graspable is False
-    assert p.details["gate"] == {"passed": False, "s_a_permeability_porous": 0.4, "max": 0.10,
-                                 "ungated_c_combined": 0.35}
+    gate = p.details["gate"]
+    assert {k: gate[k] for k in ("passed", "s_a_permeability_porous", "max", "ungated_c_combined")} == {
+        "passed": False, "s_a_permeability_porous": 0.4, "max": 0.10, "ungated_c_combined": 0.35}
+    assert "40%" in gate["reason"]
     p = assess.finish(raw(0.35), g, porous_permeability=0.4, options=assess.Options(gate=False))
     assert p.c_combined == 0.35 and p.graspable is True and "gate" not in p.details
     p = assess.finish(raw(0.35), g, porous_permeability=0.05)

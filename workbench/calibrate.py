@@ -76,6 +76,61 @@ def accept(result: CalibrationResult, gripper=None):
         gripper = gripper_mod.get(gripper or result.gripper)
     if gripper.name != result.gripper:
         raise WorkbenchError(f"calibration is for gripper {result.gripper!r}, not {gripper.name!r}")
-    gripper.methods = {**gripper.methods, result.method: copy.deepcopy(result.state)}
+    if result.method == LEAK:  # a field of the gripper, not a method's state
+        gripper.leak_cd = float(result.state["leak_cd"])
+    else:
+        gripper.methods = {**gripper.methods, result.method: copy.deepcopy(result.state)}
     path = gripper_mod.save(gripper)
     return path
+
+
+LEAK = "leak"  # `calibrate -m leak`: the leak model's discharge coefficient, from attempts with a reached Δp
+
+
+def leak_samples(gripper, dataset: str | None = None, store=None) -> list[dict]:
+    """The gripper's attempts with a reached Δp below the set one on parts with holes under the porous area, each
+    with the holes' area: what the leak model can be fitted to. An attempt that reached the set Δp only bounds the
+    leak from above, and a part without holes says nothing about holes."""
+    from . import cache, geometry, openings
+    from .grid import GridParams
+    from .store import Store
+
+    own = store is None
+    st = Store() if own else store
+    try:
+        rows = [a for a in st.all_attempts(dataset) if a["gripper"] == gripper.name
+                and a.get("dp_reached_bar") is not None and a["dp_reached_bar"] < 0.98 * a["dp_bar"]]
+        holes: dict = {}
+        out = []
+        for a in rows:
+            key = (a["dataset"], a["object"])
+            if key not in holes:
+                geom = geometry.load(st.geometry_path(a["object"], a["dataset"]))
+                found = openings.measure(cache.grid_for(geom, GridParams()), gripper, geom)
+                holes[key] = found["porous"]["holes_mm2"] if found["n_holes"] else 0.0
+            if holes[key] > 0:
+                out.append({**a, "holes_mm2": holes[key]})
+        return out
+    finally:
+        if own:
+            st.close()
+
+
+def calibrate_leak(gripper, dataset: str | None = None, store=None) -> CalibrationResult:
+    """Fit the leak model's C_d (leak.calibrate_cd) to registered attempts; never from geometry alone."""
+    from . import leak
+
+    if isinstance(gripper, str):
+        gripper = gripper_mod.get(gripper)
+    t0 = time.perf_counter()
+    samples = leak_samples(gripper, dataset, store)
+    try:
+        fit = leak.calibrate_cd([(s["holes_mm2"], s["dp_reached_bar"]) for s in samples], gripper)
+    except ValueError as exc:
+        raise WorkbenchError(f"leak calibration for {gripper.name!r}: {exc} (register attempts with the Δp they "
+                             "reached: `workbench results add OBJECT --dp SET --force N --reached BAR`)") from None
+    report = {"attempts": [{k: s[k] for k in ("id", "object", "dataset", "dp_bar", "dp_reached_bar", "holes_mm2")}
+                           for s in samples], **fit, "cd_before": gripper.leak_cd}
+    names = sorted({s["object"] for s in samples})
+    return CalibrationResult(LEAK, gripper.name, {"leak_cd": fit["leak_cd"]}, report, len(names), names,
+                             dataset or "", time.perf_counter() - t0)

@@ -310,6 +310,7 @@ def write_results_csv(path, store: Store, dataset: str | None = None, object: st
             continue
         rows.append({"object": a["object"], "dataset": a["dataset"], "gripper": a["gripper"],
                      "dp_bar": repr(a["dp_bar"]), "force_n": repr(a["force_n"]), "c_combined": "",
+                     "dp_reached_bar": "" if a.get("dp_reached_bar") is None else repr(a["dp_reached_bar"]),
                      "operator": a["operator"], "timestamp": a["timestamp"], "source": ""})
     for r in store.results(object=object, gripper=gripper, dataset=dataset):
         if r["c_direct"] is not None:
@@ -317,8 +318,8 @@ def write_results_csv(path, store: Store, dataset: str | None = None, object: st
                          "force_n": "", "c_combined": repr(r["c_direct"]), "operator": "",
                          "timestamp": r["updated"], "source": r["direct_source"] or "direct"})
     with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, ["object", "dataset", "gripper", "dp_bar", "force_n", "c_combined", "operator",
-                                "timestamp", "source"])
+        w = csv.DictWriter(fh, ["object", "dataset", "gripper", "dp_bar", "force_n", "dp_reached_bar", "c_combined",
+                                "operator", "timestamp", "source"], restval="")
         w.writeheader()
         w.writerows(rows)
     return len(rows)

@@ -15,8 +15,9 @@ the gripper's regulator caps it at the set Δp.
 Assumptions: the holes are the only leak that matters (the margin where a part ends is sealed by the granulate, and
 its effect is in the measured C of the paper's objects, 2.1); the membrane, the granular bed and the hoses add no
 resistance (optimistic: the true reached Δp is lower); incompressible flow, fair below the critical pressure ratio
-(Δp up to ~0.47 bar at 1 atm), the gripper's range (0.42 bar). Through 3.5 cm² of holes a 4 m³/h pump reaches
-0.0013 bar: the vacuum is gone, as the paper saw for its leaking objects (3.1: "around 0-0.05 bar").
+(Δp up to ~0.47 bar at 1 atm), the gripper's range (0.42 bar). Through 3.5 cm² of holes a pump of 4 m³/h
+(0.9 bar ultimate) reaches 0.0002 bar, one of 40 m³/h 0.015 bar: the vacuum is gone, as the paper saw for its
+leaking objects (3.1: "around 0-0.05 bar"); one 2 mm hole costs the 4 m³/h pump 0.42 -> 0.34 bar.
 """
 
 from __future__ import annotations

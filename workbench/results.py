@@ -59,14 +59,15 @@ def fit_c_combined(dp_bar, force_n, a_tmax_mm2: float) -> FitResult:
 #   gripper     gripper name (optional; default: the command's --gripper, else "default")
 #   dp_bar      pressure difference in bar (alias: dp)       } a raw attempt
 #   force_n     maximum pull-off force in N (alias: force)   }
+#   dp_reached_bar  the Δp the gauge read during the attempt (alias: reached; optional, for the leak model)
 #   c_combined  a directly known C_combined (alias: c)       - instead of dp_bar/force_n
 #   operator    who measured (optional; default: --operator or the login name)
 #   timestamp   when (optional ISO 8601; default: now) - kept so an exported file re-imports unchanged
 #   source      where a direct C_combined comes from (optional; e.g. "paper"; default: "direct")
 # Blank lines and lines starting with '#' are skipped. Row numbers in messages are the file's line numbers.
 
-CSV_ALIASES = {"dp": "dp_bar", "force": "force_n", "c": "c_combined", "name": "object"}
-CSV_COLUMNS = ("object", "dataset", "gripper", "dp_bar", "force_n", "c_combined", "operator", "timestamp", "source")
+CSV_ALIASES = {"dp": "dp_bar", "force": "force_n", "reached": "dp_reached_bar", "c": "c_combined", "name": "object"}
+CSV_COLUMNS = ("object", "dataset", "gripper", "dp_bar", "force_n", "dp_reached_bar", "c_combined", "operator", "timestamp", "source")
 
 
 def read_results_csv(path) -> list[dict]:

@@ -83,6 +83,11 @@ MIGRATIONS: list[tuple[int, str]] = [
     CREATE INDEX results_gripper ON results (gripper);
     CREATE INDEX objects_hash ON objects (geometry_hash);
     """),
+    # 3: the Δp the gauge read during an attempt (dp_bar is the one set): a reached vacuum far below the set one
+    # is a leak, and such attempts calibrate the leak model (workbench/leak.py)
+    (3, """
+    ALTER TABLE attempts ADD COLUMN dp_reached_bar REAL CHECK (dp_reached_bar IS NULL OR dp_reached_bar >= 0);
+    """),
 ]
 
 SCHEMA_VERSION = MIGRATIONS[-1][0]
@@ -366,14 +371,29 @@ class Store:
             raise WorkbenchError(f"row {label}: force = {force:g} N must be a number >= 0")
         return dp, force
 
+    @staticmethod
+    def _check_reached(label, value, g) -> float | None:
+        """The reached Δp of an attempt: empty, or a number in [0, dp_max_bar] of the gripper."""
+        if value in (None, ""):
+            return None
+        try:
+            reached = float(value)
+        except (TypeError, ValueError):
+            raise WorkbenchError(f"row {label}: reached Δp {value!r} is not a number") from None
+        if not math.isfinite(reached) or not 0 <= reached <= g.dp_max_bar:
+            raise WorkbenchError(f"row {label}: reached Δp = {reached:g} bar is outside [0, {g.dp_max_bar:g}] bar, "
+                                 f"the range of gripper {g.name!r}")
+        return reached
+
     def add_attempts(self, object_name: str, gripper_name, attempts, operator: str | None = None,
                      dataset: str | None = None, row_numbers: list | None = None) -> FitResult:
-        """Register raw attempts [(dp_bar, force_n), ...] and refit C_combined. Every row is checked first; a bad
+        """Register raw attempts [(dp_bar, force_n) or (dp_bar, force_n, dp_reached_bar), ...] and refit C_combined. Every row is checked first; a bad
         one raises a WorkbenchError naming its row number (1-based, or `row_numbers[i]`) and nothing is stored."""
         rows = list(attempts)
         labels = list(row_numbers) if row_numbers is not None else list(range(1, len(rows) + 1))
         entries = [{"object": object_name, "gripper": gripper_name, "dp_bar": r[0] if len(r) > 0 else None,
-                    "force_n": r[1] if len(r) > 1 else None, "operator": operator, "line": lab, "_raw": r}
+                    "force_n": r[1] if len(r) > 1 else None, "dp_reached_bar": r[2] if len(r) > 2 else None,
+                    "operator": operator, "line": lab, "_raw": r[:2]}
                    for lab, r in zip(labels, rows)]
         if not rows:
             raise WorkbenchError("no attempts given")
@@ -383,7 +403,8 @@ class Store:
     def add_entries(self, entries: list[dict], dataset: str | None = None, gripper_default="default",
                     operator: str | None = None, skip_stored: bool = False, stats: dict | None = None) -> dict:
         """Register many rows at once, all or nothing: each a dict with `object`, `gripper`, and either
-        `dp_bar` + `force_n` (an attempt) or `c_combined` (a direct value), optional `dataset`, `operator`,
+        `dp_bar` + `force_n` (an attempt, optionally with the `dp_reached_bar` its gauge read) or `c_combined` (a
+        direct value), optional `dataset`, `operator`,
         `timestamp`, `source` and `line` (its row number for messages). `dataset` (the argument) overrides the
         rows' own. Returns {(object, gripper): FitResult or the direct value}.
 
@@ -428,17 +449,18 @@ class Store:
                 continue
             raw = e.get("_raw", (e.get("dp_bar"), e.get("force_n")))
             dp, force = self._check_attempt(label, raw, g)
+            reached = self._check_reached(label, e.get("dp_reached_bar"), g)
             given_op = e.get("operator") or None
             attempts.append((obj["id"], g, dp, force, given_op or operator or default_operator(),
-                             e.get("timestamp") or None, given_op))
+                             e.get("timestamp") or None, given_op, reached))
         now = _now()
         out = {}
         names = {o["id"]: (o["dataset"], o["name"]) for o in objs.values()}
         with self.transaction() as c:
             new = self._unstored(c, attempts) if skip_stored else attempts
-            c.executemany("""INSERT INTO attempts (object_id, gripper, dp_bar, force_n, timestamp, operator)
-                             VALUES (?, ?, ?, ?, ?, ?)""", [(oid, g.name, dp, f, ts or now, op)
-                                                            for oid, g, dp, f, op, ts, _ in new])
+            c.executemany("""INSERT INTO attempts (object_id, gripper, dp_bar, force_n, timestamp, operator,
+                             dp_reached_bar) VALUES (?, ?, ?, ?, ?, ?, ?)""",
+                          [(oid, g.name, dp, f, ts or now, op, reached) for oid, g, dp, f, op, ts, _, reached in new])
             n_same = 0
             for oid, gname, cval, source in directs:
                 out[(names[oid][1], gname)] = cval
@@ -474,7 +496,7 @@ class Store:
         # rows that name their timestamp and operator are matched first, so a vaguer row cannot take their match
         order = sorted(range(len(attempts)), key=lambda i: (attempts[i][5] is None) + (attempts[i][6] is None))
         for i in order:
-            oid, g, dp, f, _, ts, op = attempts[i]
+            oid, g, dp, f, _, ts, op = attempts[i][:7]
             for sid, sdp, sf, sts, sop in stored[(oid, g.name)]:
                 if (sid not in used and sdp == dp and sf == f and (ts is None or ts == sts)
                         and (op is None or op == sop)):
@@ -548,7 +570,8 @@ class Store:
 
     def attempts(self, object_name: str, gripper_name=None, dataset: str | None = None) -> list[dict]:
         obj = self.get_object(object_name, dataset)
-        sql = "SELECT id, gripper, dp_bar, force_n, timestamp, operator FROM attempts WHERE object_id = ?"
+        sql = ("SELECT id, gripper, dp_bar, force_n, timestamp, operator, dp_reached_bar FROM attempts "
+               "WHERE object_id = ?")
         args: list = [obj["id"]]
         if gripper_name is not None:
             sql += " AND gripper = ?"
@@ -560,7 +583,7 @@ class Store:
 
     def all_attempts(self, dataset: str | None = None) -> list[dict]:
         sql = """SELECT a.id, o.name AS object, d.name AS dataset, a.gripper, a.dp_bar, a.force_n, a.timestamp,
-                        a.operator FROM attempts a JOIN objects o ON o.id = a.object_id
+                        a.operator, a.dp_reached_bar FROM attempts a JOIN objects o ON o.id = a.object_id
                  JOIN datasets d ON d.id = o.dataset_id"""
         args = []
         if dataset is not None:
@@ -576,7 +599,7 @@ class Store:
         ids = list(dict.fromkeys(int(a) for a in attempt_ids))
         rows = {r["id"]: dict(r) for r in self._q(
             f"""SELECT a.id, a.object_id, o.name AS object, d.name AS dataset, a.gripper, a.dp_bar, a.force_n,
-                       a.timestamp, a.operator FROM attempts a JOIN objects o ON o.id = a.object_id
+                       a.timestamp, a.operator, a.dp_reached_bar FROM attempts a JOIN objects o ON o.id = a.object_id
                 JOIN datasets d ON d.id = o.dataset_id WHERE a.id IN ({','.join('?' * len(ids))})""", ids)}
         missing = [str(a) for a in ids if a not in rows]
         if missing:

@@ -9,7 +9,8 @@ from .common import echo_json, fmt, gripper_option, json_option
 
 @click.command()
 @gripper_option
-@click.option("--method", "-m", "method_name", default="acs", show_default=True, help="Method to calibrate.")
+@click.option("--method", "-m", "method_name", default="acs", show_default=True,
+              help="Method to calibrate, or `leak`: the leak model's discharge coefficient from attempts' reached Δp.")
 @click.option("--dataset", "-d", default=None, help="Training dataset (default: every dataset with results).")
 @click.option("--fast", is_flag=True, help="The method's smaller search space (quicker, maybe less accurate).")
 @click.option("--dry-run", is_flag=True, help="Show the calibration without storing it.")
@@ -23,6 +24,14 @@ def calibrate(gripper_name, method_name, dataset, fast, dry_run, as_json):
     from ..progress import rich_progress
 
     g = gripper_mod.get(gripper_name)
+    if method_name == cal.LEAK:  # the leak model's C_d from attempts with a reached Δp (workbench/leak.py)
+        result = cal.calibrate_leak(g, dataset)
+        path = None if dry_run else cal.accept(result, g)
+        if as_json:
+            echo_json({**result.to_dict(), "saved": None if path is None else str(path)})
+        else:
+            _print_leak(result, path)
+        return
     with rich_progress(f"calibrating {method_name} for {g.name}", enabled=None if not as_json else False) as progress:
         result = cal.calibrate(method_name, g, dataset, progress=progress, fast=fast)
     path = None if dry_run else cal.accept(result, g)
@@ -30,6 +39,19 @@ def calibrate(gripper_name, method_name, dataset, fast, dry_run, as_json):
         echo_json({**result.to_dict(), "saved": None if path is None else str(path)})
         return
     _print(result, g, path)
+
+
+def _print_leak(result, path) -> None:
+    from .common import console
+
+    r = result.report
+    con = console()
+    for a in r["attempts"]:
+        con.print(f"  {a['object']}: set {a['dp_bar']:g} bar, reached {a['dp_reached_bar']:g} bar through "
+                  f"{a['holes_mm2']:.0f} mm² of holes")
+    con.print(f"leak C_d for {result.gripper}: {r['leak_cd']:.3g} (was {r['cd_before']:.3g}) from {r['n_attempts']} "
+              f"attempt(s) on {result.n_objects} part(s), per attempt {r['cd_min']:.3g}–{r['cd_max']:.3g}"
+              + (f"; saved to {path}" if path else " (not saved)"))
 
 
 def _print(result, g, path) -> None:

@@ -33,6 +33,8 @@ def results(ctx):
 @click.argument("object_name", metavar="OBJECT")
 @click.option("--gripper", "-g", "gripper_name", default="default", show_default=True, help="Gripper configuration.")
 @click.option("--dp", "dp_bar", type=float, multiple=True, help="Pressure difference in bar (repeat, paired with --force).")
+@click.option("--reached", "dp_reached", type=float, multiple=True,
+              help="The Δp the gauge read during each attempt, if below the set one (repeat, paired with --dp).")
 @click.option("--force", "force_n", type=float, multiple=True, help="Maximum pull-off force in N (repeat).")
 @click.option("--csv", "csv_file", type=click.Path(dir_okay=False), help="Attempts from a CSV file (layout below).")
 @click.option("--c", "c_combined", type=float, default=None, help="A directly known C_combined instead of attempts.")
@@ -40,7 +42,8 @@ def results(ctx):
 @click.option("--operator", default=None, help="Who measured (default: the login name).")
 @click.option("--dataset", "-d", default=None, help="The object's dataset (needed when the name is in several).")
 @json_option
-def add(object_name, gripper_name, dp_bar, force_n, csv_file, c_combined, source, operator, dataset, as_json):
+def add(object_name, gripper_name, dp_bar, force_n, dp_reached, csv_file, c_combined, source, operator, dataset,
+        as_json):
     """Register attempts (or a known C_combined) for OBJECT and refit C_combined (Eq. 1).
 
     \b
@@ -82,13 +85,28 @@ def add(object_name, gripper_name, dp_bar, force_n, csv_file, c_combined, source
         else:
             if len(dp_bar) != len(force_n):
                 raise WorkbenchError(f"{len(dp_bar)} --dp but {len(force_n)} --force: give them in pairs")
-            st.add_attempts(obj["name"], gripper_name, list(zip(dp_bar, force_n)), operator=operator,
-                            dataset=obj["dataset"])
+            if dp_reached and len(dp_reached) != len(dp_bar):
+                raise WorkbenchError(f"{len(dp_bar)} --dp but {len(dp_reached)} --reached: give one per attempt")
+            rows = [(d, f, *([dp_reached[i]] if dp_reached else [])) for i, (d, f) in enumerate(zip(dp_bar, force_n))]
+            st.add_attempts(obj["name"], gripper_name, rows, operator=operator, dataset=obj["dataset"])
+        _warn_leaks(st.attempts(obj["name"], gripper_name, obj["dataset"]))
         out = st.results(object=obj["name"], gripper=gripper_name, dataset=obj["dataset"])
     if as_json:
         echo_json(out[0] if out else None)
         return
     _print_results(out)
+
+
+def _warn_leaks(attempts) -> None:
+    """Say so when attempts reached a vacuum far below the one set: a leak (holes under the porous area?)."""
+    from ..leak import far_below
+
+    low = far_below(attempts)
+    if low:
+        worst = min(low, key=lambda a: a["dp_reached_bar"] / a["dp_bar"])
+        click.echo(f"workbench: warning: {len(low)} attempt(s) reached a vacuum far below the set one (worst: "
+                   f"{worst['dp_reached_bar']:g} of {worst['dp_bar']:g} bar): a leak; `workbench calibrate -m leak` "
+                   "fits the leak model to such attempts", err=True)
 
 
 @results.command("list")
@@ -190,7 +208,7 @@ def export(out_file, fmt_, object_name, gripper_name, dataset):
         if fmt_ == "json":
             rows = [_public(r) for r in st.results(object=object_name, gripper=gripper_name, dataset=dataset)]
             for r in rows:
-                r["attempts"] = [{k: a[k] for k in ("id", "dp_bar", "force_n", "timestamp", "operator")}
+                r["attempts"] = [{k: a[k] for k in ("id", "dp_bar", "force_n", "dp_reached_bar", "timestamp", "operator")}
                                  for a in st.attempts(r["object"], r["gripper"], r["dataset"])]
             text = json.dumps(_jsonable(rows), indent=2, ensure_ascii=False) + "\n"
         else:
