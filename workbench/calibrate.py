@@ -125,7 +125,7 @@ def calibrate_leak(gripper, dataset: str | None = None, store=None) -> Calibrati
     t0 = time.perf_counter()
     samples = leak_samples(gripper, dataset, store)
     try:
-        fit = leak.calibrate_cd([(s["holes_mm2"], s["dp_reached_bar"]) for s in samples], gripper)
+        fit = leak.calibrate_cd([(s["holes_mm2"], s["dp_reached_bar"], s["dp_bar"]) for s in samples], gripper)
     except ValueError as exc:
         raise WorkbenchError(f"leak calibration for {gripper.name!r}: {exc} (register attempts with the Δp they "
                              "reached: `workbench results add OBJECT --dp SET --force N --reached BAR`)") from None

@@ -115,12 +115,14 @@ def cd_from_attempt(area_mm2: float, reached_dp_bar_: float, gripper) -> float |
 
 
 def calibrate_cd(samples: list[tuple[float, float]], gripper) -> dict:
-    """C_d from attempts [(holes_mm2, reached_dp_bar), ...] with holes under the porous area: the geometric mean
+    """C_d from attempts [(holes_mm2, reached_dp_bar[, set_dp_bar]), ...] with holes under the porous area: the geometric mean
     of each attempt's C_d (the model is a product, so errors are factors), clipped to (0, 1]."""
     if not has_pump(gripper):
         raise ValueError(f"gripper {gripper.name!r} has no pump data (pump_flow_m3_h and pump_ultimate_vacuum_bar, "
                          "or pump_curve): the leak model has nothing to calibrate against")
-    cds = [c for c in (cd_from_attempt(a, dp, gripper) for a, dp in samples) if c is not None and c > 0]
+    # an attempt that reached its set Δp only bounds the leak (the regulator held): it tells no C_d
+    told = [(s[0], s[1]) for s in samples if len(s) < 3 or s[1] < 0.98 * s[2]]
+    cds = [c for c in (cd_from_attempt(a, dp, gripper) for a, dp in told) if c is not None and c > 0]
     if not cds:
         raise ValueError("no attempt with a reached Δp on a part with holes under the porous area")
     cd = math.exp(sum(math.log(c) for c in cds) / len(cds))
