@@ -205,3 +205,22 @@ def test_predict_reports_openings_and_rejects_a_holed_plate(holed_plate):
     assert fixed.decision == "reject" and fixed.c_combined == 0.0
     assert perm.graspable is False and "holes" in perm.details["summary"]
     assert perm.details["mask_holes"].sum() > 0
+
+
+def test_the_permeability_layer_draws_holes_apart_from_the_margin():
+    from workbench.tui.picture import display_grid, method_masks, picture
+
+    grid = plate_with_holes(TWENTY_UNDER, side_mm=130.0)
+    pred = assess.instantiate(["permeability"])[0].predict(grid, G)
+    shown = display_grid(grid, G)
+    masks = method_masks(pred.details, grid, G, shown)
+    assert set(masks) == {"holes", "margin"} and masks["holes"].sum() == 20 * 13
+    rgb, legend = picture(shown, G, {"height": True, "permeable": True, "circles": True}, masks)
+    colours = dict(legend)
+    assert colours["holes cells"] != colours["margin cells"]
+    iy, ix = np.argwhere(masks["holes"])[0]
+    r = shown.radius_mm()
+    jy, jx = np.argwhere(masks["margin"] & (np.abs(r - 70) < 1))[0]  # between the circles the picture draws
+    assert rgb.shape[:2] == shown.shape
+    assert tuple(rgb[iy, ix][:3]) == tuple(colours["holes cells"])
+    assert tuple(rgb[jy, jx][:3]) == tuple(colours["margin cells"])
