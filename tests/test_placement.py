@@ -119,8 +119,15 @@ def test_each_position_passes_the_permeability_gate_as_predict_does():
     X, Y = np.meshgrid(pm.x_mm, pm.y_mm)
     done = np.isfinite(pm.c_combined)
     s = np.array([grid.s_a_permeability(g.porous_diameter_mm, (x, y)) for x, y in zip(X[done], Y[done])])
-    closed = s > g.gate_max_porous_permeability
-    assert closed.any() and (~closed).any()
+    # the 60 mm hole is a hole of the part: the gate's second rule closes every position with two of its cells
+    # under the porous area (no pump data), the first one where the margin is over 10 % open
+    cx, cy = grid.cell_centres_mm()
+    in_hole = grid.permeable & (np.hypot(cx, cy) <= 30)
+    n_hole = np.array([(in_hole & (np.hypot(cx - x, cy - y) <= g.porous_diameter_mm / 2)).sum()
+                       for x, y in zip(X[done], Y[done])])
+    n_disc = np.array([grid.count_in_disc(g.porous_diameter_mm, (x, y))[0] for x, y in zip(X[done], Y[done])])
+    closed = (s - n_hole / n_disc > g.gate_max_porous_permeability) | (n_hole >= 2)
+    assert closed.any() and (~closed).any() and (closed & (s <= g.gate_max_porous_permeability)).any()
     assert np.array_equal(pm.gated[done], closed)
     assert np.array_equal(pm.c_combined[done], np.where(closed, 0.0, 0.3))
     assert np.array_equal(pm.force_n[done], np.where(closed, 0.0, g.force_n(0.3)))
@@ -128,6 +135,7 @@ def test_each_position_passes_the_permeability_gate_as_predict_does():
     best = pm.best()
     assert best["c_combined"] == 0.3 and not best["gated"]
     assert grid.s_a_permeability(g.porous_diameter_mm, (best["x_mm"], best["y_mm"])) <= g.gate_max_porous_permeability
+    assert not (in_hole & (np.hypot(cx - best["x_mm"], cy - best["y_mm"]) <= g.porous_diameter_mm / 2)).any()
     # --no-gate: the method's own answer everywhere, as predict --no-gate
     open_ = placement.place(grid, Constant(), g, None, step_mm=10, options=Options(gate=False))
     assert np.all(open_.c_combined[done] == 0.3) and not open_.gated.any() and open_.s_a_porous is None

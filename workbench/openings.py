@@ -205,3 +205,31 @@ def cached(grid, gripper, geom=None) -> dict:
             _memo.pop(next(iter(_memo)))
         _memo[key] = measure(grid, gripper, geom)
     return _memo[key]
+
+
+def holes_grid(grid):
+    """A grid on the same lattice whose permeable cells are `grid`'s holes (enclosed open regions of at least the
+    noise floor in all): per-position hole counts in `placement` run on it as Eq. 2 runs on the part."""
+    from scipy import ndimage
+
+    from .grid import HeightGrid
+
+    open_ = grid.permeable
+    enclosed = open_ & ~_padded_outside(open_)
+    labels, n = ndimage.label(enclosed)
+    if n:
+        sizes = ndimage.sum(enclosed, labels, np.arange(1, n + 1)) * grid.d_grid_mm**2
+        enclosed = np.isin(labels, np.flatnonzero(sizes >= noise_floor_mm2(grid.d_grid_mm)) + 1)
+    return HeightGrid(np.where(enclosed, np.nan, 0.0), np.where(enclosed, 0, 1).astype(np.int32), grid.d_grid_mm,
+                      np.asarray(grid.origin_mm, float), 1, grid.inside, {})
+
+
+def at_position(holes_fraction: float, gripper, d_grid_mm: float) -> dict:
+    """The openings `leak.gate` reads, for one gripper position from its holes' share of the porous area (grid):
+    what `measure` gives for a part, without the per-hole floor (whole holes are floored in `holes_grid`)."""
+    area = math.pi * gripper.porous_diameter_mm**2 / 4
+    holes_mm2 = float(holes_fraction) * area
+    floor = noise_floor_mm2(d_grid_mm)
+    return {"source": "grid", "d_grid_mm": d_grid_mm, "noise_floor_mm2": floor,
+            "porous": {"area_mm2": area, "holes_mm2": holes_mm2, "holes_fraction": float(holes_fraction)},
+            "n_holes": int(holes_mm2 >= floor), "grid_holes_fraction_porous": float(holes_fraction)}

@@ -3,7 +3,8 @@ predicted force at each position; the best position and, for a mass and safety f
 difference that holds the part: dp = m g S / (C A_tmax).
 
 Every position's answer goes through the core's verdict exactly as `predict` does (`assess.finish`): the
-permeability gate at the porous-area diameter, now at that position, and the same Δp range (`Gripper.check_dp`).
+permeability gate at the porous-area diameter, now at that position (its two rules: the uncovered margin, and holes
+of the part under the porous area there, `openings.holes_grid`), and the same Δp range (`Gripper.check_dp`).
 """
 
 from __future__ import annotations
@@ -62,10 +63,11 @@ def positions(grid: HeightGrid, step_mm: float = 5.0) -> tuple[np.ndarray, np.nd
     return c[0] + np.arange(-nx, nx + 1) * step_mm, c[1] + np.arange(-ny, ny + 1) * step_mm
 
 
-def porous_permeability(grid: HeightGrid, diameter_mm: float, centres_mm) -> np.ndarray:
+def porous_permeability(grid: HeightGrid, diameter_mm: float, centres_mm, beyond_open: bool = True) -> np.ndarray:
     """S_a_permeability (Eq. 2) of the disc at each centre, equal to `grid.s_a_permeability(diameter_mm, centre)`:
     the window and the radii are computed as `HeightGrid.cut` computes them (cells beyond the grid count as
-    permeable), the disc mask once per distinct sub-cell offset, so a position costs one masked sum."""
+    permeable, unless `beyond_open` is False: counting holes, openings.holes_grid), the disc mask once per distinct
+    sub-cell offset, so a position costs one masked sum."""
     centres_mm = np.asarray(centres_mm, float).reshape(-1, 2)
     out = np.empty(len(centres_mm))
     if grid.inside is not None:  # an already cut grid: its own disc mask applies as well
@@ -75,7 +77,7 @@ def porous_permeability(grid: HeightGrid, diameter_mm: float, centres_mm) -> np.
     d, r = grid.d_grid_mm, diameter_mm / 2.0
     pad = int(math.ceil(r / d)) + 2
     ny, nx = grid.shape
-    perm = np.ones((ny + 2 * pad, nx + 2 * pad), bool)
+    perm = np.full((ny + 2 * pad, nx + 2 * pad), beyond_open, bool)
     perm[pad : pad + ny, pad : pad + nx] = grid.permeable
     masks: dict = {}
     for k, (x, y) in enumerate(centres_mm):
@@ -103,14 +105,14 @@ def porous_permeability(grid: HeightGrid, diameter_mm: float, centres_mm) -> np.
     return out
 
 
-def _finished(preds, gripper, porous, options) -> list:
+def _finished(preds, gripper, porous, options, found=None) -> list:
     """(C, graspable, gated) of each raw answer after the core's gate and verdict (`assess.finish`, as predict);
-    None where the method gave no C."""
+    None where the method gave no C. `found`: each position's openings (openings.at_position) for the holes rule."""
     from .assess import finish
 
     out = []
-    for p, s in zip(preds, porous):
-        p = finish(p, gripper, None if s is None else float(s), options)
+    for k, (p, s) in enumerate(zip(preds, porous)):
+        p = finish(p, gripper, None if s is None else float(s), options, None if found is None else found[k])
         if p.error is not None or p.c_combined is None:
             out.append(None)
             continue
@@ -130,7 +132,7 @@ def _chunk(job) -> list:
     preds = method.predict_positions(grid, g, job["state"], job["centres"], job["dp_bar"])
     from .assess import Options
 
-    return _finished(preds, g, job["porous"], Options(**job["options"]))
+    return _finished(preds, g, job["porous"], Options(**job["options"]), job.get("openings"))
 
 
 def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar: float | None = None,
@@ -154,16 +156,23 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
     ok[ok] = ~grid.permeable[iy[ok], ix[ok]]
     todo = np.flatnonzero(ok)
     porous = np.full(len(centres), np.nan)
+    holes = np.zeros(len(centres))  # the holes' share of the porous area at each position (the gate's 2nd rule)
     if options.gate:
-        porous[todo] = porous_permeability(grid if gate_grid is None else gate_grid, gripper.porous_diameter_mm,
-                                           centres[todo])
+        from . import leak, openings
+
+        judged = grid if gate_grid is None else gate_grid
+        porous[todo] = porous_permeability(judged, gripper.porous_diameter_mm, centres[todo])
+        holes[todo] = porous_permeability(openings.holes_grid(judged), gripper.porous_diameter_mm, centres[todo],
+                                          beyond_open=False)
+        found = {int(i): openings.at_position(holes[i], gripper, judged.d_grid_mm) for i in todo}
     c = np.full(len(centres), np.nan)
     graspable = np.zeros(len(centres), bool)
     gated = np.zeros(len(centres), bool)
     if options.gate:
         # a gated position's answer is C = 0 whatever the method says (assess.finish): do not ask it (for cpd a
         # position costs registrations; on a 400 mm plate a third of the positions overhang the edge)
-        shut = todo[porous[todo] > gripper.gate_max_porous_permeability]
+        holed = np.array([found[int(i)]["n_holes"] > 0 for i in todo], bool) & (not leak.has_pump(gripper))
+        shut = todo[(porous[todo] - holes[todo] > gripper.gate_max_porous_permeability) | holed]
         c[shut], gated[shut] = 0.0, True
         todo = np.setdiff1d(todo, shut)
 
@@ -175,12 +184,15 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
     def porous_of(idx):
         return [float(porous[i]) if options.gate else None for i in idx]
 
+    def openings_of(idx):
+        return [found[int(i)] for i in idx] if options.gate else None
+
     n_chunks = max(1, min(len(todo), (executor.workers if executor else 1) * 4))
     chunks = [ch for ch in np.array_split(todo, n_chunks) if len(ch)]
     if executor is None or executor.workers == 1 or len(chunks) == 1:
         for k, ch in enumerate(chunks):
             preds = method.predict_positions(grid, gripper, state, centres[ch], dp)
-            store(ch, _finished(preds, gripper, porous_of(ch), options))
+            store(ch, _finished(preds, gripper, porous_of(ch), options, openings_of(ch)))
             if progress:
                 progress(k + 1, len(chunks), "positions")
     else:
@@ -189,7 +201,8 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
         blob = grid.to_bytes()
         g = gripper.to_dict()
         jobs = [{"method": method.name, "params": method.get_params(), "state": state, "grid": blob, "gripper": g,
-                 "centres": centres[ch], "dp_bar": dp, "porous": porous_of(ch), "options": asdict(options)}
+                 "centres": centres[ch], "dp_bar": dp, "porous": porous_of(ch), "openings": openings_of(ch),
+                 "options": asdict(options)}
                 for ch in chunks]
         for done, (k, res) in enumerate(executor.map_unordered(_chunk, jobs), 1):
             if isinstance(res, TaskError):
