@@ -142,3 +142,20 @@ def test_a_reached_dp_out_of_range_is_refused(fresh_home, holed_part, cli):
     _register(holed_part)
     r = cli("results", "add", "holed", "--dp", "0.42", "--force", "3", "--reached", "0.9")
     assert r.returncode == 2 and "reached Δp = 0.9 bar" in r.stderr
+
+
+def test_reached_dp_survives_a_csv_export_and_import(fresh_home, holed_part, tmp_path):
+    from workbench import datasets
+    from workbench.results import read_results_csv
+    from workbench.store import Store
+
+    _register(holed_part)
+    with Store() as st:
+        st.add_attempts("holed", "default", [(0.42, 3.0, 0.02), (0.3, 2.0)])
+        path = tmp_path / "out.csv"
+        assert datasets.write_results_csv(path, st) == 2
+        rows = read_results_csv(path)
+        assert [r.get("dp_reached_bar") or None for r in rows] == ["0.02", None]
+        st.delete_attempts([a["id"] for a in st.attempts("holed")])
+        st.add_entries(rows)
+        assert [a["dp_reached_bar"] for a in st.attempts("holed")] == [0.02, None]
