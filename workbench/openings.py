@@ -25,8 +25,9 @@ import math
 import numpy as np
 
 NOISE_FLOOR_CELLS = 2
-# at most this many upward faces near the gripper for the exact outline; a bigger mesh uses the grid (union time)
-MAX_OUTLINE_FACES = 60_000
+# at most this many upward faces near the gripper for the exact outline; a bigger mesh uses the grid (the union
+# takes ~0.1 s per 1000 faces on one core)
+MAX_OUTLINE_FACES = 20_000
 
 
 def noise_floor_mm2(d_grid_mm: float) -> float:
@@ -82,7 +83,7 @@ def measure(grid, gripper, geom=None) -> dict:
     """Holes and margin under the porous area and under the rest of the disc (the cushion ring), in mm² and as
     fractions of each region; exact hole areas from the mesh outline when `geom` is a mesh the grid was built from.
 
-    Keys: source ("grid" | "mesh outline"), d_grid_mm, noise_floor_mm2, porous / rest (area_mm2, holes_mm2,
+    Keys: source ("grid" | "mesh outline"; `outline_skipped` says why a mesh got grid areas), d_grid_mm, noise_floor_mm2, porous / rest (area_mm2, holes_mm2,
     margin_mm2, holes_fraction, margin_fraction), n_holes (holes under the porous area above the floor),
     holes_below_floor_mm2, grid_holes_fraction_porous (the grid's cells of those holes / the porous cells: what
     the 10 % rule leaves to the hole rule)."""
@@ -112,6 +113,8 @@ def measure(grid, gripper, geom=None) -> dict:
         exact = outline_openings(geom, centre, gripper.porous_diameter_mm, gripper.diameter_mm, floor)
         if exact is not None:
             out.update(exact)
+        else:
+            out["outline_skipped"] = f"over {MAX_OUTLINE_FACES} upward faces under the gripper: grid areas"
     for key in ("porous", "rest"):
         out[key] = {k: float(v) for k, v in out[key].items()}
     return out
@@ -174,13 +177,13 @@ def outline_openings(geom, centre, porous_diameter_mm: float, diameter_mm: float
 
 
 def summary(op: dict) -> str:
-    """One line: the holes and the margin under the porous area (and holes under the cushion ring)."""
-    p, r = op["porous"], op["rest"]
-    text = (f"holes {p['holes_mm2']:.0f} mm² ({p['holes_fraction']:.1%}) and margin {p['margin_mm2']:.0f} mm² "
-            f"({p['margin_fraction']:.1%}) of the porous area")
-    if r["holes_mm2"] > 0:
-        text += f"; holes {r['holes_mm2']:.0f} mm² ({r['holes_fraction']:.1%}) under the cushion ring"
-    return text + f" [{op['source']}]"
+    """One line: holes and margin under the porous area and under the rest of the disc (the cushion ring)."""
+    def part(r):
+        return (f"holes {r['holes_mm2']:.0f} mm² ({r['holes_fraction']:.1%}), "
+                f"margin {r['margin_mm2']:.0f} mm² ({r['margin_fraction']:.1%})")
+
+    return (f"porous area: {part(op['porous'])}; rest of the disc: {part(op['rest'])}; "
+            f"{op['n_holes']} hole(s) under the porous area (areas from the {op['source']})")
 
 
 def hole_diameter_mm(area_mm2: float) -> float:
