@@ -224,3 +224,17 @@ def test_the_permeability_layer_draws_holes_apart_from_the_margin():
     assert rgb.shape[:2] == shown.shape
     assert tuple(rgb[iy, ix][:3]) == tuple(colours["holes cells"])
     assert tuple(rgb[jy, jx][:3]) == tuple(colours["margin cells"])
+
+
+def test_the_issue_plate_twenty_4mm_holes_as_a_mesh_reads_3_5_percent_and_is_rejected():
+    import workbench_shapes.meshes as M
+
+    cutters = [M.cylinder_z(2.0, -1.0, 6.0, sections=48, xy_mm=c) for c in TWENTY_UNDER]
+    # 160 mm covers the gripper's disc as the issue's 200 mm plate does, and rasterises faster
+    geom = _mesh_geom(M.difference(M.block(160, 160, 0, 5, cell_mm=20), cutters), "twenty-4mm")
+    grid = _grid(geom)
+    op = openings.measure(grid, G, geom)
+    assert op["n_holes"] == 20 and op["porous"]["holes_fraction"] == pytest.approx(0.035, abs=0.001)
+    assert openings.measure(grid, G)["porous"]["holes_fraction"] < 0.03  # the grid's reading
+    p = finish(grid, geom=geom)
+    assert p.decision == "reject" and p.c_combined == 0.0
