@@ -284,8 +284,10 @@ async def test_zoom_hides_the_table_and_keys_still_reach_the_screen(shapes_dir, 
     async with app.run_test(size=SIZE) as pilot:
         screen = app.screen
         table = screen.query_one("#methods", DataTable)
-        await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
-                         what="permeability")
+        # every method answered: the end of an assessment hands the focus back to the part path
+        await wait_until(pilot, lambda: table.row_count and not [n for n in screen._order if n not in screen._predictions],
+                         what="every method")
+        await wait_until(pilot, lambda: app.focused is not None and app.focused.id == "path", what="focus on path")
         path = screen.query_one("#path", Input).value
         table.focus()
         await pilot.press("z")
@@ -475,7 +477,8 @@ async def test_file_browser_is_rooted_at_the_working_directory(shapes_dir, tmp_p
 async def test_an_unknown_gripper_falls_back_to_default_with_a_message():
     app = WorkbenchApp(gripper_name="no-such-gripper")
     async with app.run_test(size=SIZE) as pilot:
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: any("no-such-gripper" in str(n.message) for n in app._notifications),
+                         what="the message")
         assert app.gripper_name == "default"
         assert any("no-such-gripper" in str(n.message) for n in app._notifications)
         assert app.screen.query_one("#gripper").value == "default"
