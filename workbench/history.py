@@ -61,20 +61,27 @@ def calibration_fingerprint(gripper) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+_versions: dict = {}
+
+
 def versions() -> dict:
     """{"workbench": version, "plugins": {plugin: version}} of what is installed and loaded now."""
     from . import __version__
     from .plugins import get_manager
 
-    plugins = {}
     pm = get_manager().pm
+    key = tuple(sorted(n for n, _ in pm.list_name_plugin()))
+    if key in _versions:  # reading a distribution's metadata costs ~8 ms a plugin: once per loaded set
+        return _versions[key]
+    plugins = {}
     for plugin, dist in pm.list_plugin_distinfo():
         name = pm.get_name(plugin) or getattr(plugin, "__name__", "?")
         plugins[name] = getattr(plugin, "__version__", None) or dist.version
     for name, plugin in pm.list_name_plugin():  # on PYTHONPATH without a dist-info: the package's version
         if name not in plugins and not name.startswith("workbench."):
             plugins[name] = getattr(plugin, "__version__", None) or __version__
-    return {"workbench": __version__, "plugins": dict(sorted(plugins.items()))}
+    _versions[key] = {"workbench": __version__, "plugins": dict(sorted(plugins.items()))}
+    return _versions[key]
 
 
 def _part_hash(path: str, geometry_hash: str | None) -> str:
