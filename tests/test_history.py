@@ -33,7 +33,7 @@ def test_predict_records_each_part_and_no_record_does_not(parts, cli, fresh_home
     from workbench.geometry import file_hash
 
     env = {"WORKBENCH_HOME": str(fresh_home)}
-    r = cli("predict", parts / "sq100.stl", *FAST, "--json", env=env)
+    r = cli("predict", parts / "sq100.stl", *FAST, "--json", env={**env, "WORKBENCH_OPERATOR": "dana"})
     assert r.returncode == 0, r.stderr
     (res,) = json.loads(r.stdout)
     r = cli("predict", parts / "sq60.stl", *FAST, "--no-record", env=env)
@@ -43,7 +43,7 @@ def test_predict_records_each_part_and_no_record_does_not(parts, cli, fresh_home
     assert a["file_name"] == "sq100.stl" and a["file"] == str((parts / "sq100.stl").resolve())
     assert a["geometry_hash"] == file_hash(parts / "sq100.stl")
     assert a["gripper"] == "default" and a["calibration"] == history.calibration_fingerprint(gripper.get("default"))
-    assert a["versions"]["workbench"] and "acs" in a["versions"]["plugins"] and a["operator"]
+    assert a["versions"]["workbench"] and "acs" in a["versions"]["plugins"] and a["operator"] == "dana"
     by = {m["method"]: m for m in a["methods"]}
     acs = res["predictions"]["acs"]
     assert by["acs"]["c_combined"] == pytest.approx(acs["c_combined"])

@@ -16,6 +16,7 @@ import contextlib
 import hashlib
 import json
 import math
+import os
 import sqlite3
 import warnings
 from datetime import datetime, timezone
@@ -129,7 +130,8 @@ def record(result: dict, gripper, source: str = "predict", operator: str | None 
     summary = {k: result[k] for k in ("grid", "warnings", "placement", "openings", "recommendation")
                if result.get(k) is not None}
     row = {
-        "operator": operator, "source": source, "file": path, "file_name": Path(path).name,
+        # a shared lab login says nothing about who judged the part: WORKBENCH_OPERATOR names them
+        "operator": operator or os.environ.get("WORKBENCH_OPERATOR", "").strip() or None, "source": source, "file": path, "file_name": Path(path).name,
         "geometry_hash": _part_hash(path, geometry_hash),
         "units": json.dumps(_jsonable(result.get("units"))) if result.get("units") else None,
         "pose": json.dumps(_jsonable(result.get("pose"))) if result.get("pose") else None,
