@@ -158,7 +158,7 @@ def context(result: dict, gripper, mass_kg=None, safety=None, grid=None, placeme
 
     gripper_rows = [(k, getattr(g, k)) for k in ("diameter_mm", "porous_diameter_mm", "a_tmax_mm2", "dp_max_bar",
                                                   "threshold_c", "gate_max_porous_permeability")]
-    gripper_rows += [(k, getattr(g, k)) for k in PHYSICAL_FIELDS if k not in dict(gripper_rows) and getattr(g, k)]
+    text_rows = [(k, getattr(g, k)) for k in PHYSICAL_FIELDS if k not in dict(gripper_rows) and getattr(g, k)]
     calibrated = sorted(g.methods)
     intervals = {m: iv for m, iv in sorted(g.intervals.items())}
     v = history.versions()
@@ -169,15 +169,28 @@ def context(result: dict, gripper, mass_kg=None, safety=None, grid=None, placeme
         "assessment_id": assessment_id,
         "units": result.get("units"), "pose": result.get("pose"),
         "grid": result.get("grid"), "warnings": result.get("warnings") or [],
+        "openings": _openings_line(result.get("openings")),
         "options": result.get("options") or {}, "recommendation": result.get("recommendation"),
         "methods": method_rows(result, g, mass_kg, safety), "neighbours": neighbours(result),
         "mass_kg": mass_kg, "safety": safety, "weight_n": mass_kg * 9.81 if mass_kg is not None else None,
         "picture": picture, "legend": legend, "placement": place,
-        "gripper": {"name": g.name, "description": g.description, "rows": gripper_rows,
+        "gripper": {"name": g.name, "description": g.description, "rows": gripper_rows, "text_rows": text_rows,
                     "fingerprint": history.calibration_fingerprint(g), "calibrated": calibrated,
                     "intervals": intervals, "dp_max_bar": g.dp_max_bar, "threshold_c": g.threshold_c},
         "versions": v,
     }
+
+
+def _openings_line(op) -> str | None:
+    """Holes vs margin under the gripper (workbench.openings), one line; None when the result has none."""
+    if not op:
+        return None
+    try:
+        from .openings import summary
+
+        return summary(op)
+    except (ImportError, KeyError, TypeError):
+        return None
 
 
 def render_html(ctx: dict) -> str:
