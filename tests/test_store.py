@@ -298,3 +298,45 @@ def test_delete_attempts_all_or_nothing(st):
     assert len(st.attempts("plate")) == 2 and len(st.attempts("square")) == 1
     assert st.delete_attempts([a, s]) == 2
     assert st.results(object="plate")[0]["n_attempts"] == 1 and st.results(object="square") == []
+
+
+def test_deleting_an_attempt_needs_no_gripper_file(st):
+    """Each fit keeps the A_tmax it was made with: with the gripper's file gone (or edited since), deleting an
+    attempt refits the rest with the A_tmax of the stored fit."""
+    import dataclasses
+
+    from workbench import gripper as gripper_mod
+
+    small = dataclasses.replace(gripper_mod.get("default"), name="small", diameter_mm=100.0, a_tmax_mm2=None,
+                                porous_diameter_mm=60.0, methods={}, intervals={})
+    path = gripper_mod.save(small)
+    a_small = forces.disc_area_mm2(100.0)
+    st.add_attempts("plate", "small", [(d, forces.force_n(0.3, d, a_small) * k) for d, k in
+                                       ((0.2, 1.0), (0.3, 1.0), (0.42, 1.0), (0.42, 2.0))])
+    path.unlink()
+    with pytest.raises(WorkbenchError):
+        gripper_mod.get("small")
+    last = st.attempts("plate", "small")[-1]["id"]
+    assert st.delete_attempts([last]) == 1
+    (row,) = st.results(object="plate", gripper="small")
+    assert row["n_attempts"] == 3 and row["c_combined"] == pytest.approx(0.3)
+    st.delete_attempts([a["id"] for a in st.attempts("plate", "small")])
+    assert st.results(object="plate", gripper="small") == []
+
+
+def test_the_a_tmax_migration_keeps_older_fits(tmp_path):
+    """A database from before the A_tmax column opens and gains it (its older fits keep NULL: gripper looked up)."""
+    from workbench import store as store_mod
+
+    db = tmp_path / "old.db"
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE schema_version (version INTEGER PRIMARY KEY, applied TEXT NOT NULL)")
+    for version, sql in store_mod.MIGRATIONS:
+        if version < 5:
+            con.executescript(sql)
+            con.execute("INSERT INTO schema_version VALUES (?, 'then')", (version,))
+    con.commit()
+    con.close()
+    with Store(db) as s:
+        assert s.schema_version() == SCHEMA_VERSION
+        assert "a_tmax_mm2" in [r[1] for r in s.conn.execute("PRAGMA table_info(results)")]

@@ -124,6 +124,11 @@ MIGRATIONS: list[tuple[int, str]] = [
     (4, """
     ALTER TABLE attempts ADD COLUMN dp_reached_bar REAL CHECK (dp_reached_bar IS NULL OR dp_reached_bar >= 0);
     """),
+    # 5: the A_tmax each fit was made with, so refitting after a deletion needs no gripper file (NULL: a fit
+    # stored before this migration; its gripper is looked up, as it always was)
+    (5, """
+    ALTER TABLE results ADD COLUMN a_tmax_mm2 REAL;
+    """),
 ]
 
 SCHEMA_VERSION = MIGRATIONS[-1][0]
@@ -505,7 +510,7 @@ class Store:
                              direct_source = excluded.direct_source, updated = excluded.updated""",
                           (oid, gname, cval, source, now))
             for oid, g in {(a[0], a[1].name): (a[0], a[1]) for a in attempts}.values():
-                out[(names[oid][1], g.name)] = self._refit(c, oid, g)
+                out[(names[oid][1], g.name)] = self._refit(c, oid, g.name, g.a_tmax_mm2)
         if stats is not None:
             stats["added"] = len(new) + len(directs) - n_same
             stats["skipped"] = len(attempts) - len(new) + n_same
@@ -535,24 +540,27 @@ class Store:
                     break
         return [a for a, k in zip(attempts, keep) if k]
 
-    def _refit(self, c, object_id: int, g) -> FitResult | None:
-        """Recompute the fit of a pair from all its attempts, inside the caller's transaction."""
+    def _refit(self, c, object_id: int, gripper_name: str, a_tmax_mm2) -> FitResult | None:
+        """Recompute the fit of a pair from all its attempts (Eq. 1 with `a_tmax_mm2`, a number or a callable
+        giving it, asked only when attempts remain), inside the caller's transaction."""
         rows = c.execute("SELECT dp_bar, force_n FROM attempts WHERE object_id = ? AND gripper = ?",
-                         (object_id, g.name)).fetchall()
+                         (object_id, gripper_name)).fetchall()
         now = _now()
         if not rows:
             c.execute("""UPDATE results SET c_fit = NULL, r2 = NULL, se = NULL, n_attempts = 0, updated = ?
-                         WHERE object_id = ? AND gripper = ?""", (now, object_id, g.name))
+                         WHERE object_id = ? AND gripper = ?""", (now, object_id, gripper_name))
             c.execute("DELETE FROM results WHERE object_id = ? AND gripper = ? AND c_direct IS NULL",
-                      (object_id, g.name))
+                      (object_id, gripper_name))
             return None
-        fit = fit_c_combined([r[0] for r in rows], [r[1] for r in rows], g.a_tmax_mm2)
-        validation.fitted_c(fit.c_combined, f"{g.name}")
-        c.execute("""INSERT INTO results (object_id, gripper, c_fit, r2, se, n_attempts, updated)
-                     VALUES (?, ?, ?, ?, ?, ?, ?)
+        a_tmax = float(a_tmax_mm2() if callable(a_tmax_mm2) else a_tmax_mm2)
+        fit = fit_c_combined([r[0] for r in rows], [r[1] for r in rows], a_tmax)
+        validation.fitted_c(fit.c_combined, f"{gripper_name}")
+        c.execute("""INSERT INTO results (object_id, gripper, c_fit, r2, se, n_attempts, a_tmax_mm2, updated)
+                     VALUES (?, ?, ?, ?, ?, ?, ?, ?)
                      ON CONFLICT (object_id, gripper) DO UPDATE SET c_fit = excluded.c_fit, r2 = excluded.r2,
-                     se = excluded.se, n_attempts = excluded.n_attempts, updated = excluded.updated""",
-                  (object_id, g.name, fit.c_combined, fit.r2, fit.se, fit.n_attempts, now))
+                     se = excluded.se, n_attempts = excluded.n_attempts, a_tmax_mm2 = excluded.a_tmax_mm2,
+                     updated = excluded.updated""",
+                  (object_id, gripper_name, fit.c_combined, fit.r2, fit.se, fit.n_attempts, a_tmax, now))
         return fit
 
     def set_c_combined(self, object_name: str, gripper_name, c: float, source: str = "paper",
@@ -644,10 +652,13 @@ class Store:
                     if r["object_id"] != object_id:
                         raise WorkbenchError(f"attempt {r['id']} belongs to {r['dataset']}/{r['object']}, not "
                                              f"{obj[1]}/{obj[0]}: nothing deleted")
-            grips = {r["gripper"]: _gripper(r["gripper"]) for r in rows}  # A_tmax refits the rest
             c.executemany("DELETE FROM attempts WHERE id = ?", [(r["id"],) for r in rows])
             for oid, gname in {(r["object_id"], r["gripper"]) for r in rows}:
-                self._refit(c, oid, grips[gname])
+                # the rest is refitted with the A_tmax of the stored fit: the gripper file may be gone or edited
+                stored = c.execute("SELECT a_tmax_mm2 FROM results WHERE object_id = ? AND gripper = ?",
+                                   (oid, gname)).fetchone()
+                a_tmax = stored[0] if stored and stored[0] is not None else (lambda g=gname: _gripper(g).a_tmax_mm2)
+                self._refit(c, oid, gname, a_tmax)
         return len(rows)
 
     def delete_results(self, object_name: str, gripper_name, dataset: str | None = None) -> int:
