@@ -2,7 +2,7 @@
 
 A manifest (TOML) names a dataset and lists its objects, each built by a registered shape generator
 (`workbench_register_shapes`) from fixed parameters, with an optional measured C_combined for the manifest's
-gripper. Shipped manifests live in the repository's `datasets/` folder; a manifest of the same name in the
+gripper. Shipped manifests live in the package (`workbench/manifests/`, package data: a wheel has them); a manifest of the same name in the
 workspace's `datasets/` folder overrides it, and a path to a .toml file works too.
 """
 
@@ -23,7 +23,7 @@ from .errors import GeometryError, WorkbenchError
 from .methods import TrainingSet
 from .store import PAPER_DATASET, SPLITS, Store
 
-SHIPPED_DIR = Path(__file__).resolve().parent.parent / "datasets"
+SHIPPED_DIR = Path(__file__).resolve().parent / "manifests"
 OBJECTS_CSV = "objects.csv"
 RESULTS_CSV = "results.csv"
 DATASET_JSON = "dataset.json"
