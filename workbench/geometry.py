@@ -117,8 +117,8 @@ SMALL_PART_UNITS = 20.0  # under this in every direction a part in mm is tiny fo
 
 def _warn_if_sparse(geom: Geometry, path) -> None:
     """Empty 1 mm cells nearly surrounded by points: say so when they are more than 1 % of the surface, and what
-    the grid builder does with them (the same decision, `builders.chance_gaps`)."""
-    from .builders import gap_report
+    the grid builder does with them (the same decision, `lattice.chance_gaps`)."""
+    from .lattice import gap_report
 
     try:
         share, filled = gap_report(geom.vertices)
