@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from workbench import cache
 from workbench import gripper as gripper_mod
 from workbench.grid import from_heights
 from workbench.methods import TrainingObject, TrainingSet
@@ -154,7 +155,7 @@ def test_fit_and_predict_on_grids_and_the_cache(fresh_home):
     assert len(state["members"]) == min(10, 8) and state["c_range"] == [0.05, 0.40]
     p = m.predict(grids[0], g, state)
     assert 0.05 <= p.c_combined <= 0.40 and p.details["seal"] == 1.0
-    table._memo.clear()  # from the disk cache now
+    cache.clear_memory(table.CACHE)  # from the disk cache now
     assert m.fit(train, g)["coefficients"] == state["coefficients"]
     empty = m.predict(from_heights(np.full((20, 20), np.nan), d_grid_mm=2.0), g, state)
     assert empty.c_combined == 0.0 and empty.graspable is False

@@ -1,10 +1,10 @@
 """The S_a_extended table of a training set: objects x parameter combinations x cut-off diameters.
 
 S_a_extended depends only on an object's geometry and the parameters, never on a measured value, so each object's
-slice is computed once and memoised, in-process and on disk under the workspace cache (keyed by the geometry's
-content hash, the grid parameters and the segmentation settings). A leave-one-out refit therefore re-runs the
-whole selection (parameter search and regression) on the other objects' slices without recomputing geometry.
-Missing slices are computed on every core (one task per object and grid setting).
+slice is computed once and kept in the core array cache (`workbench.cache`: memory and disk, keyed by the
+geometry's content hash, the grid parameters and the segmentation settings). A leave-one-out refit therefore
+re-runs the whole selection (parameter search and regression) on the other objects' slices without recomputing geometry.
+Missing slices are computed on every core by the core executor (one task per object and grid setting).
 """
 
 from __future__ import annotations
@@ -13,25 +13,17 @@ import hashlib
 import json
 import os
 import pickle
-import signal
-import threading
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from itertools import product
-from pathlib import Path
 
 import numpy as np
 
-from workbench import workspace
-from workbench.atomic import atomic_path
+from workbench import cache
 from workbench.grid import GridParams
 
 from . import contact
 
 ALGORITHM_VERSION = 1  # bump when steps IV-VII change: old cache files are then never read
-_memo: dict[tuple, np.ndarray] = {}
-_memo_lock = threading.Lock()
-MEMO_MAX_BYTES = 2 << 30
 
 
 class SpaceBase:
@@ -114,68 +106,42 @@ def slice_for_grid(grid, space: SearchSpace) -> np.ndarray:
                                       space.combine).astype(np.float32)
 
 
-def _cache_path(geometry_hash: str, params: GridParams, space: SearchSpace) -> Path:
-    root = workspace.subdir("cache/acs")
-    return root / geometry_hash[:2] / f"{geometry_hash}-{params.key()}-{space.segmentation_key()}.npz"
+CACHE = "acs"  # the core array cache's namespace for S_a_extended slices
 
 
-def _memo_key(geometry_hash: str, params: GridParams, space: SearchSpace) -> tuple:
-    return (geometry_hash, params.key(), space.segmentation_key())
+def _key(geometry_hash: str, params: GridParams, space: SearchSpace) -> str:
+    return cache.array_key(geometry_hash, params.key(), space.segmentation_key())
 
 
 def _load(geometry_hash: str, params: GridParams, space: SearchSpace) -> np.ndarray | None:
-    key = _memo_key(geometry_hash, params, space)
-    with _memo_lock:
-        if key in _memo:
-            return _memo[key]
-    path = _cache_path(geometry_hash, params, space)
-    if not path.exists():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            s = z["s_a_extended"]
-        if s.shape != (len(space.z_grasp_mm), len(space.z_comb_mm), len(space.diameters_mm)):
-            raise ValueError("shape")
-    except Exception:  # a damaged cache file is recomputed, never trusted
-        path.unlink(missing_ok=True)
-        return None
-    _remember(key, s)
-    return s
-
-
-def _remember(key: tuple, s: np.ndarray) -> None:
-    with _memo_lock:
-        if sum(v.nbytes for v in _memo.values()) + s.nbytes > MEMO_MAX_BYTES:
-            _memo.clear()
-        _memo[key] = s
+    shape = (len(space.z_grasp_mm), len(space.z_comb_mm), len(space.diameters_mm))
+    return cache.cached_array(CACHE, _key(geometry_hash, params, space), check=lambda s: s.shape == shape)
 
 
 def _store(geometry_hash: str, params: GridParams, space: SearchSpace, s: np.ndarray) -> None:
-    _remember(_memo_key(geometry_hash, params, space), s)
-    path = _cache_path(geometry_hash, params, space)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # a killed calibration leaves whole files or none
-        np.savez_compressed(fh, s_a_extended=s)
+    cache.put_array(CACHE, _key(geometry_hash, params, space), s)
 
 
 def clear_memo() -> None:
-    with _memo_lock:
-        _memo.clear()
+    cache.clear_memory(CACHE)
 
 
 # ------------------------------------------------------------------------------------------------- workers
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it cancels the pool
-
-
-_inherited: list = []  # the training objects a forked worker inherits (their loaders need not pickle)
-
-
 def _compute(payload, params: GridParams, space: SearchSpace) -> np.ndarray:
-    if isinstance(payload, int):
-        payload = _inherited[payload]
+    """One slice in a worker: `payload` is a training object (its grid built there) or a grid built here."""
     grid = payload.grid(params) if hasattr(payload, "grid") else payload
     return slice_for_grid(grid, space)
+
+
+class _Slice:
+    """Picklable: the slice of one (payload, params) item for a fixed search space, for the core executor."""
+
+    def __init__(self, space: SearchSpace):
+        self.space = space
+
+    def __call__(self, item):
+        payload, params = item
+        return _compute(payload, params, self.space)
 
 
 def _picklable(obj) -> bool:
@@ -227,36 +193,19 @@ def training_table(training, space: SearchSpace, progress=None, workers: int | N
 
 
 def _parallel(training, todo, space, out, done, total, progress, workers) -> int:
-    import multiprocessing as mp
+    from workbench.executor import TaskError, get_executor
 
-    # fork is quick, needs no `if __name__ == "__main__"` guard in a user's script, and lets the workers inherit
-    # the training objects (so each builds its own grids); with other threads alive (the TUI) forking is unsafe:
-    # spawn then, sending objects that pickle and grids built here for those that do not.
-    fork = threading.active_count() == 1 and "fork" in mp.get_all_start_methods()
-    _inherited[:] = list(training) if fork else []
-    can_send = {i: fork or _picklable(training[i]) for i in {i for i, _, _ in todo}}
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork" if fork else "spawn"),
-                               initializer=_worker_init)
-    futures = {}
-    try:
-        for i, j, params in todo:
-            payload = (i if fork else training[i]) if can_send[i] else training[i].grid(params)
-            futures[pool.submit(_compute, payload, params, space)] = (i, j, params)
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                i, j, params = futures[fut]
-                s = fut.result()
-                _store(training[i].geometry_hash, params, space, s)
-                out[i, j] = s
-                done += 1
+    # the core's worker processes (spawned: safe beside the TUI's threads); an object whose geometry loader does
+    # not pickle sends its grid, built here, instead
+    items = [(training[i] if _picklable(training[i]) else training[i].grid(params), params) for i, _, params in todo]
+    with get_executor("local", workers) as ex:
+        for k, s in ex.map_unordered(_Slice(space), items):
+            if isinstance(s, TaskError):
+                raise RuntimeError(f"S_a_extended of {training[todo[k][0]].name}: {s.error}")
+            i, j, params = todo[k]
+            _store(training[i].geometry_hash, params, space, s)
+            out[i, j] = s
+            done += 1
             if progress:
-                progress(done, total, "S_a_extended table")  # may raise Cancelled: handled below
-    except BaseException:
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    finally:
-        _inherited.clear()
-    pool.shutdown(wait=True)
+                progress(done, total, "S_a_extended table")  # may raise Cancelled: the executor stops its workers
     return done

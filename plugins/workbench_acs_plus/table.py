@@ -1,31 +1,27 @@
 """The count table of a training set: objects x grid settings x Z_grasp x width x Z_comb x diameters, per kind.
 
 Counts depend only on geometry and settings, never on a measured value, so each (object, grid setting, Z_grasp,
-width) block is computed once and memoised in-process and on disk (`$WORKBENCH_HOME/cache/acs_plus/`, keyed by
+width) block is computed once and kept in the core array cache (`workbench.cache`, namespace `acs_plus`, keyed by
 the geometry's content hash, the grid parameters and the counting settings), as `workbench_acs.table` does.
-A leave-one-out refit then only re-runs the search and regressions. Missing blocks are computed on every core.
+A leave-one-out refit then only re-runs the search and regressions. Missing blocks are computed on every core
+by the core executor.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import threading
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from workbench import workspace
-from workbench.atomic import atomic_path
+from workbench import cache
 from workbench_acs import contact
-from workbench_acs.table import SpaceBase, default_workers
+from workbench_acs.table import SpaceBase, _picklable, default_workers
 
 from . import features
 
 ALGORITHM_VERSION = 1
-_memo: dict[tuple, dict] = {}
-_memo_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -67,48 +63,36 @@ def grid_counts(grid, space: Space, z_grasp_mm, width_mm) -> dict:
             for zg, w in zip(z_grasp_mm, width_mm)}
 
 
-def _path(h, params, key):
-    return workspace.subdir("cache/acs_plus") / h[:2] / f"{h}-{params.key()}-{key}.npz"
+CACHE = "acs_plus"  # the core array cache's namespace for count blocks
+
+
+def _key(h, params, space, zg, w) -> str:
+    return cache.array_key(h, params.key(), space.block_key(zg, w))
 
 
 def _load(h, params, space, zg, w):
-    key = (h, params.key(), space.block_key(zg, w))
-    with _memo_lock:
-        if key in _memo:
-            return _memo[key]
-    path = _path(h, params, key[2])
-    if not path.exists():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            block = {k: z[k] for k in z.files}
-        if block["contact"].shape != (len(space.z_comb_mm), len(space.diameters_mm)):
-            raise ValueError("shape")
-    except Exception:  # a damaged cache file is recomputed
-        path.unlink(missing_ok=True)
-        return None
-    with _memo_lock:
-        _memo[key] = block
-    return block
+    shape = (len(space.z_comb_mm), len(space.diameters_mm))
+    return cache.cached_array(CACHE, _key(h, params, space, zg, w), check=lambda b: b["contact"].shape == shape)
 
 
 def _store(h, params, space, zg, w, block):
-    key = (h, params.key(), space.block_key(zg, w))
-    block = {k: np.asarray(v, float) for k, v in block.items()}
-    with _memo_lock:
-        _memo[key] = block
-    path = _path(h, params, key[2])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **block)
+    cache.put_array(CACHE, _key(h, params, space, zg, w), {k: np.asarray(v, float) for k, v in block.items()})
 
 
-_inherited: list = []
-
-
-def _compute(i, params, space, pairs):
-    grid = _inherited[i].grid(params) if isinstance(i, int) else i
+def _compute(payload, params, space, pairs):
+    grid = payload.grid(params) if hasattr(payload, "grid") else payload
     return grid_counts(grid, space, [p[0] for p in pairs], [p[1] for p in pairs])
+
+
+class _Counts:
+    """Picklable: one (payload, params, pairs) item's count blocks for a fixed space, for the core executor."""
+
+    def __init__(self, space):
+        self.space = space
+
+    def __call__(self, item):
+        payload, params, pairs = item
+        return _compute(payload, params, self.space, pairs)
 
 
 def training_counts(training, space: Space, pairs, progress=None, workers=None) -> dict:
@@ -134,28 +118,18 @@ def training_counts(training, space: Space, pairs, progress=None, workers=None) 
     if progress:
         progress(total - len(todo), total, "acs-plus counts")
     if todo:
-        workers = default_workers() if workers is None else max(1, int(workers))
-        import multiprocessing as mp
+        from workbench.executor import TaskError, get_executor
 
-        fork = threading.active_count() == 1 and "fork" in mp.get_all_start_methods() and workers > 1
+        workers = default_workers() if workers is None else max(1, int(workers))
         done = total - len(todo)
-        if fork and len(todo) >= 4:
-            _inherited[:] = list(training)
-            try:
-                with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-                    futs = [(t, pool.submit(_compute, t[0], t[2], space, t[3])) for t in todo]
-                    for (i, j, params, missing), fut in futs:
-                        for (zg, w), b in fut.result().items():
-                            _store(training[i].geometry_hash, params, space, zg, w, b)
-                            blocks[i, j, zg, w] = b
-                        done += 1
-                        if progress:
-                            progress(done, total, "acs-plus counts")
-            finally:
-                _inherited.clear()
-        else:
-            for i, j, params, missing in todo:
-                res = _compute(training[i].grid(params), params, space, missing)
+        # the core's worker processes; an object whose geometry loader does not pickle sends its grid instead
+        items = [(training[i] if _picklable(training[i]) else training[i].grid(params), params, missing)
+                 for i, _, params, missing in todo]
+        with get_executor("local", workers if len(todo) >= 4 else 1) as ex:
+            for k, res in ex.map_unordered(_Counts(space), items):
+                i, j, params, missing = todo[k]
+                if isinstance(res, TaskError):
+                    raise RuntimeError(f"acs-plus counts of {training[i].name}: {res.error}")
                 for (zg, w), b in res.items():
                     _store(training[i].geometry_hash, params, space, zg, w, b)
                     blocks[i, j, zg, w] = b

@@ -1,8 +1,8 @@
 """The feature table of a training set: objects x rho x depth x tol x slope x features.
 
 Features depend only on geometry and settings, never on a measured value, so each object's block is computed once
-and memoised in-process and on disk (`$WORKBENCH_HOME/cache/cushion/`, keyed by the geometry's content hash, the
-grid parameters and the search space, written atomically), as `workbench_acs_plus.table` does. A leave-one-out
+and kept in the core array cache (`workbench.cache.get_or_build`, namespace `cushion`: memory and disk, keyed by the
+geometry's content hash, the grid parameters and the search space), as `workbench_acs_plus.table` does. A leave-one-out
 refit then only re-runs the regressions. A block costs tens of milliseconds (one closing per rho on a 2 mm grid),
 so it is computed in this process, without a pool.
 """
@@ -11,20 +11,16 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import threading
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from workbench import workspace
+from workbench import cache
 from workbench.grid import GridParams
 
 from . import reach
 
 ALGORITHM_VERSION = 2
-_memo: dict[tuple, np.ndarray] = {}
-_memo_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -68,38 +64,19 @@ class Space:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
-def _path(h: str, space: Space):
-    return workspace.subdir("cache/cushion") / h[:2] / f"{h}-{space.grid_params().key()}-{space.key()}.npy"
+CACHE = "cushion"  # the core array cache's namespace for feature blocks
 
 
 def object_table(obj, space: Space) -> np.ndarray:
-    """One object's features for every candidate (Space.shape + (len(FEATURES),)), from the memo or the disk
-    cache when it can."""
-    key = (obj.geometry_hash, space.key())
-    with _memo_lock:
-        if key in _memo:
-            return _memo[key]
-    path = _path(obj.geometry_hash, space)
-    block = None
-    if path.exists():
-        try:
-            block = np.load(path, allow_pickle=False)
-            if block.shape != space.shape + (len(reach.FEATURES),):
-                raise ValueError("shape")
-        except Exception:  # a damaged cache file is recomputed
-            path.unlink(missing_ok=True)
-            block = None
-    if block is None:
-        block = reach.feature_table(obj.grid(space.grid_params()), space.rho_mm, space.depth_mm, space.tol_mm,
+    """One object's features for every candidate (Space.shape + (len(FEATURES),)), from the core array cache when
+    it can."""
+    shape = space.shape + (len(reach.FEATURES),)
+    return cache.get_or_build(
+        CACHE, cache.array_key(obj.geometry_hash, space.grid_params().key(), space.key()),
+        lambda: reach.feature_table(obj.grid(space.grid_params()), space.rho_mm, space.depth_mm, space.tol_mm,
                                     space.slope_max_deg, space.diameter_mm, space.porous_diameter_mm,
-                                    space.seal_gap_mm)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp.npy")
-        np.save(tmp, block)
-        os.replace(tmp, path)  # atomic: a killed process leaves no half file
-    with _memo_lock:
-        _memo[key] = block
-    return block
+                                    space.seal_gap_mm),
+        check=lambda block: block.shape == shape)
 
 
 def training_table(training, space: Space, progress=None) -> np.ndarray:
