@@ -12,8 +12,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 UI = ("workbench.cli", "workbench.tui", "workbench.__main__")
-# issue #19 moves the first-use dataset build out of the store; until then this one cycle is known
-KNOWN_CYCLES = [{"workbench.datasets", "workbench.store"}]
 
 
 def _module(path: Path) -> str:
@@ -88,7 +86,7 @@ def cycles(g, nodes: set[str]) -> list[set[str]]:
 
 def test_core_modules_import_each_other_without_cycles():
     g = graph()
-    assert [c for c in cycles(g, core(g)) if c not in KNOWN_CYCLES] == []
+    assert cycles(g, core(g)) == []
 
 
 def test_the_cycle_finder_finds_a_cycle_through_a_function_local_import(tmp_path):
