@@ -183,3 +183,34 @@ def test_segmenting_the_whole_part_lets_a_higher_rim_outside_the_disc_take_the_c
     assert contact.s_a_extended_table(disc, [5.0], [2.0])[0, 0, 0] == 1.0  # the floor is all the disc sees
     assert contact.s_a_extended_table(part, [5.0], [2.0])[0, 0, 0] == 0.0  # the rim is higher: no contact inside
     assert contact.s_a_extended_table(part, [5.0], [40.0])[0, 0, 0] == 1.0  # within Z_comb: combined again
+
+
+def test_a_script_fitting_in_parallel_needs_no_main_guard(tmp_path, fresh_home):
+    """The table's missing slices go to the core executor's workers; a plain script (no `if __name__ ==
+    "__main__"`) works, as it did when acs forked its own pool, and the slices match a serial fit's."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    tests = os.path.dirname(os.path.abspath(__file__))
+    script = tmp_path / "fit.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {tests!r})
+        import numpy as np
+        from test_calibrate import synthetic_training
+        from workbench_acs import table
+        space = table.SearchSpace((1.0,), (0.2,), (3.0, 5.0), (0.0, 2.0))
+        train = synthetic_training(6)
+        parallel = table.training_table(train, space, workers=2)
+        table.clear_memo()
+        for path in __import__("pathlib").Path({str(fresh_home)!r}, "cache", "acs").rglob("*.npz"):
+            path.unlink()
+        serial = table.training_table(train, space, workers=1)
+        print(parallel.shape, bool(np.array_equal(parallel, serial)))
+    """))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "WORKBENCH_HOME": str(fresh_home)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split()[-1] == "True"

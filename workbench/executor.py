@@ -75,21 +75,34 @@ class SerialExecutor(Executor):
             yield i, _safe(fn, item)
 
 
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it cancels the work
+
+
 class LocalExecutor(Executor):
-    """Worker processes on this machine (spawned, so no state leaks from the parent)."""
+    """Worker processes on this machine: spawned (no state leaks from the parent) by default. `start="auto"`
+    forks when this process runs a single thread: quick to start, and a user's script calling a method's `fit`
+    needs no `if __name__ == "__main__"` guard; beside other threads (the TUI) forking is unsafe, so it spawns."""
 
     name = "local"
 
-    def __init__(self, jobs: int | None = None):
+    def __init__(self, jobs: int | None = None, start: str = "spawn"):
         self.workers = max(1, jobs or os.cpu_count() or 1)
+        self.start = start
         self._pool = None
 
     def _get_pool(self):
         if self._pool is None:
             import multiprocessing as mp
+            import threading
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            fork = (self.start == "fork" or (self.start == "auto" and threading.active_count() == 1)) \
+                and "fork" in mp.get_all_start_methods()
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork" if fork else "spawn"),
+                                             initializer=_ignore_sigint if fork else None)
         return self._pool
 
     def map_unordered(self, fn, items):
@@ -190,8 +203,10 @@ class DaskExecutor(Executor):
             self._cluster.close()
 
 
-def get_executor(kind: str | None = None, jobs: int | None = None, scheduler: str | None = None) -> Executor:
-    """`local` (default; `jobs` workers, all cores by default), `serial`, or `dask` (`scheduler` given: that one)."""
+def get_executor(kind: str | None = None, jobs: int | None = None, scheduler: str | None = None,
+                 start: str = "spawn") -> Executor:
+    """`local` (default; `jobs` workers, all cores by default; `start` as LocalExecutor's), `serial`, or `dask`
+    (`scheduler` given: that one)."""
     if scheduler:
         return DaskExecutor(scheduler=scheduler)
     kind = kind or "local"
@@ -200,7 +215,7 @@ def get_executor(kind: str | None = None, jobs: int | None = None, scheduler: st
     if kind == "serial" or jobs == 1:
         return SerialExecutor()
     if kind == "local":
-        return LocalExecutor(jobs)
+        return LocalExecutor(jobs, start)
     from .errors import WorkbenchError
 
     raise WorkbenchError(f"unknown executor {kind!r} (local, serial, dask)")

@@ -195,10 +195,10 @@ def training_table(training, space: SearchSpace, progress=None, workers: int | N
 def _parallel(training, todo, space, out, done, total, progress, workers) -> int:
     from workbench.executor import TaskError, get_executor
 
-    # the core's worker processes (spawned: safe beside the TUI's threads); an object whose geometry loader does
-    # not pickle sends its grid, built here, instead
+    # the core's worker processes (forked when this process has one thread, else spawned: the TUI's threads make
+    # forking unsafe); an object whose geometry loader does not pickle sends its grid, built here, instead
     items = [(training[i] if _picklable(training[i]) else training[i].grid(params), params) for i, _, params in todo]
-    with get_executor("local", workers) as ex:
+    with get_executor("local", workers, start="auto") as ex:
         for k, s in ex.map_unordered(_Slice(space), items):
             if isinstance(s, TaskError):
                 raise RuntimeError(f"S_a_extended of {training[todo[k][0]].name}: {s.error}")

@@ -125,7 +125,7 @@ def training_counts(training, space: Space, pairs, progress=None, workers=None) 
         # the core's worker processes; an object whose geometry loader does not pickle sends its grid instead
         items = [(training[i] if _picklable(training[i]) else training[i].grid(params), params, missing)
                  for i, _, params, missing in todo]
-        with get_executor("local", workers if len(todo) >= 4 else 1) as ex:
+        with get_executor("local", workers if len(todo) >= 4 else 1, start="auto") as ex:
             for k, res in ex.map_unordered(_Counts(space), items):
                 i, j, params, missing = todo[k]
                 if isinstance(res, TaskError):
