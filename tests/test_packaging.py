@@ -57,7 +57,7 @@ def test_the_wheel_imports_from_itself_and_ships_its_data(installed, tmp_path):
              cwd=tmp_path, env=_env(tmp_path))
     assert all(line.startswith(str(site)) for line in r.stdout.split())
     for data in ("grippers/default.toml", "manifests/paper-training.toml", "manifests/validation.toml",
-                 "examples/plate.stl", "tui/app.tcss"):
+                 "examples/plate.stl", "tui/app.tcss", "templates/report.html.j2"):
         assert (site / "workbench" / data).is_file(), data
 
 
