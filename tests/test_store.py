@@ -332,7 +332,7 @@ def test_the_a_tmax_migration_keeps_older_fits(tmp_path):
     con = sqlite3.connect(db)
     con.execute("CREATE TABLE schema_version (version INTEGER PRIMARY KEY, applied TEXT NOT NULL)")
     for version, sql in store_mod.MIGRATIONS:
-        if version < 3:
+        if version < 5:
             con.executescript(sql)
             con.execute("INSERT INTO schema_version VALUES (?, 'then')", (version,))
     con.commit()
