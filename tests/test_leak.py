@@ -51,6 +51,8 @@ def test_pump_fields_are_checked():
         dataclasses.replace(G, pump_curve=[[0.5, 1.0], [0.1, 2.0]])
     with pytest.raises(ConfigError, match="leak_cd"):
         dataclasses.replace(G, leak_cd=1.5)
+    with pytest.raises(ConfigError, match="pump_flow_m3_h must be a positive number"):
+        dataclasses.replace(G, pump_flow_m3_h=True, pump_ultimate_vacuum_bar=0.9)  # TOML's true is no flow
 
 
 def test_with_pump_data_the_holes_lower_the_vacuum_and_the_force():

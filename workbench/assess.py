@@ -92,7 +92,8 @@ def default_training(gripper) -> TrainingSet:
 
 
 # fields that name or describe a gripper, or that a fit never reads (its conformal half-widths come after the fit)
-_NOT_FIT_INPUTS = ("name", "description", "path", "intervals")
+_NOT_FIT_INPUTS = ("name", "description", "path", "intervals", "pump_flow_m3_h", "pump_ultimate_vacuum_bar",
+                   "pump_curve", "leak_cd")
 
 
 def gripper_fit_key(gripper) -> str:
@@ -189,8 +190,7 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         "s_a_permeability": n_perm / n_total if n_total else 1.0,
         "s_a_permeability_porous": base.s_a_permeability(gripper.porous_diameter_mm),
     }
-    default = grids.setdefault(GridParams(), base if base_params == GridParams() else cache.grid_for(geom, GridParams()))
-    found = openings_mod.cached(default, gripper, geom)
+    found = openings_mod.cached(get_grid(GridParams()), gripper, geom)  # the gate's grid: holes vs margin
     preds = {}
     for i, m in enumerate(methods):
         if progress:
