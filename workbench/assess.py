@@ -198,7 +198,8 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
     if progress:
         progress(len(methods), len(methods), "done")
-    return {"file": geom.source, "gripper": gripper.name, "grid": summary, "openings": found, "predictions": preds,
+    return {"file": geom.source, "gripper": gripper.name, "units": dict(geom.units), "pose": dict(geom.pose),
+            "grid": summary, "openings": found, "predictions": preds,
             "options": {"gate": options.gate, "conservative": options.conservative},
             "seconds": time.perf_counter() - t0}
 
@@ -210,7 +211,8 @@ def predict_path(job: dict) -> dict:
 
     path = job["file"]
     try:
-        geom, noted = geometry.load_noting(path, job.get("units", "mm"))
+        geom, noted = geometry.load_noting(path, job.get("units"), approach=job.get("approach", "+z"),
+                                           body=job.get("body"), tolerance_mm=job.get("tolerance_mm"))
         g = gripper_mod.get(job.get("gripper", "default"))
         res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
                      options=Options(job.get("gate", True), job.get("conservative", False)))

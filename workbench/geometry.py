@@ -1,7 +1,15 @@
 """A part's geometry as read from a file: a triangle mesh or a point cloud, in millimetres, +z towards the gripper.
 
 Readers are registered by file extension through the `workbench_register_formats` hook; the built-in ones live in
-`workbench.readers`. This module only holds the data type, validation and unit handling.
+`workbench.readers`. This module only holds the data type, validation, unit handling and the choice of body and
+pose (`workbench.poses`).
+
+A reader returns a Geometry in the numbers of the file and may say more in `meta`:
+* `file_units`: the length unit the file declares (STEP, IGES, 3MF; glTF is metres by its specification);
+* `vertices_units`: the unit the returned vertices are in, when a library already converted them (cascadio
+  gives STEP in metres); default: `file_units`, else the file's plain numbers;
+* `bodies`: [{"name", "faces"}], the faces of each body in order, when the file holds several solids.
+A reader that accepts a `tolerance_mm` keyword tessellates to that chordal deviation.
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ import numpy as np
 
 from .errors import GeometryError
 
-UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
+UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4, "um": 0.001, "ft": 304.8}
 
 
 class UnitsWarning(UserWarning):
@@ -35,6 +43,12 @@ class Geometry:
     source: str = ""
     content_hash: str = ""
     meta: dict = field(default_factory=dict)
+    # where the length unit came from: "file" (declared in it), "option" (--units), "assumed" (mm, unitless format)
+    units: dict = field(default_factory=lambda: {"unit": "mm", "source": "assumed"})
+    # the face the gripper meets (`workbench.poses.Pose.to_dict`): the vertices are already in this pose
+    pose: dict = field(default_factory=lambda: {"name": "+z", "approach": [0.0, 0.0, 1.0],
+                                                "rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                                                "probability": None})
 
     @property
     def is_mesh(self) -> bool:
@@ -66,7 +80,7 @@ def file_hash(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def validate(geom: Geometry, path: str | Path, units: str = "mm") -> Geometry:
+def validate(geom: Geometry, path: str | Path, units: str | None = "mm") -> Geometry:
     """Reject geometry no method can use, with a message naming the file and the problem."""
     v = np.asarray(geom.vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
@@ -95,7 +109,9 @@ def validate(geom: Geometry, path: str | Path, units: str = "mm") -> Geometry:
     elif len(v) < 3:
         raise GeometryError(path, "point cloud has fewer than 3 points")
     ext = geom.extent_mm
-    if np.all(ext < 1.0) and units == "mm":
+    if units is None:  # the file declared its unit: no guessing
+        pass
+    elif np.all(ext < 1.0) and units == "mm":
         warnings.warn(
             f"{path}: extent {ext.max():.3g} is under 1 unit on every axis; the part is probably in metres "
             "(use --units m)",
@@ -132,28 +148,38 @@ def _warn_if_sparse(geom: Geometry, path) -> None:
                   f"its surface; {what} (a denser cloud is exact)", InputWarning, stacklevel=2)
 
 
-def load_noting(path: str | Path, units: str = "mm") -> tuple[Geometry, list[str]]:
-    """`load`, with the warnings it gave (e.g. "probably in metres") returned as text instead of shown, for
-    results that carry them (`predict --json`, a batch's lines)."""
+def load_noting(path: str | Path, units: str | None = None, approach: str | None = "+z", body: int | None = None,
+                tolerance_mm: float | None = None) -> tuple[Geometry, list[str]]:
+    """`load`, with the warnings it gave (e.g. "probably in metres", "the file's +z is probably wrong") returned as
+    text instead of shown, for results that carry them (`predict --json`, a batch's lines, the TUI)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        geom = load(path, units)
+        geom = load(path, units, approach=approach, body=body, tolerance_mm=tolerance_mm)
     return geom, [str(w.message) for w in caught]
 
 
+class PoseWarning(UserWarning):
+    """The face the gripper meets is probably not the one the part lies on, or poses come from a convex hull."""
+
+
+def _check_unit(path, units: str | None) -> None:
+    if units is not None and units not in UNITS_TO_MM:
+        raise GeometryError(path, f"unknown units {units!r} (use one of {', '.join(UNITS_TO_MM)})")
+
+
 def scale_to_mm(geom: Geometry, units: str) -> Geometry:
-    try:
-        factor = UNITS_TO_MM[units]
-    except KeyError:
-        raise GeometryError(geom.source, f"unknown units {units!r} (use one of {', '.join(UNITS_TO_MM)})") from None
+    _check_unit(geom.source, units)
+    factor = UNITS_TO_MM[units]
     if factor != 1.0:
         geom.vertices = geom.vertices * factor
     geom.meta["units"] = units
     return geom
 
 
-def load(path: str | Path, units: str = "mm") -> Geometry:
-    """Read a mesh or point cloud by its extension, convert to mm and validate it."""
+def read(path: str | Path, tolerance_mm: float | None = None) -> Geometry:
+    """The file as its reader returns it (the file's numbers, all bodies, the file's axes), not yet validated."""
+    import inspect
+
     from .plugins import get_manager
 
     path = Path(path)
@@ -168,20 +194,128 @@ def load(path: str | Path, units: str = "mm") -> Geometry:
     reader = readers.get(ext)
     if reader is None:
         raise GeometryError(path, f"unsupported format .{ext} (supported: {', '.join(sorted(readers))})")
+    kwargs = {}
+    if tolerance_mm is not None:
+        if not (tolerance_mm > 0 and np.isfinite(tolerance_mm)):
+            raise GeometryError(path, f"tessellation tolerance must be a positive length in mm, got {tolerance_mm}")
+        try:
+            takes = "tolerance_mm" in inspect.signature(reader).parameters
+        except (TypeError, ValueError):
+            takes = False
+        if takes:
+            kwargs["tolerance_mm"] = tolerance_mm
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            geom = reader(path)
+            geom = reader(path, **kwargs)
     except GeometryError:
         raise
     except Exception as exc:  # a reader library's own error is the file's problem, not ours
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GeometryError(path, f"cannot read as .{ext}: {msg[:200]}") from None
-    if units not in UNITS_TO_MM:
-        raise GeometryError(path, f"unknown units {units!r} (use one of {', '.join(UNITS_TO_MM)})")
     geom.source = str(path)
-    # the caches key on this hash: the same file read in other units is another part (mm keeps the file's hash)
+    return geom
+
+
+def bodies(geom: Geometry) -> list[dict]:
+    """The bodies of a geometry as read: name, triangle count, extent in the file's numbers."""
+    spans = geom.meta.get("bodies") or [{"name": "1", "faces": len(geom.faces) if geom.faces is not None else 0}]
+    out, start = [], 0
+    for i, b in enumerate(spans, 1):
+        stop = start + int(b["faces"])
+        part = _body(geom, start, stop) if geom.faces is not None else geom.vertices
+        ext = np.ptp(part, axis=0) if len(part) else np.zeros(3)
+        out.append({"index": i, "name": str(b.get("name") or i), "triangles": stop - start,
+                    "extent": [float(x) for x in ext]})
+        start = stop
+    return out
+
+
+def _body(geom: Geometry, start: int, stop: int) -> np.ndarray:
+    return geom.vertices[np.unique(geom.faces[start:stop])]
+
+
+def select_body(geom: Geometry, body: int | None) -> Geometry:
+    """Body N (from 1) of a multi-body file; None keeps them all, merged into one part."""
+    if body is None:
+        return geom
+    spans = geom.meta.get("bodies") or [{"faces": len(geom.faces) if geom.faces is not None else 0}]
+    if not 1 <= body <= len(spans):
+        raise GeometryError(geom.source, f"--body {body}: the file has {len(spans)} bod"
+                                         f"{'y' if len(spans) == 1 else 'ies'} (see `workbench info FILE`)")
+    if geom.faces is None or len(spans) == 1:
+        return geom
+    start = sum(int(b["faces"]) for b in spans[:body - 1])
+    stop = start + int(spans[body - 1]["faces"])
+    used, inv = np.unique(geom.faces[start:stop], return_inverse=True)
+    geom.vertices = geom.vertices[used]
+    geom.faces = inv.reshape(-1, 3)
+    geom.meta["body"] = {"index": body, "name": spans[body - 1].get("name"), "of": len(spans)}
+    geom.meta["bodies"] = [spans[body - 1]]
+    return geom
+
+
+def resolve_units(geom: Geometry, units: str | None) -> tuple[float, dict, str | None]:
+    """(factor from the reader's numbers to mm, the units record, a warning or None)."""
+    declared = geom.meta.get("file_units")
+    held = geom.meta.get("vertices_units") or declared
+    if units is None:
+        if declared:
+            return UNITS_TO_MM[held], {"unit": declared, "source": "file"}, None
+        return 1.0, {"unit": "mm", "source": "assumed"}, None
+    note = None
+    if declared and declared != units:
+        note = (f"{geom.source}: the file declares its unit as {declared}, --units reads its numbers as {units} "
+                f"instead (the part comes out {UNITS_TO_MM[units] / UNITS_TO_MM[declared]:g} × the size the file "
+                "says)")
+    # the reader's numbers are the file's numbers times (held/declared): undo that, then apply the option
+    to_file = UNITS_TO_MM[held] / UNITS_TO_MM[declared] if declared else 1.0
+    return to_file * UNITS_TO_MM[units], {"unit": units, "source": "option"}, note
+
+
+def load(path: str | Path, units: str | None = None, approach: str | None = "+z", body: int | None = None,
+         tolerance_mm: float | None = None, *, check_pose: bool = True) -> Geometry:
+    """Read a mesh or point cloud by its extension, in the unit the file declares (else `units`, else mm), pick
+    a body, turn it so that the gripper comes from `approach` (`workbench.poses`) and validate it."""
+    from . import poses
+
+    path = Path(path)
+    _check_unit(path, units)
+    pose_spec = poses.parse(approach)  # a bad --approach is refused before the file is read
+    geom = read(path, tolerance_mm)
+    geom = select_body(geom, body)
+    factor, unit_rec, note = resolve_units(geom, units)
+    if note:
+        warnings.warn(note, UnitsWarning, stacklevel=2)
+    if factor != 1.0:
+        geom.vertices = geom.vertices * factor
+    geom.units = unit_rec
+    geom.meta["units"] = unit_rec["unit"]
+    # the caches key on this hash: the same file read in other units, another body or at another tessellation
+    # is another part (the file as it is, in mm, keeps the file's own hash, so stored training objects match)
     h = file_hash(path)
-    geom.content_hash = h if UNITS_TO_MM[units] == 1.0 else hashlib.sha256(f"{h}|{units}".encode()).hexdigest()
-    geom = scale_to_mm(geom, units)
-    return validate(geom, path, units)
+    extra = []
+    if unit_rec["unit"] != "mm":
+        extra.append(unit_rec["unit"])
+    if body is not None:
+        extra.append(f"body={body}")
+    if tolerance_mm is not None:
+        extra.append(f"tol={tolerance_mm:g}")
+    geom.content_hash = h if not extra else hashlib.sha256("|".join([h, *extra]).encode()).hexdigest()
+    # the size guesses ("probably in metres") only where the unit is an assumption or the option says mm
+    geom = validate(geom, path, None if unit_rec["source"] == "file" else unit_rec["unit"])
+    if pose_spec[0] == "stable":
+        notes: list[str] = []
+        found = poses.resting_poses(geom, notes)
+        for n in notes:
+            warnings.warn(n, PoseWarning, stacklevel=2)
+        if pose_spec[1] > len(found):
+            raise GeometryError(path, f"--approach stable:{pose_spec[1]}: the part has {len(found)} resting pose(s)")
+        pose = found[pose_spec[1] - 1]
+    else:
+        pose = poses.resolve(geom, approach)
+        if check_pose and pose.is_identity and approach in (None, "+z", "z"):
+            msg = poses.check_upward_face(geom)
+            if msg:
+                warnings.warn(msg, PoseWarning, stacklevel=2)
+    return poses.apply(geom, pose)

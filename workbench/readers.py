@@ -1,8 +1,14 @@
-"""Built-in geometry readers, registered through the same `workbench_register_formats` hook as a plugin's."""
+"""Built-in geometry readers, registered through the same `workbench_register_formats` hook as a plugin's.
+
+CAD formats: STEP and IGES through OpenCASCADE (the `cascadio` binding, tessellated to GLB in memory), 3MF and
+glTF/GLB through trimesh, and any of the mesh formats inside a `.zip`. What a reader may say besides the vertices
+(`file_units`, `vertices_units`, `bodies`) is described in `workbench.geometry`.
+"""
 
 from __future__ import annotations
 
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -20,17 +26,49 @@ def _trimesh_load(path: Path, ext: str):
     return trimesh.load(io.BytesIO(data), file_type=ext, force=None, process=False)
 
 
+def _scene_meshes(scene) -> list[tuple[str, object]]:
+    """(name, mesh in scene coordinates) for each placed triangle mesh, in the file's order."""
+    import trimesh
+
+    order = {name: i for i, name in enumerate(scene.geometry)}
+    out = []
+    nodes = sorted(scene.graph.nodes_geometry, key=lambda n: (order.get(scene.graph[n][1], 0), str(n)))
+    for node in nodes:
+        transform, gname = scene.graph[node]
+        g = scene.geometry.get(gname)
+        if isinstance(g, trimesh.Trimesh) and len(g.faces):
+            out.append((str(node), g.copy().apply_transform(transform)))
+    return out
+
+
+def _meshes_to_geometry(named: list, path: Path, **meta) -> Geometry:
+    """One part from several bodies, faces in body order; `meta["bodies"]` says which faces are whose."""
+    if not named:
+        raise GeometryError(path, "no triangle mesh in the file (a CAD file with curves or points only?)")
+    vs, fs, bodies, offset = [], [], [], 0
+    for name, m in named:
+        vs.append(np.asarray(m.vertices, dtype=float))
+        fs.append(np.asarray(m.faces, dtype=np.int64) + offset)
+        offset += len(m.vertices)
+        bodies.append({"name": name, "faces": int(len(m.faces))})
+    geom = Geometry(vertices=np.vstack(vs), faces=np.vstack(fs))
+    if len(bodies) > 1:
+        geom.meta["bodies"] = bodies
+    geom.meta.update({k: v for k, v in meta.items() if v is not None})
+    return geom
+
+
 def _to_geometry(obj, path: Path, mesh_only: bool) -> Geometry:
     import trimesh
 
     if isinstance(obj, trimesh.Scene):
-        meshes = [g for g in obj.dump() if isinstance(g, trimesh.Trimesh)] if obj.geometry else []
-        if not meshes:
+        named = _scene_meshes(obj) if obj.geometry else []
+        if not named:
             clouds = [g for g in obj.geometry.values() if isinstance(g, trimesh.PointCloud)]
             if clouds and not mesh_only:
                 return Geometry(vertices=np.vstack([c.vertices for c in clouds]))
             raise GeometryError(path, "mesh has no faces")
-        obj = trimesh.util.concatenate(meshes)
+        return _meshes_to_geometry(named, path)
     if isinstance(obj, trimesh.Trimesh):
         if len(obj.faces) == 0:
             if mesh_only or len(obj.vertices) == 0:
@@ -134,10 +172,213 @@ def read_xyz(path: Path) -> Geometry:
     return Geometry(vertices=np.array(rows, dtype=float))
 
 
+# --- CAD: STEP / IGES (OpenCASCADE), 3MF, glTF, zip ---------------------------------------------------------
+
+# chordal deviation of the tessellation: 0.05 mm is a twentieth of a grid cell, and a 500 mm part with fillets
+# stays under a million triangles; the angle bound keeps small holes and fillets round (0.3 rad ≈ 17°)
+STEP_TOLERANCE_MM = 0.05
+STEP_ANGLE_RAD = 0.3
+
+_STEP_UNIT_NAMES = {"INCH": "in", "FOOT": "ft", "MILLIMETRE": "mm", "METRE": "m", "CENTIMETRE": "cm"}
+_SI_PREFIX = {"$": "m", ".MILLI.": "mm", ".CENTI.": "cm", ".MICRO.": "um", ".KILO.": None, ".DECI.": None}
+
+
+def step_length_unit(text: str) -> str | None:
+    """The length unit a STEP file's geometric context assigns (GLOBAL_UNIT_ASSIGNED_CONTEXT), as a key of
+    UNITS_TO_MM; None if it names none or one we do not know."""
+    ents = {}
+    for m in re.finditer(r"#(\d+)\s*=\s*(.*?);\s*(?=#\d+\s*=|ENDSEC)", text, flags=re.S):
+        ents[m.group(1)] = m.group(2)
+    ctx = re.search(r"GLOBAL_UNIT_ASSIGNED_CONTEXT\s*\(\s*\(([^)]*)\)", text)
+    refs = re.findall(r"#(\d+)", ctx.group(1)) if ctx else list(ents)
+    for r in refs:
+        body = ents.get(r, "")
+        if "LENGTH_UNIT" not in body:
+            continue
+        conv = re.search(r"CONVERSION_BASED_UNIT\s*\(\s*'([^']*)'", body)
+        if conv:
+            return _STEP_UNIT_NAMES.get(conv.group(1).strip().upper())
+        si = re.search(r"SI_UNIT\s*\(\s*([^,]*),\s*\.METRE\.", body)
+        if si:
+            return _SI_PREFIX.get(si.group(1).strip())
+    return None
+
+
+_IGES_UNITS = {1: "in", 2: "mm", 4: "ft", 6: "m", 9: "um", 10: "cm"}
+
+
+def iges_length_unit(text: str) -> str | None:
+    """The unit flag (global parameter 14) of an IGES file's global section."""
+    lines = [ln[:72] for ln in text.splitlines() if len(ln) >= 73 and ln[72] == "G"]
+    g = "".join(lines)
+    params, i, delim = [], 0, ","
+    if g.startswith("1H"):
+        delim = g[2]
+    while i < len(g) and len(params) < 15:
+        m = re.match(r"\s*(\d+)H", g[i:])
+        if m:  # a Hollerith string may hold the delimiter
+            n = int(m.group(1))
+            start = i + m.end()
+            params.append(g[start:start + n])
+            i = start + n
+            j = g.find(delim, i)
+            i = len(g) if j < 0 else j + 1
+            continue
+        j = g.find(delim, i)
+        k = g.find(";", i)
+        end = min(x for x in (j, k, len(g)) if x >= 0)
+        params.append(g[i:end].strip())
+        if end == k:
+            break
+        i = end + 1
+    try:
+        return _IGES_UNITS.get(int(float(params[13])))
+    except (IndexError, ValueError):
+        return None
+
+
+class _quiet_stdout:
+    """Send file descriptor 1 to /dev/null meanwhile (a C library's printf; Python's sys.stdout is untouched)."""
+
+    _lock = __import__("threading").Lock()
+
+    def __enter__(self):
+        import os
+        import sys
+
+        self._lock.acquire()
+        try:
+            sys.stdout.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+        self.saved = os.dup(1)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+        return self
+
+    def __exit__(self, *exc):
+        import os
+
+        os.dup2(self.saved, 1)
+        os.close(self.saved)
+        self._lock.release()
+        return False
+
+
+def _read_brep(path: Path, kind: str, tolerance_mm: float | None) -> Geometry:
+    try:
+        import cascadio
+    except ImportError:
+        raise GeometryError(path, f"reading .{path.suffix.lstrip('.')} needs the OpenCASCADE binding: "
+                                  "pip install cascadio") from None
+    import trimesh
+
+    data = path.read_bytes()
+    head = data[:4096].decode("latin-1", "replace")
+    if kind == "step" and "ISO-10303-21" not in head:
+        raise GeometryError(path, "not a STEP file (no ISO-10303-21 header)")
+    tol = STEP_TOLERANCE_MM if tolerance_mm is None else float(tolerance_mm)
+    with _quiet_stdout():  # OpenCASCADE prints its statistics on file descriptor 1 (a JSON pipe)
+        glb = cascadio.load(data, file_type=kind, tol_linear=tol, tol_angular=STEP_ANGLE_RAD,
+                            merge_primitives=True, use_parallel=False)
+    if not glb:
+        raise GeometryError(path, f"OpenCASCADE could not read or tessellate this {kind.upper()} file")
+    scene = trimesh.load(io.BytesIO(glb), file_type="glb", process=False, force="scene")
+    text = data.decode("latin-1", "replace")
+    if kind == "step":
+        # the kernel converts the file's unit and writes glTF in metres, so the unit is the file's, not assumed
+        declared = step_length_unit(text)
+        return _meshes_to_geometry(_scene_meshes(scene), path, file_units=declared or "mm", vertices_units="m")
+    declared = iges_length_unit(text)
+    # for IGES the kernel's glTF holds millimetres (its IGES reader sets no length unit on the document)
+    return _meshes_to_geometry(_scene_meshes(scene), path, file_units=declared or "mm", vertices_units="mm")
+
+
+def read_step(path: Path, tolerance_mm: float | None = None) -> Geometry:
+    return _read_brep(path, "step", tolerance_mm)
+
+
+def read_iges(path: Path, tolerance_mm: float | None = None) -> Geometry:
+    return _read_brep(path, "iges", tolerance_mm)
+
+
+_3MF_UNITS = {"micron": "um", "millimeter": "mm", "centimeter": "cm", "inch": "in", "foot": "ft", "meter": "m"}
+
+
+def read_3mf(path: Path) -> Geometry:
+    import zipfile
+    from xml.etree import ElementTree
+
+    import trimesh
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            model = next((n for n in z.namelist() if n.lower().endswith(".model")), None)
+            if model is None:
+                raise GeometryError(path, "not a 3MF file (no 3D model inside)")
+            root = ElementTree.fromstring(z.read(model))
+    except zipfile.BadZipFile:
+        raise GeometryError(path, "not a 3MF file (not a zip archive)") from None
+    unit_attr = (root.attrib.get("unit") or "millimeter").strip().lower()  # millimetre by the 3MF specification
+    unit = _3MF_UNITS.get(unit_attr)
+    if unit is None:
+        raise GeometryError(path, f"3MF unit {unit_attr!r} is not one of {', '.join(_3MF_UNITS)}")
+    scene = trimesh.load(str(path), file_type="3mf", process=False, force="scene")
+    return _meshes_to_geometry(_scene_meshes(scene), path, file_units=unit)
+
+
+def read_gltf(path: Path) -> Geometry:
+    """glTF is metres and +y up by its specification: turned so that its up is our +z (the gripper's side)."""
+    import trimesh
+
+    scene = trimesh.load(str(path), process=False, force="scene")
+    geom = _meshes_to_geometry(_scene_meshes(scene), path, file_units="m")
+    v = geom.vertices
+    geom.vertices = np.column_stack([v[:, 0], -v[:, 2], v[:, 1]])
+    return geom
+
+
+def read_zip(path: Path, tolerance_mm: float | None = None) -> Geometry:
+    """The one part inside a zip archive, read by the reader of its own extension."""
+    import tempfile
+    import zipfile
+
+    from .geometry import read
+    from .plugins import get_manager
+
+    exts = {e for e in get_manager().formats() if e != "zip"}
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [n for n in z.namelist() if not n.endswith("/") and "__MACOSX" not in n
+                     and not Path(n).name.startswith(".") and Path(n).suffix.lower().lstrip(".") in exts]
+            if not names:
+                raise GeometryError(path, f"the zip holds no part (looked for {', '.join('.' + e for e in sorted(exts))})")
+            if len(names) > 1:
+                shown = ", ".join(names[:5]) + (" …" if len(names) > 5 else "")
+                raise GeometryError(path, f"the zip holds {len(names)} parts ({shown}): unzip it and give one")
+            with tempfile.TemporaryDirectory() as tmp:
+                member = Path(tmp) / Path(names[0]).name
+                member.write_bytes(z.read(names[0]))
+                geom = read(member, tolerance_mm)
+    except zipfile.BadZipFile:
+        raise GeometryError(path, "not a zip archive") from None
+    geom.meta["zip_member"] = names[0]
+    return geom
+
+
 @hookimpl
 def workbench_register_formats(register):
     for ext in ("stl", "obj", "off"):
         register(ext, read_mesh)
+    for ext in ("step", "stp"):
+        register(ext, read_step)
+    for ext in ("iges", "igs"):
+        register(ext, read_iges)
+    register("3mf", read_3mf)
+    for ext in ("glb", "gltf"):
+        register(ext, read_gltf)
+    register("zip", read_zip)
     register("ply", read_ply)
     register("pcd", read_pcd)
     for ext in ("xyz", "csv", "txt", "pts"):

@@ -9,8 +9,9 @@ import click
 
 gripper_option = click.option("--gripper", "-g", "gripper_name", default="default", show_default=True,
                               help="Gripper configuration name.")
-units_option = click.option("--units", type=click.Choice(["mm", "cm", "m", "in"]), default="mm", show_default=True,
-                            help="Units of the geometry file.")
+units_option = click.option("--units", type=click.Choice(["mm", "cm", "m", "in", "um", "ft"]), default=None,
+                            help="Units of the geometry file (default: the unit a STEP, IGES, 3MF or glTF file "
+                                 "declares, else mm).")
 json_option = click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 
 

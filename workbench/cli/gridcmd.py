@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import echo_json, gripper_option, json_option, units_option
+from .partopts import part_options
 
 
 @click.command()
@@ -19,15 +20,17 @@ from .common import echo_json, gripper_option, json_option, units_option
 @click.option("--sampler", type=click.Choice(["uniform", "poisson"]), default="uniform", show_default=True)
 @click.option("--cut/--no-cut", default=True, show_default=True, help="Cut to the gripper's diameter.")
 @units_option
+@part_options
 @json_option
-def grid(file, gripper_name, png, d_grid_mm, z_stat, builder, sampler, cut, units, as_json):
+def grid(file, gripper_name, png, d_grid_mm, z_stat, builder, sampler, cut, units, approach, body, tolerance_mm,
+         as_json):
     """Show the height grid of FILE as the gripper meets it."""
     from .. import cache, geometry, gripper as gripper_mod, render
     from ..grid import GridParams
     from ..progress import rich_progress
 
     g = gripper_mod.get(gripper_name)
-    geom = geometry.load(file, units)
+    geom = geometry.load(file, units, approach=approach, body=body, tolerance_mm=tolerance_mm)
     params = GridParams(d_grid_mm=d_grid_mm, z_stat=z_stat, builder=builder, sampler=sampler)
     with rich_progress("building grid", enabled=None if not as_json else False) as progress:
         hg = cache.grid_for(geom, params, progress)
@@ -36,7 +39,7 @@ def grid(file, gripper_name, png, d_grid_mm, z_stat, builder, sampler, cut, unit
     if png:
         render.save_png(rgb, png)
     if as_json:
-        echo_json({"file": file, "png": png, **hg.summary(g.diameter_mm, g.porous_diameter_mm)})
+        echo_json({"file": file, "png": png, "units": geom.units, "pose": geom.pose, **hg.summary(g.diameter_mm, g.porous_diameter_mm)})
         return
     if not png:
         from .common import console

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import echo_json, gripper_option, json_option, units_option
+from .partopts import part_options
 
 
 @click.command()
@@ -21,9 +22,10 @@ from .common import echo_json, gripper_option, json_option, units_option
               help="Gate each position with the permeability check of the porous area there (paper 4.6).")
 @click.option("--no-record", is_flag=True, help="Do not store this assessment in the workspace's history.")
 @units_option
+@part_options
 @json_option
 def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, gate, no_record, units,
-          as_json):
+          approach, body, tolerance_mm, as_json):
     """Slide the gripper over FILE and map the predicted force at each position."""
     from .. import assess, cache, geometry, gripper as gripper_mod, placement, render
     from ..errors import WorkbenchError
@@ -39,7 +41,7 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     g.check_dp(dp_bar)  # before any work, as predict
     method = assess.instantiate([method_name])[0]
     options = assess.Options(gate=gate)
-    geom = geometry.load(file, units)
+    geom = geometry.load(file, units, approach=approach, body=body, tolerance_mm=tolerance_mm)
     with rich_progress("placing", enabled=None if not as_json else False) as progress:
         state = assess.state_for(method, g)
         if method.grid_requests(g, state) is not None:  # a combiner asks for several grids; positions cut one
@@ -50,7 +52,7 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
         with get_executor("local", jobs) as ex:
             pm = placement.place(grid, method, g, state, step_mm, dp_bar, ex, progress, options, gate_grid)
     best = pm.best()
-    out = {"file": file, "gripper": g.name, "method": method.name, "step_mm": step_mm, "dp_bar": pm.dp_bar,
+    out = {"file": file, "gripper": g.name, "units": geom.units, "pose": geom.pose, "method": method.name, "step_mm": step_mm, "dp_bar": pm.dp_bar,
            "gate": gate, "n_positions": int(pm.force_n.size), "n_evaluated": int(the_count(pm)),
            "n_gated": int(pm.gated.sum()) if gate else 0, "best": best, "seconds": pm.seconds}
     if mass_kg is not None:

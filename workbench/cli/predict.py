@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import echo_json, fmt, gripper_option, json_option, units_option
+from .partopts import part_options
 
 
 @click.command()
@@ -13,6 +14,9 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--method", "-m", "methods", multiple=True, help="Method to run (repeatable; default: all).")
 @click.option("--dp", "dp_bar", type=float, default=None, help="Pressure difference in bar (default: the gripper's maximum).")
 @units_option
+@part_options
+@click.option("--poses", "all_poses", is_flag=True,
+              help="Assess every resting pose of the part on a table (one row each) and name the best.")
 @json_option
 @click.option("--jobs", "-j", type=click.IntRange(1), default=None, help="Worker processes for a batch (default: all cores).")
 @click.option("--executor", type=click.Choice(["local", "serial", "dask"]), default=None,
@@ -25,8 +29,8 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--no-record", is_flag=True, help="Do not store the assessments in the workspace's history.")
 @click.option("--report-dir", type=click.Path(file_okay=False), default=None,
               help="Write each part's HTML report into this folder, with an index.html.")
-def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler, gate, conservative,
-            no_record, report_dir):
+def predict(files, gripper_name, methods, dp_bar, units, approach, body, tolerance_mm, all_poses, as_json, jobs,
+            executor, scheduler, gate, conservative, no_record, report_dir):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
@@ -44,16 +48,22 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
     from ..history import Recorder
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
+    read = {"units": units, "approach": approach, "body": body, "tolerance_mm": tolerance_mm}
+    if all_poses:
+        from . import posetable
+
+        posetable.predict_poses(files, g, meths, dp_bar, read, as_json, options)
+        return
     if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
         try:
-            _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options, rec)
+            _batch(files, g, list(methods), dp_bar, read, as_json, jobs, executor, scheduler, options, rec)
         finally:
             _finish(rec)
         return
     results, failed = [], 0
     for path in files:
         try:
-            geom, noted = geometry.load_noting(path, units)
+            geom, noted = geometry.load_noting(path, **read)
             for w in noted:  # still on stderr for a person, and in the JSON (as in a batch's lines)
                 click.echo(f"workbench: warning: {w}", err=True)
             with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
@@ -82,7 +92,7 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         raise SystemExit(2)
 
 
-def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler, options, rec) -> None:
+def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, options, rec) -> None:
     import json
     import sys
     from pathlib import Path
@@ -102,7 +112,7 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
         exts = ", ".join(f".{e}" for e in sorted(get_manager().formats()))
         raise WorkbenchError(f"no parts in {', '.join(map(str, paths))} (looked for {exts})")
     # fit every method once here, so that workers find the training grids and states cached on disk
-    jobs_list = [{"file": p, "gripper": g.name, "methods": methods, "dp_bar": dp_bar, "units": units,
+    jobs_list = [{"file": p, "gripper": g.name, "methods": methods, "dp_bar": dp_bar, **read,
                   "gate": options.gate, "conservative": options.conservative} for p in parts]
     failed = 0
     rows = []
@@ -185,6 +195,9 @@ def _print_table(res, g) -> None:
         from ..openings import summary
 
         console().print(f"openings: {summary(res['openings'])}")
+    from .partopts import read_note
+
+    console().print(read_note(res))
 
 
 COMMANDS = [predict]
