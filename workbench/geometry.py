@@ -8,6 +8,7 @@ A reader returns a Geometry in the numbers of the file and may say more in `meta
 * `file_units`: the length unit the file declares (STEP, IGES, 3MF; glTF is metres by its specification);
 * `vertices_units`: the unit the returned vertices are in, when a library already converted them (cascadio
   gives STEP in metres); default: `file_units`, else the file's plain numbers;
+* `read_as`: for a file that declares no unit, the unit the library took its numbers in (to undo for --units);
 * `bodies`: [{"name", "faces"}], the faces of each body in order, when the file holds several solids.
 A reader that accepts a `tolerance_mm` keyword tessellates to that chordal deviation.
 """
@@ -258,18 +259,18 @@ def select_body(geom: Geometry, body: int | None) -> Geometry:
 def resolve_units(geom: Geometry, units: str | None) -> tuple[float, dict, str | None]:
     """(factor from the reader's numbers to mm, the units record, a warning or None)."""
     declared = geom.meta.get("file_units")
-    held = geom.meta.get("vertices_units") or declared
+    read_as = declared or geom.meta.get("read_as")  # the unit a library took the file's numbers in
+    held = geom.meta.get("vertices_units") or read_as
+    to_file = UNITS_TO_MM[held] / UNITS_TO_MM[read_as] if read_as else 1.0  # back to the file's own numbers
     if units is None:
         if declared:
             return UNITS_TO_MM[held], {"unit": declared, "source": "file"}, None
-        return 1.0, {"unit": "mm", "source": "assumed"}, None
+        return to_file, {"unit": "mm", "source": "assumed"}, None
     note = None
     if declared and declared != units:
         note = (f"{geom.source}: the file declares its unit as {declared}, --units reads its numbers as {units} "
                 f"instead (the part comes out {UNITS_TO_MM[units] / UNITS_TO_MM[declared]:g} × the size the file "
                 "says)")
-    # the reader's numbers are the file's numbers times (held/declared): undo that, then apply the option
-    to_file = UNITS_TO_MM[held] / UNITS_TO_MM[declared] if declared else 1.0
     return to_file * UNITS_TO_MM[units], {"unit": units, "source": "option"}, note
 
 

@@ -292,8 +292,10 @@ def _poses_on_hull(hull, com: np.ndarray) -> list[Pose]:
     poses = []
     for i, j in enumerate(rest[order], 1):
         a = -fn[j]
-        a = np.where(np.abs(a) < 1e-12, 0.0, a)
-        poses.append(_as_pose(f"stable:{i}", a, rotation_to_z(a), float(prob[j])))
+        axis = next((n for n, ax in AXES.items() if float(np.dot(a, ax)) > 1 - 1e-12), None)
+        # a face-down pose on an axis turns exactly, as `--approach` with that axis does (the same lattice)
+        rot = _AXIS_ROTATIONS[axis] if axis else rotation_to_z(a)
+        poses.append(_as_pose(f"stable:{i}", AXES[axis] if axis else a, rot, float(prob[j])))
     return poses
 
 
@@ -377,8 +379,9 @@ def assess_poses(path, gripper, methods, dp_bar=None, read: dict | None = None, 
 def _best(rows: list[dict]) -> int | None:
     scored = []
     for i, r in enumerate(rows):
-        cs = [p["c_combined"] for p in r["predictions"].values() if not p.get("error") and p["c_combined"] is not None]
-        if cs:
-            n_yes = sum(bool(p.get("graspable")) for p in r["predictions"].values())
-            scored.append((n_yes, float(np.median(cs)), -i))
+        answered = [p for p in r["predictions"].values() if not p.get("error") and p.get("graspable") is not None]
+        if answered:  # a classifier (permeability) answers yes/no without a C
+            cs = [p["c_combined"] for p in answered if p.get("c_combined") is not None]
+            n_yes = sum(bool(p["graspable"]) for p in answered)
+            scored.append((n_yes, float(np.median(cs)) if cs else -1.0, -i))
     return -max(scored)[2] if scored else None

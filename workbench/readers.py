@@ -237,62 +237,66 @@ def iges_length_unit(text: str) -> str | None:
         return None
 
 
-class _quiet_stdout:
-    """Send file descriptor 1 to /dev/null meanwhile (a C library's printf; Python's sys.stdout is untouched)."""
+_KERNEL = """
+import sys
+import cascadio
+with open(sys.argv[1], "rb") as fh:
+    data = fh.read()
+glb = cascadio.load(data, file_type=sys.argv[2], tol_linear=float(sys.argv[3]), tol_angular=float(sys.argv[4]),
+                    merge_primitives=True, use_parallel=False)
+with open(sys.argv[5], "wb") as fh:
+    fh.write(glb)
+"""
 
-    _lock = __import__("threading").Lock()
 
-    def __enter__(self):
-        import os
-        import sys
+def _tessellate(path: Path, kind: str, tol_mm: float) -> bytes:
+    """The kernel's GLB of a STEP/IGES file, made in a child process: OpenCASCADE prints on file descriptors 1
+    and 2 (the TUI draws on them, a JSON pipe reads one) and may crash on a malformed file, which must be that
+    file's one-line error, not the end of the workbench."""
+    import subprocess
+    import sys
+    import tempfile
 
-        self._lock.acquire()
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "part.glb"
         try:
-            sys.stdout.flush()
-        except (AttributeError, ValueError, OSError):
-            pass
-        self.saved = os.dup(1)
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 1)
-        os.close(devnull)
-        return self
+            r = subprocess.run([sys.executable, "-c", _KERNEL, str(path), kind, repr(tol_mm), repr(STEP_ANGLE_RAD),
+                                str(out)], capture_output=True, timeout=KERNEL_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            raise GeometryError(path, f"OpenCASCADE did not finish tessellating in {KERNEL_TIMEOUT_S} s "
+                                      "(try a coarser --tolerance)") from None
+        glb = out.read_bytes() if out.exists() else b""
+    if r.returncode != 0 or not glb:
+        raise GeometryError(path, f"OpenCASCADE could not read or tessellate this {kind.upper()} file")
+    return glb
 
-    def __exit__(self, *exc):
-        import os
 
-        os.dup2(self.saved, 1)
-        os.close(self.saved)
-        self._lock.release()
-        return False
+KERNEL_TIMEOUT_S = 600
 
 
 def _read_brep(path: Path, kind: str, tolerance_mm: float | None) -> Geometry:
-    try:
-        import cascadio
-    except ImportError:
-        raise GeometryError(path, f"reading .{path.suffix.lstrip('.')} needs the OpenCASCADE binding: "
-                                  "pip install cascadio") from None
+    import importlib.util
+
     import trimesh
 
+    if importlib.util.find_spec("cascadio") is None:
+        raise GeometryError(path, f"reading .{path.suffix.lstrip('.')} needs the OpenCASCADE binding: "
+                                  "pip install cascadio")
     data = path.read_bytes()
     head = data[:4096].decode("latin-1", "replace")
     if kind == "step" and "ISO-10303-21" not in head:
         raise GeometryError(path, "not a STEP file (no ISO-10303-21 header)")
-    tol = STEP_TOLERANCE_MM if tolerance_mm is None else float(tolerance_mm)
-    with _quiet_stdout():  # OpenCASCADE prints its statistics on file descriptor 1 (a JSON pipe)
-        glb = cascadio.load(data, file_type=kind, tol_linear=tol, tol_angular=STEP_ANGLE_RAD,
-                            merge_primitives=True, use_parallel=False)
-    if not glb:
-        raise GeometryError(path, f"OpenCASCADE could not read or tessellate this {kind.upper()} file")
+    glb = _tessellate(path, kind, STEP_TOLERANCE_MM if tolerance_mm is None else float(tolerance_mm))
     scene = trimesh.load(io.BytesIO(glb), file_type="glb", process=False, force="scene")
     text = data.decode("latin-1", "replace")
     if kind == "step":
         # the kernel converts the file's unit and writes glTF in metres, so the unit is the file's, not assumed
-        declared = step_length_unit(text)
-        return _meshes_to_geometry(_scene_meshes(scene), path, file_units=declared or "mm", vertices_units="m")
-    declared = iges_length_unit(text)
+        # (a file without a unit record the kernel reads as mm)
+        return _meshes_to_geometry(_scene_meshes(scene), path, file_units=step_length_unit(text), read_as="mm",
+                                   vertices_units="m")
     # for IGES the kernel's glTF holds millimetres (its IGES reader sets no length unit on the document)
-    return _meshes_to_geometry(_scene_meshes(scene), path, file_units=declared or "mm", vertices_units="mm")
+    return _meshes_to_geometry(_scene_meshes(scene), path, file_units=iges_length_unit(text), read_as="mm",
+                               vertices_units="mm")
 
 
 def read_step(path: Path, tolerance_mm: float | None = None) -> Geometry:
@@ -339,6 +343,9 @@ def read_gltf(path: Path) -> Geometry:
     return geom
 
 
+_NOTES_TOO = {"txt", "csv"}  # point-list formats that in a zip from design are more often notes
+
+
 def read_zip(path: Path, tolerance_mm: float | None = None) -> Geometry:
     """The one part inside a zip archive, read by the reader of its own extension."""
     import tempfile
@@ -352,6 +359,9 @@ def read_zip(path: Path, tolerance_mm: float | None = None) -> Geometry:
         with zipfile.ZipFile(path) as z:
             names = [n for n in z.namelist() if not n.endswith("/") and "__MACOSX" not in n
                      and not Path(n).name.startswith(".") and Path(n).suffix.lower().lstrip(".") in exts]
+            # a README.txt or a parts list .csv beside the model is not a second part
+            shapes = [n for n in names if Path(n).suffix.lower().lstrip(".") not in _NOTES_TOO]
+            names = shapes or names
             if not names:
                 raise GeometryError(path, f"the zip holds no part (looked for {', '.join('.' + e for e in sorted(exts))})")
             if len(names) > 1:
@@ -360,7 +370,10 @@ def read_zip(path: Path, tolerance_mm: float | None = None) -> Geometry:
             with tempfile.TemporaryDirectory() as tmp:
                 member = Path(tmp) / Path(names[0]).name
                 member.write_bytes(z.read(names[0]))
-                geom = read(member, tolerance_mm)
+                try:
+                    geom = read(member, tolerance_mm)
+                except GeometryError as exc:  # name the archive and the member, not a temporary file
+                    raise GeometryError(path, f"{names[0]} in the zip: {exc.problem}") from None
     except zipfile.BadZipFile:
         raise GeometryError(path, "not a zip archive") from None
     geom.meta["zip_member"] = names[0]
