@@ -296,3 +296,15 @@ def test_stable_on_an_open_mesh_uses_the_convex_hull_and_says_so():
     assert "convex hull" in notes[0]
     assert found[0].probability == pytest.approx(found[1].probability, abs=1e-6)
     assert {abs(found[0].approach[2]), abs(found[1].approach[2])} == {1.0}
+
+
+def test_a_real_cad_export_reads_in_its_declared_unit_with_its_named_bodies(cli):
+    """A third-party STEP (Onshape, via CadQuery's tests): metres as a conversion-based unit, two named solids."""
+    r = cli("info", DATA / "red_cube_blue_cylinder.step", "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["units"] == {"unit": "m", "source": "file"}
+    assert info["extent_mm"] == pytest.approx([25, 10, 10], abs=0.1)
+    assert sorted(b["name"] for b in info["bodies"]) == ["blue_cylinder", "red_cube"]
+    assert all(b["extent_mm"] == pytest.approx([10, 10, 10], abs=0.1) for b in info["bodies"])
+    assert info["poses"][0]["probability"] > 0.2 and r.stdout.lstrip().startswith("{")  # no kernel chatter

@@ -210,6 +210,8 @@ def predict_path(job: dict) -> dict:
     from . import gripper as gripper_mod
 
     path = job["file"]
+    if job.get("poses"):
+        return _predict_poses_job(job)
     try:
         geom, noted = geometry.load_noting(path, job.get("units"), approach=job.get("approach", "+z"),
                                            body=job.get("body"), tolerance_mm=job.get("tolerance_mm"))
@@ -224,6 +226,20 @@ def predict_path(job: dict) -> dict:
     if noted:
         res["warnings"] = noted
     return res
+
+
+def _predict_poses_job(job: dict) -> dict:
+    """A batch item with --poses: every resting pose of the part (`poses.assess_poses`)."""
+    from . import gripper as gripper_mod
+    from . import poses
+
+    try:
+        g = gripper_mod.get(job.get("gripper", "default"))
+        read = {k: job.get(k) for k in ("units", "body", "tolerance_mm")}
+        return poses.assess_poses(job["file"], g, job.get("methods") or None, job.get("dp_bar"), read,
+                                  Options(job.get("gate", True), job.get("conservative", False)))
+    except WorkbenchError as exc:
+        return {"file": job["file"], "error": str(exc)}
 
 
 def list_parts(directory) -> list[str]:

@@ -151,13 +151,18 @@ def _centre_of_mass(v: np.ndarray, f: np.ndarray) -> np.ndarray | None:
 
 
 def _is_closed(geom) -> bool:
-    """Every edge shared by exactly two triangles once their vertices are merged."""
-    v = np.round(geom.vertices, 6)
-    _, inv = np.unique(v, axis=0, return_inverse=True)
-    f = inv.reshape(-1)[geom.faces]
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    e = e[e[:, 0] != e[:, 1]]
-    _, counts = np.unique(e, axis=0, return_counts=True)
+    """Every edge shared by exactly two triangles once coincident vertices are merged (a binary STL's are not)."""
+    q = np.round(geom.vertices * 1e6).astype(np.int64)
+    order = np.lexsort(q.T)  # rows sorted, then numbered: np.unique(axis=0) is several times slower
+    new = np.ones(len(q), dtype=bool)
+    new[1:] = np.any(q[order][1:] != q[order][:-1], axis=1)
+    inv = np.empty(len(q), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    f = inv[geom.faces]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]  # slivers at a sphere's poles
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    _, counts = np.unique(e[:, 0] * np.int64(len(inv) + 1) + e[:, 1], return_counts=True)
     return bool(len(counts)) and bool(np.all(counts == 2))
 
 
@@ -316,6 +321,21 @@ def nearest_axis(approach) -> str | None:
     return None
 
 
+CHECK_MAX_POINTS = 300_000  # beyond this the warning's poses come from a subsample's hull (a hint, not an answer)
+
+
+def _light_poses(geom) -> list[Pose]:
+    from scipy.spatial import ConvexHull, QhullError
+
+    v = geom.vertices[np.linspace(0, len(geom.vertices) - 1, CHECK_MAX_POINTS).astype(np.int64)]
+    try:
+        hull = ConvexHull(v)
+    except (QhullError, ValueError):
+        return []
+    com = _centre_of_mass(hull.points, _oriented(hull)[0])
+    return _poses_on_hull(hull, com if com is not None else v.mean(axis=0))
+
+
 def check_upward_face(geom) -> str | None:
     """A warning when the part as given (+z up) is far narrower than it would be lying in its most likely
     resting pose (a tray modelled with +y up stands on its edge), naming the better approach; else None."""
@@ -325,8 +345,10 @@ def check_upward_face(geom) -> str | None:
     if height <= short:  # already lying on its thinnest side (or near it): no pose is much wider
         return None
     try:
-        poses = resting_poses(geom)
+        poses = resting_poses(geom) if len(geom.vertices) <= CHECK_MAX_POINTS else _light_poses(geom)
     except WorkbenchError:
+        return None
+    if not poses:
         return None
     best = poses[0]
     b_long, b_short, b_height = footprint_mm(geom, best)

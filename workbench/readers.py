@@ -237,41 +237,82 @@ def iges_length_unit(text: str) -> str | None:
         return None
 
 
-_KERNEL = """
-import sys
-import cascadio
-with open(sys.argv[1], "rb") as fh:
-    data = fh.read()
-glb = cascadio.load(data, file_type=sys.argv[2], tol_linear=float(sys.argv[3]), tol_angular=float(sys.argv[4]),
-                    merge_primitives=True, use_parallel=False)
-with open(sys.argv[5], "wb") as fh:
-    fh.write(glb)
-"""
+def _kernel_quiet() -> None:
+    """In the kernel's process: its statistics and complaints on fds 1 and 2 go nowhere; import it once."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
+    import cascadio  # noqa: F401  (loading OpenCASCADE takes about a CPU second: once per kernel process)
+
+
+def _kernel_glb(path: str, kind: str, tol_mm: float, angle_rad: float) -> bytes:
+    import cascadio
+
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return cascadio.load(data, file_type=kind, tol_linear=tol_mm, tol_angular=angle_rad, merge_primitives=True,
+                         use_parallel=False)
+
+
+_kernel_pool = None
+_kernel_lock = __import__("threading").Lock()
+KERNEL_TIMEOUT_S = 600
+
+
+def _kernel():
+    global _kernel_pool
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with _kernel_lock:
+        if _kernel_pool is None:
+            import atexit
+
+            _kernel_pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                               initializer=_kernel_quiet)
+            atexit.register(_close_kernel, _kernel_pool)  # before interpreter teardown, not in a GC callback
+        return _kernel_pool
+
+
+def _close_kernel(pool) -> None:
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _drop_kernel(kill: bool) -> None:
+    global _kernel_pool
+    with _kernel_lock:
+        pool, _kernel_pool = _kernel_pool, None
+    if pool is not None:
+        if kill:
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _tessellate(path: Path, kind: str, tol_mm: float) -> bytes:
-    """The kernel's GLB of a STEP/IGES file, made in a child process: OpenCASCADE prints on file descriptors 1
-    and 2 (the TUI draws on them, a JSON pipe reads one) and may crash on a malformed file, which must be that
-    file's one-line error, not the end of the workbench."""
-    import subprocess
-    import sys
-    import tempfile
+    """The kernel's GLB of a STEP/IGES file, made in a process of its own that stays for the next file:
+    OpenCASCADE prints on file descriptors 1 and 2 (the TUI draws on them, a JSON pipe reads one) and may crash
+    on a malformed file, which must be that file's one-line error, not the end of the workbench."""
+    from concurrent.futures import TimeoutError as FutureTimeout
+    from concurrent.futures.process import BrokenProcessPool
 
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "part.glb"
-        try:
-            r = subprocess.run([sys.executable, "-c", _KERNEL, str(path), kind, repr(tol_mm), repr(STEP_ANGLE_RAD),
-                                str(out)], capture_output=True, timeout=KERNEL_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            raise GeometryError(path, f"OpenCASCADE did not finish tessellating in {KERNEL_TIMEOUT_S} s "
-                                      "(try a coarser --tolerance)") from None
-        glb = out.read_bytes() if out.exists() else b""
-    if r.returncode != 0 or not glb:
+    try:
+        glb = _kernel().submit(_kernel_glb, str(path), kind, float(tol_mm), STEP_ANGLE_RAD).result(KERNEL_TIMEOUT_S)
+    except FutureTimeout:
+        _drop_kernel(kill=True)
+        raise GeometryError(path, f"OpenCASCADE did not finish tessellating in {KERNEL_TIMEOUT_S} s "
+                                  "(try a coarser --tolerance)") from None
+    except BrokenProcessPool:
+        _drop_kernel(kill=False)
+        raise GeometryError(path, f"OpenCASCADE crashed reading this {kind.upper()} file") from None
+    except Exception as exc:  # noqa: BLE001 - the kernel's own error is the file's problem
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise GeometryError(path, f"OpenCASCADE could not read this {kind.upper()} file: {msg[:160]}") from None
+    if not glb:
         raise GeometryError(path, f"OpenCASCADE could not read or tessellate this {kind.upper()} file")
     return glb
-
-
-KERNEL_TIMEOUT_S = 600
 
 
 def _read_brep(path: Path, kind: str, tolerance_mm: float | None) -> Geometry:

@@ -8,14 +8,10 @@ from .common import echo_json, fmt
 
 
 def predict_poses(files, g, meths, dp_bar, read, as_json, options) -> None:
-    from pathlib import Path
-
     from .. import poses
     from ..errors import WorkbenchError
     from ..progress import rich_progress
 
-    if any(Path(f).is_dir() for f in files):
-        raise WorkbenchError("--poses assesses one part's resting poses: give files, not a folder")
     out, failed = [], 0
     for path in files:
         try:
@@ -30,14 +26,14 @@ def predict_poses(files, g, meths, dp_bar, read, as_json, options) -> None:
             click.echo(f"workbench: warning: {w}", err=True)
         out.append(res)
         if not as_json:
-            _print(res, g)
+            print_poses(res, g)
     if as_json:
         echo_json(out)
     if failed:
         raise SystemExit(2)
 
 
-def _print(res, g) -> None:
+def print_poses(res, g) -> None:
     from rich.table import Table
 
     from .common import console

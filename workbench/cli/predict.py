@@ -49,14 +49,16 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
     read = {"units": units, "approach": approach, "body": body, "tolerance_mm": tolerance_mm}
-    if all_poses:
+    batch = any(Path(f).is_dir() for f in files) or jobs or executor or scheduler
+    if all_poses and not batch:
         from . import posetable
 
         posetable.predict_poses(files, g, meths, dp_bar, read, as_json, options)
         return
-    if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
+    if batch:
         try:
-            _batch(files, g, list(methods), dp_bar, read, as_json, jobs, executor, scheduler, options, rec)
+            _batch(files, g, list(methods), dp_bar, {**read, "poses": all_poses}, as_json, jobs, executor,
+                   scheduler, options, rec)
         finally:
             _finish(rec)
         return
@@ -126,7 +128,8 @@ def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, 
                     click.echo(f"workbench: error: {res['error']}", err=True)
             elif _no_answer(res):
                 failed += 1
-            rec.add(res, "batch")
+            if "poses" not in res:  # a part's resting poses are a survey, not one assessment to record
+                rec.add(res, "batch")
             if as_json:
                 sys.stdout.write(json.dumps(_jsonable(res)) + "\n")
                 sys.stdout.flush()
@@ -134,9 +137,11 @@ def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, 
                 rows.append(res)
             progress(done, len(parts), Path(parts[i]).name)
     if not as_json:
+        from .posetable import print_poses
+
         for res in sorted(rows, key=lambda r: r["file"]):
             if "error" not in res:
-                _print_table(res, g)
+                (print_poses if "poses" in res else _print_table)(res, g)
     if failed:
         raise SystemExit(2)
 
