@@ -296,7 +296,9 @@ class Recorder:
                     from .store import Store
 
                     self._store = Store()
-                aid = record(res, self.gripper, source, store=self._store, extra={"units": self.units})
+                # no --units: the unit the part was read in (the file's, or mm assumed), so a reopen reads the same
+                unit = self.units or (res.get("units") or {}).get("unit") or "mm"
+                aid = record(res, self.gripper, source, store=self._store, extra={"units": unit})
                 res["assessment_id"] = aid
             except (WorkbenchError, OSError, sqlite3.Error) as exc:
                 if not self._warned:
@@ -359,7 +361,7 @@ def record_placement(out: dict, gripper, geom, units: str = "mm", warn=None) -> 
                                                    "min_dp_bar", "mass_kg", "safety") if out.get(k) is not None}}
     res.update(geometry_fields(geom))
     try:
-        return record(res, gripper, "place", extra={"units": units})
+        return record(res, gripper, "place", extra={"units": units or (res.get("units") or {}).get("unit") or "mm"})
     except (WorkbenchError, OSError, sqlite3.Error) as exc:
         (warn or (lambda m: warnings.warn(m, RecordWarning, stacklevel=3)))(
             f"assessment not recorded in the history: {exc}")

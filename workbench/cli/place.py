@@ -52,7 +52,8 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
         with get_executor("local", jobs) as ex:
             pm = placement.place(grid, method, g, state, step_mm, dp_bar, ex, progress, options, gate_grid)
     best = pm.best()
-    out = {"file": file, "gripper": g.name, "units": geom.units, "pose": geom.pose, "method": method.name, "step_mm": step_mm, "dp_bar": pm.dp_bar,
+    out = {"file": file, "gripper": g.name, "units": geom.units, "pose": geom.pose, "method": method.name,
+           "step_mm": step_mm, "dp_bar": pm.dp_bar,
            "gate": gate, "n_positions": int(pm.force_n.size), "n_evaluated": int(the_count(pm)),
            "n_gated": int(pm.gated.sum()) if gate else 0, "best": best, "seconds": pm.seconds}
     if mass_kg is not None:
