@@ -59,7 +59,21 @@ def cpu_seconds() -> float:
     import resource
 
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime + _kernel_cpu()
+
+
+def _kernel_cpu() -> float:
+    """CPU time of the live OpenCASCADE process (it stays for the next file, so it is no finished child)."""
+    from workbench import readers
+
+    pool, total = readers._kernel_pool, 0.0
+    for pid in list(getattr(pool, "_processes", None) or {}):
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
 
 
 def ellipsoid(n_faces: int = 100_000):
