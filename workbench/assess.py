@@ -198,7 +198,8 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
     if progress:
         progress(len(methods), len(methods), "done")
-    return {"file": geom.source, "gripper": gripper.name, "grid": summary, "openings": found, "predictions": preds,
+    return {"file": geom.source, "gripper": gripper.name, "units": dict(geom.units), "pose": dict(geom.pose),
+            "grid": summary, "openings": found, "predictions": preds,
             "options": {"gate": options.gate, "conservative": options.conservative},
             "seconds": time.perf_counter() - t0}
 
@@ -209,8 +210,11 @@ def predict_path(job: dict) -> dict:
     from . import gripper as gripper_mod
 
     path = job["file"]
+    if job.get("poses"):
+        return _predict_poses_job(job)
     try:
-        geom, noted = geometry.load_noting(path, job.get("units", "mm"))
+        geom, noted = geometry.load_noting(path, job.get("units"), approach=job.get("approach", "+z"),
+                                           body=job.get("body"), tolerance_mm=job.get("tolerance_mm"))
         g = gripper_mod.get(job.get("gripper", "default"))
         res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
                      options=Options(job.get("gate", True), job.get("conservative", False)))
@@ -222,6 +226,20 @@ def predict_path(job: dict) -> dict:
     if noted:
         res["warnings"] = noted
     return res
+
+
+def _predict_poses_job(job: dict) -> dict:
+    """A batch item with --poses: every resting pose of the part (`poses.assess_poses`)."""
+    from . import gripper as gripper_mod
+    from . import poses
+
+    try:
+        g = gripper_mod.get(job.get("gripper", "default"))
+        read = {k: job.get(k) for k in ("units", "body", "tolerance_mm")}
+        return poses.assess_poses(job["file"], g, job.get("methods") or None, job.get("dp_bar"), read,
+                                  Options(job.get("gate", True), job.get("conservative", False)))
+    except WorkbenchError as exc:
+        return {"file": job["file"], "error": str(exc)}
 
 
 def list_parts(directory) -> list[str]:
