@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from . import cache, decisions, leak, openings as openings_mod
+from . import cache, decisions, intervals, leak, openings as openings_mod
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .geometry import Geometry
@@ -37,16 +37,16 @@ class Options:
 
 
 def finish(pred: Prediction, gripper, porous_permeability: float | None, options: Options = Options(),
-           openings: dict | None = None) -> Prediction:
+           openings: dict | None = None, features: dict | None = None) -> Prediction:
     """Add the conformal interval, apply the gate and the verdict rule to a method's raw prediction.
-    `openings` (openings.measure) tells holes from margin for the gate's two rules (leak.gate)."""
+    `openings` (openings.measure) tells holes from margin for the gate's two rules (leak.gate); `features`
+    (`intervals.part_features` of the part) make a per-part interval where the gripper stores a scale model."""
     if pred.error is not None:
         return pred
     iv = gripper.intervals.get(pred.method)
     if iv and pred.c_combined is not None and pred.interval is None:
-        q = float(iv["q_c"])
-        pred.interval = [max(0.0, pred.c_combined - q), min(1.0, pred.c_combined + q)]
-        pred.details["interval_level"] = iv.get("level")
+        pred.interval, info = intervals.interval_for(iv, pred.c_combined, features)
+        pred.details.update(info)
     if pred.c_combined is not None:
         c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
         pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
@@ -133,6 +133,14 @@ def grids_for(method, gripper, state, get_grid: Callable):
     return get_grid(method.grid_params(gripper, state))
 
 
+def part_features(method, gripper, get_grid) -> dict | None:
+    """The part's residual-scale features when the gripper's interval for `method` is per part."""
+    iv = gripper.intervals.get(method.name) or {}
+    if iv.get("kind") != "normalised":
+        return None
+    return intervals.part_features(get_grid(GridParams()), gripper)
+
+
 def grid_getter(geom: Geometry, grids: dict | None = None) -> Callable:
     """`get_grid(params)` for one part: each grid built (or loaded from the disk cache) once, kept in `grids`."""
     grids = {} if grids is None else grids
@@ -162,7 +170,7 @@ def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=
             base = get_grid(GridParams())
             porous = base.s_a_permeability(gripper.porous_diameter_mm)
             op = openings_mod.cached(base, gripper, geom)
-        pred = finish(pred, gripper, porous, options, op)
+        pred = finish(pred, gripper, porous, options, op, part_features(method, gripper, get_grid))
     except Exception as exc:  # noqa: BLE001 - reported as this method's error
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
         pred = Prediction(method.name, None, gripper.dp_max_bar if dp_bar is None else dp_bar, None, None,
@@ -198,9 +206,11 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
     if progress:
         progress(len(methods), len(methods), "done")
-    return {"file": geom.source, "gripper": gripper.name, "grid": summary, "openings": found, "predictions": preds,
-            "options": {"gate": options.gate, "conservative": options.conservative},
-            "seconds": time.perf_counter() - t0}
+    out = {"file": geom.source, "gripper": gripper.name, "grid": summary, "openings": found, "predictions": preds,
+           "options": {"gate": options.gate, "conservative": options.conservative},
+           "seconds": time.perf_counter() - t0}
+    out["recommendation"] = decisions.recommend(out, gripper)
+    return out
 
 
 def predict_path(job: dict) -> dict:

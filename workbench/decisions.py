@@ -24,3 +24,54 @@ def decide(c: float | None, interval, threshold_c: float, gated: bool = False) -
     if high < threshold_c:
         return REJECT
     return TEST
+
+
+def recommended_method(gripper, answered=None) -> str | None:
+    """The method whose decisions to follow: the one `workbench validate --save-intervals` marked (no false grasp
+    in leave-one-out, most parts decided); among `answered` when given, else the best stored decision record."""
+    stored = {n: iv for n, iv in (gripper.intervals or {}).items() if isinstance(iv, dict)}
+    if answered is not None:
+        stored = {n: iv for n, iv in stored.items() if n in answered}
+    flagged = [n for n, iv in stored.items() if iv.get("recommended")]
+    if flagged:
+        return flagged[0]
+    safe = [(n, iv["quality"]) for n, iv in stored.items()
+            if isinstance(iv.get("quality"), dict) and iv["quality"].get("false_grasps") == 0]
+    if not safe:
+        return None
+    return max(safe, key=lambda nq: (nq[1].get("decided", 0), -nq[1].get("mean_width_c", 1.0)))[0]
+
+
+def _get(p, key):
+    return p.get(key) if isinstance(p, dict) else getattr(p, key, None)
+
+
+def recommend(result: dict, gripper) -> dict | None:
+    """The one verdict an operator reads first: the recommended method's decision for this part, with its
+    interval, force and why. None when no answered method has a stored decision record (run
+    `workbench validate --save-intervals`)."""
+    preds = result.get("predictions") or {}
+    answered = {n for n, p in preds.items() if not _get(p, "error") and _get(p, "decision")}
+    name = recommended_method(gripper, answered)
+    if name is None:
+        return None
+    p = preds[name]
+    iv = gripper.intervals[name]
+    q = iv.get("quality") or {}
+    c, interval, decision = _get(p, "c_combined"), _get(p, "interval"), _get(p, "decision")
+    thr = gripper.threshold_c
+    gate = (_get(p, "details") or {}).get("gate")
+    if gate and not gate.get("passed", True):
+        why = f"the porous area is {gate['s_a_permeability_porous']:.0%} open: the gate rejects it"
+    elif interval is None:
+        why = f"C {c:.3f} {'reaches' if decision == GRASP else 'is below'} the threshold {thr:g} (no interval)"
+    elif decision == GRASP:
+        why = f"the interval's lower end {interval[0]:.3f} reaches the threshold {thr:g}"
+    elif decision == REJECT:
+        why = f"the interval's upper end {interval[1]:.3f} is below the threshold {thr:g}"
+    else:
+        why = f"the interval {interval[0]:.3f}–{interval[1]:.3f} straddles the threshold {thr:g}: one test pull decides"
+    record = (f"; recommended: no false grasp in leave-one-out, {q['decided']}/{q['n']} parts decided"
+              if q.get("n") else "")
+    return {"method": name, "decision": decision, "c_combined": c, "interval": interval,
+            "force_n": _get(p, "force_n"), "reason": f"{name}: {why}{record}"}

@@ -41,16 +41,162 @@ def folds(training: TrainingSet, k: int) -> list[tuple[TrainingSet, TrainingSet]
              TrainingSet([o for o in training if fold(o) == i], training.name)) for i in range(k)]
 
 
-def cv_residuals(method, training: TrainingSet, gripper, predict_c, k: int = 5, progress=None) -> list[float]:
-    """Out-of-fold residuals (predicted - measured C) of `method` on `training`; `predict_c(method, obj, state)`
-    returns the C the method predicts for an object."""
+def cv_predictions(method, training: TrainingSet, gripper, predict_c, k: int = 5, progress=None) -> list:
+    """Out-of-fold (object, predicted C) pairs of `method` on `training`, each object predicted by a fit on the
+    folds without it; `predict_c(method, obj, state)` returns the C the method predicts for an object."""
     out = []
     pairs = folds(training, k)
     for i, (fit_on, held) in enumerate(pairs):
         state = method.fit(fit_on, gripper)
         for obj in held:
-            c = predict_c(method, obj, state)
-            out.append(None if c is None else c - obj.c_combined)
+            out.append((obj, predict_c(method, obj, state)))
         if progress:
             progress(i + 1, len(pairs), "interval folds")
     return out
+
+
+def cv_residuals(method, training: TrainingSet, gripper, predict_c, k: int = 5, progress=None) -> list[float]:
+    """Out-of-fold residuals (predicted - measured C) of `method` on `training`."""
+    return [None if c is None else c - o.c_combined
+            for o, c in cv_predictions(method, training, gripper, predict_c, k, progress)]
+
+
+# ----------------------------------------------------------------------------- per-part (normalised) intervals
+# Normalised split-conformal (Papadopoulos et al.; Lei et al. 2018): score s = |r| / sigma(x), interval c ± q sigma(x)
+# with q the conformal quantile of the scores. sigma is a residual-scale model on the part's features; it is fitted
+# on out-of-fold residuals, and each calibration score uses a sigma fitted without that object (jackknife), so a
+# residual never scales itself. Coverage stays distribution-free up to that approximation and is measured in LOO.
+
+FEATURES = ("c_pred", "s_a_permeability_porous", "contact_fraction", "relief_mm")
+SCALE_K = (3, 5, 8)  # neighbours tried for the scale model, chosen inside the training set (narrowest intervals)
+SCALE_NOVELTY = (0.0, 0.5, 1.0)  # weight of the distance to the nearest training objects in sigma
+
+
+def part_features(grid, gripper) -> dict:
+    """What the residual scale may depend on, from the part's default grid: how open the porous area is, how much
+    of the gripper disc touches the part, and its relief (5-95 % height span in the disc, mm)."""
+    disc = grid.cut(gripper.diameter_mm)
+    inside = disc.inside_mask
+    solid = inside & ~disc.permeable
+    heights = disc.height_mm[solid]
+    relief = float(np.percentile(heights, 95) - np.percentile(heights, 5)) if heights.size else 0.0
+    curvature, roughness = 0.0, 0.0
+    if heights.size >= 6:
+        # a quadratic surface through the contact: its Laplacian says bowl (> 0) or dome (< 0), what it leaves
+        # says corrugation or beads (the scores' weak points, paper 3.3.2)
+        x, y = disc.cell_centres_mm()
+        c = disc.reference_centre_mm()
+        x, y = (x[solid] - c[0]) / 100.0, (y[solid] - c[1]) / 100.0  # in 0.1 m, for a well-posed fit
+        a = np.column_stack([np.ones_like(x), x, y, x * x, y * y, x * y])
+        coef, *_ = np.linalg.lstsq(a, heights, rcond=None)
+        curvature = float(2 * (coef[3] + coef[4]) / 100.0)  # 1/mm·mm: mm per (0.1 m)^2, rescaled
+        roughness = float(np.std(heights - a @ coef))
+    return {"s_a_permeability_porous": float(grid.s_a_permeability(gripper.porous_diameter_mm)),
+            "contact_fraction": float(solid.sum() / inside.sum()) if inside.sum() else 0.0,
+            "relief_mm": relief, "curvature": curvature, "roughness_mm": roughness}
+
+
+def feature_vector(c_pred: float, features: dict | None) -> list[float] | None:
+    if features is None or c_pred is None:
+        return None
+    try:
+        return [float(c_pred)] + [float(features[k]) for k in FEATURES[1:]]
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+class ScaleModel:
+    """sigma(x): the mean |residual| of the k nearest training objects (standardised features), times
+    (1 + novelty * distance to them / their typical distance), never below a floor (a tenth of the median |r|)."""
+
+    def __init__(self, x, abs_r, k: int = 5, novelty: float = 0.5):
+        self.x = np.asarray(x, float).reshape(len(abs_r), -1)
+        self.abs_r = np.abs(np.asarray(abs_r, float))
+        self.mean = self.x.mean(axis=0)
+        self.std = self.x.std(axis=0)
+        self.std[~(self.std > 1e-12)] = 1.0
+        self.k = int(max(1, min(k, len(self.abs_r))))
+        self.novelty = float(novelty)
+        self.floor = max(0.1 * float(np.median(self.abs_r)), 1e-4)
+        z = (self.x - self.mean) / self.std
+        d = np.sqrt(((z[:, None, :] - z[None, :, :]) ** 2).sum(-1))
+        np.fill_diagonal(d, np.inf)
+        kk = min(self.k, max(1, len(z) - 1))
+        near = np.sort(d, axis=1)[:, :kk]
+        self.typical_d = float(np.median(near[np.isfinite(near)])) if np.isfinite(near).any() else 1.0
+        self.typical_d = self.typical_d if self.typical_d > 1e-9 else 1.0
+
+    def _z(self, x):
+        return (np.atleast_2d(np.asarray(x, float)) - self.mean) / self.std
+
+    def sigma(self, x, exclude: int | None = None) -> np.ndarray:
+        z = self._z(x)
+        zt = (self.x - self.mean) / self.std
+        d = np.sqrt(((z[:, None, :] - zt[None, :, :]) ** 2).sum(-1))
+        if exclude is not None:
+            d[:, exclude] = np.inf
+        k = min(self.k, int(np.isfinite(d[0]).sum()) or 1)
+        idx = np.argsort(d, axis=1)[:, :k]
+        near_r = self.abs_r[idx].mean(axis=1)
+        near_d = np.take_along_axis(d, idx, axis=1).mean(axis=1)
+        s = near_r * (1.0 + self.novelty * near_d / self.typical_d)
+        return np.maximum(s, self.floor)
+
+    def nearest_distance(self, x) -> float:
+        """Mean standardised distance to the k nearest training objects over their typical distance: about 1 for
+        a part like the training data, well above for one unlike any."""
+        z = self._z(x)
+        zt = (self.x - self.mean) / self.std
+        d = np.sort(np.sqrt(((z[:, None, :] - zt[None, :, :]) ** 2).sum(-1)), axis=1)[:, :self.k]
+        return float(d.mean() / self.typical_d)
+
+    def jackknife_scores(self) -> np.ndarray:
+        """|r_i| / sigma_{-i}(x_i): each object's score with a scale model that never saw it."""
+        return np.array([self.abs_r[i] / self.sigma(self.x[i], exclude=i)[0] for i in range(len(self.abs_r))])
+
+    def to_dict(self) -> dict:
+        return {"features": list(FEATURES), "x": self.x.tolist(), "abs_r": self.abs_r.tolist(), "k": self.k,
+                "novelty": self.novelty}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ScaleModel":
+        return cls(d["x"], d["abs_r"], d["k"], d["novelty"])
+
+
+def fit_normalised(x, residuals, level: float = 0.9) -> dict | None:
+    """A normalised conformal interval model from out-of-fold residuals and each object's feature vector; None
+    when too few objects have both. The scale model's k and novelty weight are chosen here (on these residuals
+    only) for the narrowest mean interval; returns {"kind", "q_norm", "scale", "level", "n", "q_c"}."""
+    pairs = [(xi, ri) for xi, ri in zip(x, residuals)
+             if xi is not None and ri is not None and math.isfinite(ri) and all(map(math.isfinite, xi))]
+    if len(pairs) < 6:
+        return None
+    xs = [p[0] for p in pairs]
+    rs = [p[1] for p in pairs]
+    best = None
+    for k in SCALE_K:
+        for nov in SCALE_NOVELTY:
+            model = ScaleModel(xs, rs, k, nov)
+            q = conformal_q(model.jackknife_scores(), level)
+            width = q * float(np.mean([model.sigma(xi)[0] for xi in xs]))
+            if best is None or width < best[0] - 1e-12:
+                best = (width, q, model)
+    _, q, model = best
+    return {"kind": "normalised", "q_norm": q, "scale": model.to_dict(), "level": level, "n": len(rs),
+            "q_c": conformal_q(rs, level)}
+
+
+def interval_for(iv: dict, c: float, features: dict | None) -> tuple[list[float], dict]:
+    """[low, high] of C for a prediction c under a stored interval model, and what it was made of. A normalised
+    model without the part's features falls back to its global half-width q_c."""
+    vec = feature_vector(c, features) if iv.get("kind") == "normalised" else None
+    if vec is not None and iv.get("scale"):
+        model = ScaleModel.from_dict(iv["scale"])
+        half = float(iv["q_norm"]) * float(model.sigma(vec)[0])
+        info = {"interval_kind": "normalised", "interval_half_width_c": half,
+                "novelty": model.nearest_distance(vec)}
+    else:
+        half = float(iv["q_c"])
+        info = {"interval_kind": "global", "interval_half_width_c": half}
+    info["interval_level"] = iv.get("level")
+    return [max(0.0, c - half), min(1.0, c + half)], info

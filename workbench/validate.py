@@ -9,10 +9,12 @@ A method may offer `fast_params()` (a classmethod returning hyperparameters) for
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import statistics
 import time
 
-from . import assess, openings
+from . import assess, decisions, openings
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .methods import TrainingSet
@@ -70,6 +72,12 @@ def load_objects(gripper, dataset: str | None = None) -> TrainingSet:
 def _predict(method, obj, gripper, state, options=None) -> tuple[float | None, bool | None, str | None]:
     """The held-out object's prediction exactly as `workbench predict` makes it: the method's grid(s), then the
     core's gate (paper 4.6) unless switched off."""
+    c, g, err, _ = _predict_gated(method, obj, gripper, state, options)
+    return c, g, err
+
+
+def _predict_gated(method, obj, gripper, state, options=None):
+    """(C, point verdict, error, gated): `_predict` and whether the gate closed on the part."""
     options = options or assess.Options()
     try:
         from .grid import GridParams
@@ -78,10 +86,11 @@ def _predict(method, obj, gripper, state, options=None) -> tuple[float | None, b
         porous = obj.grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
         found = openings.cached(obj.grid(GridParams()), gripper) if options.gate else None
         pred = assess.finish(pred, gripper, porous, options, found)
-        return pred.c_combined, pred.graspable, None
+        gate = pred.details.get("gate")
+        return pred.c_combined, pred.graspable, None, bool(gate and not gate["passed"])
     except Exception as exc:  # noqa: BLE001 - one object's failure is that row's error, not the run's
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
-        return None, None, msg
+        return None, None, msg, False
 
 
 def _outcome(grasp_pred, measured_grasp):
@@ -129,6 +138,99 @@ def summarise(rows) -> dict:
     }
 
 
+class _FeatureCache:
+    """Each object's residual-scale features (from its default grid), computed once per validation."""
+
+    def __init__(self, gripper):
+        self.gripper = gripper
+        self._by_object: dict = {}
+
+    def of(self, obj) -> dict | None:
+        from . import intervals
+        from .grid import GridParams
+
+        key = getattr(obj, "geometry_hash", None) or obj.name
+        if key not in self._by_object:
+            try:
+                self._by_object[key] = intervals.part_features(obj.grid(GridParams()), self.gripper)
+            except Exception:  # noqa: BLE001 - an object without a usable grid gets the global interval
+                self._by_object[key] = None
+        return self._by_object[key]
+
+    def vector(self, obj, c_pred):
+        from . import intervals
+
+        return intervals.feature_vector(c_pred, self.of(obj))
+
+
+def _out_of_fold(method, state, rest, gripper, predict_c, k: int) -> list:
+    """(object, out-of-fold C) for every object of `rest`: from the fit's own stacking residuals when it made
+    them (an ensemble), else K-fold inside `rest`."""
+    from . import intervals
+
+    if isinstance(state, dict) and state.get("cv_residuals") is not None and state.get("cv_objects"):
+        by_name = {o.name: o for o in rest}
+        return [(by_name[n], None if r is None else r + by_name[n].c_combined)
+                for n, r in zip(state["cv_objects"], state["cv_residuals"]) if n in by_name]
+    return intervals.cv_predictions(method, rest, gripper, predict_c, k)
+
+
+def interval_quality(rows, level: float, folds: int) -> dict:
+    """Coverage and widths of the leave-one-out intervals; widths apart for parts like the training data
+    (novelty <= 1: as close to their nearest training objects as those are to each other) and unlike it."""
+    widths = [r["interval"][1] - r["interval"][0] for r in rows]
+    like = [r["interval"][1] - r["interval"][0] for r in rows if (r.get("novelty") or 0) <= 1.0]
+    unlike = [r["interval"][1] - r["interval"][0] for r in rows if (r.get("novelty") or 0) > 1.0]
+    glob = [r for r in rows if "covered_global" in r]
+    return {"level": level, "folds": folds, "n": len(rows),
+            "coverage": sum(r["covered"] for r in rows) / len(rows),
+            "mean_width_c": statistics.fmean(widths), "median_width_c": statistics.median(widths),
+            "mean_width_like_training_c": statistics.fmean(like) if like else None, "n_like_training": len(like),
+            "mean_width_unlike_training_c": statistics.fmean(unlike) if unlike else None,
+            "n_unlike_training": len(unlike),
+            "coverage_global": sum(r["covered_global"] for r in glob) / len(glob) if glob else None,
+            "mean_width_global_c": statistics.fmean([r["interval_global"][1] - r["interval_global"][0]
+                                                     for r in glob]) if glob else None}
+
+
+def decision_quality(rows, threshold_c: float, key: str = "decision") -> dict:
+    """What the three-way decisions of leave-one-out predictions would have done: counts, false grasps (decided
+    grasp, measured below the threshold), graspable parts decided grasp, ungraspable ones decided reject."""
+    rows = [r for r in rows if r.get(key)]
+    graspable = [r for r in rows if r["measured_c"] >= threshold_c]
+    ungraspable = [r for r in rows if r["measured_c"] < threshold_c]
+    out = {d: sum(r[key] == d for r in rows) for d in decisions.DECISIONS}
+    out.update(
+        n=len(rows), n_graspable=len(graspable), n_ungraspable=len(ungraspable),
+        false_grasps=sum(r[key] == decisions.GRASP for r in ungraspable),
+        false_grasp_objects=[r["name"] for r in ungraspable if r[key] == decisions.GRASP],
+        false_rejects=sum(r[key] == decisions.REJECT for r in graspable),
+        false_reject_objects=[r["name"] for r in graspable if r[key] == decisions.REJECT],
+        graspable_grasp=sum(r[key] == decisions.GRASP for r in graspable),
+        ungraspable_reject=sum(r[key] == decisions.REJECT for r in ungraspable),
+        decided=sum(r[key] != decisions.TEST for r in rows),
+        by_object={r["name"]: r[key] for r in rows})
+    return out
+
+
+def recommend_method(methods: dict) -> dict | None:
+    """The method the workbench recommends: no false grasp in leave-one-out, then the most parts decided (grasp
+    or reject), then the lower LOO RMSE. None when every method made a false grasp."""
+    ok = [(n, m) for n, m in methods.items() if not m.get("error") and m.get("decisions", {}).get("n")
+          and m.get("intervals")]
+    safe = [(n, m) for n, m in ok if m["decisions"]["false_grasps"] == 0]
+    if not safe:
+        return None
+    name, m = min(safe, key=lambda nm: (-nm[1]["decisions"]["decided"],
+                                        nm[1]["loo_rmse_n"] if nm[1]["loo_rmse_n"] is not None else math.inf))
+    d = m["decisions"]
+    return {"method": name, "false_grasps": 0, "decided": d["decided"], "n": d["n"],
+            "graspable_grasp": d["graspable_grasp"], "ungraspable_reject": d["ungraspable_reject"],
+            "coverage": m["intervals"]["coverage"],
+            "reason": f"no false grasp in leave-one-out and the most parts decided ({d['decided']}/{d['n']}: "
+                      f"{d['grasp']} grasp, {d['reject']} reject, {d['test']} test)"}
+
+
 def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progress=None, step=(0, 1),
                     options=None, interval_folds: int = 5, level: float = 0.9, label: str | None = None) -> dict:
     """One method: in-sample fit, leave-one-out over `train`, and `val` predicted from a fit on `train`.
@@ -139,6 +241,9 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
     from . import intervals
 
     options = options or assess.Options()
+    # the gripper's stored intervals were fitted on every object: none of them may touch a fold
+    gripper = dataclasses.replace(gripper, intervals={})
+    features = _FeatureCache(gripper)
 
     def predict_c(m, o, st):
         return _predict(m, o, gripper, st, options)[0]
@@ -172,18 +277,32 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
         if len(rest) == 0:
             raise MethodError(f"{method.name}: leave-one-out needs at least two training objects")
         state = method.fit(rest, gripper, progress=inner)  # the whole fit again, never seeing `obj`
-        c, g, err = _predict(method, obj, gripper, state, options)
+        c, g, err, gated = _predict_gated(method, obj, gripper, state, options)
         row = _row(obj, gripper, "loo", c, g, err, in_sample[obj.name][0])
+        row["gated"] = gated
         if interval_folds and interval_folds > 1 and c is not None:
-            # a method whose fit already made out-of-fold residuals (an ensemble's stacking) offers them
-            res_cv = state.get("cv_residuals") if isinstance(state, dict) else None
-            if res_cv is None:
-                res_cv = intervals.cv_residuals(method, rest, gripper, predict_c, interval_folds)
+            oof = _out_of_fold(method, state, rest, gripper, predict_c, interval_folds)
+            res_cv = [None if pc is None else pc - o.c_combined for o, pc in oof]
             q = intervals.conformal_q(res_cv, level)
-            lo, hi = max(0.0, c - q), min(1.0, c + q)
+            lo_g, hi_g = max(0.0, c - q), min(1.0, c + q)
+            # per part: the residual-scale model fitted on this fold's out-of-fold residuals only
+            model = intervals.fit_normalised([features.vector(o, pc) for o, pc in oof], res_cv, level)
+            if model is not None:
+                (lo, hi), info = intervals.interval_for(model, c, features.of(obj))
+            else:
+                (lo, hi), info = (lo_g, hi_g), {"interval_kind": "global", "interval_half_width_c": q}
+            if gated:
+                lo = hi = lo_g = hi_g = 0.0
             row.update(interval=[lo, hi], covered=bool(lo <= obj.c_combined <= hi),
-                       conservative_graspable=bool(lo >= gripper.threshold_c))
+                       conservative_graspable=bool(lo >= gripper.threshold_c),
+                       decision=decisions.decide(c, [lo, hi], gripper.threshold_c, gated),
+                       interval_global=[lo_g, hi_g], covered_global=bool(lo_g <= obj.c_combined <= hi_g),
+                       decision_global=decisions.decide(c, [lo_g, hi_g], gripper.threshold_c, gated),
+                       half_width_c=(hi - lo) / 2, novelty=info.get("novelty"),
+                       interval_kind=info["interval_kind"])
             row["conservative_outcome"] = _outcome(row["conservative_graspable"], row["measured_graspable"])
+        elif c is not None:
+            row["decision"] = decisions.decide(c, None, gripper.threshold_c, gated)
         loo_rows.append(row)
         tick(f"leave-one-out {i + 1}/{n}" if i < n else "validation objects" if val else "done")
     in_rows = [_row(o, gripper, "in_sample", *in_sample[o.name]) for o in train]
@@ -212,10 +331,21 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
             "false_negative_objects": [r["name"] for r in with_iv if r["conservative_outcome"] == "FN"],
             "mean_half_width_c": sum((r["interval"][1] - r["interval"][0]) / 2 for r in with_iv) / len(with_iv),
         }
+        out["intervals"] = interval_quality(with_iv, level, interval_folds)
+    out["decisions"] = decision_quality(loo_rows, gripper.threshold_c)
+    if with_iv:
+        out["decisions_global"] = decision_quality(loo_rows, gripper.threshold_c, key="decision_global")
     if residuals:
         # for future parts (not in training): the conformal half-width from every leave-one-out residual
         out["interval_q_c"] = intervals.conformal_q(residuals, level)
         out["interval_n"] = len(residuals)
+        # and the per-part model on the same residuals, with each object's features
+        ok = [r for r in loo_rows if r["predicted_c"] is not None]
+        byname = {o.name: o for o in train}
+        model = intervals.fit_normalised([features.vector(byname[r["name"]], r["predicted_c"]) for r in ok],
+                                         [r["predicted_c"] - r["measured_c"] for r in ok], level)
+        if model is not None:
+            out["interval_model"] = model
     if val:
         val_rows = [_row(o, gripper, "validation", *_predict(method, o, gripper, full_state, options)) for o in val]
         tick("done")
@@ -257,7 +387,40 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     if progress:
         progress(total, total, "done")
     return {"gripper": gripper.name, "dataset": dataset or getattr(objects, "name", ""), "fast": fast,
+            "recommended": recommend_method(results),
             "threshold_c": gripper.threshold_c, "newtons_per_c": gripper.force_n(1.0),
             "n_training": len(train), "n_validation": len(val), "validation_left_out": left_out, "gate": gate, "interval_folds": interval_folds,
             "level": level, "methods": results,
             "seconds": time.perf_counter() - t0}
+
+
+def stored_intervals(res: dict, level: float) -> dict:
+    """What `validate --save-intervals` stores per method: the global half-width and the per-part model, both
+    from every leave-one-out residual, and the method's leave-one-out decision record."""
+    out = {}
+    for name, m in res["methods"].items():
+        if m.get("interval_q_c") is None:
+            continue
+        iv = {"q_c": m["interval_q_c"], "level": level, "n": m["interval_n"]}
+        if m.get("interval_model"):
+            iv.update({k: m["interval_model"][k] for k in ("kind", "q_norm", "scale")})
+        d, q = m.get("decisions") or {}, m.get("intervals") or {}
+        if d.get("n"):
+            iv["quality"] = {k: d[k] for k in ("n", "grasp", "test", "reject", "decided", "false_grasps",
+                                               "graspable_grasp", "ungraspable_reject")}
+            iv["quality"].update(coverage=q.get("coverage"), mean_width_c=q.get("mean_width_c"),
+                                 loo_rmse_n=m.get("loo_rmse_n"), fast=bool(res.get("fast")))
+        out[name] = iv
+    return out
+
+
+def merge_intervals(old: dict, new: dict, recommended: dict | None) -> dict:
+    """The gripper's intervals with `new` written over; the recommended flag moves to this run's choice when it
+    made one among the methods it validated."""
+    merged = {n: dict(iv) for n, iv in (old or {}).items()}
+    merged.update({n: dict(iv) for n, iv in new.items()})  # a method validated again loses an old flag
+    if recommended and recommended["method"] in new:
+        for iv in merged.values():
+            iv.pop("recommended", None)
+        merged[recommended["method"]]["recommended"] = True
+    return merged

@@ -25,8 +25,17 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--no-record", is_flag=True, help="Do not store the assessments in the workspace's history.")
 @click.option("--report-dir", type=click.Path(file_okay=False), default=None,
               help="Write each part's HTML report into this folder, with an index.html.")
+
+@click.option("--mass", "mass_kg", type=float, default=None,
+              help="Part mass in kg: the Δp each method needs to hold it (refused above the gripper's Δp_max).")
+@click.option("--accel", "accel_m_s2", type=float, default=0.0, show_default=True, help="Acceleration in m/s².")
+@click.option("--safety", type=float, default=2.0, show_default=True,
+              help="Safety factor on the holding force (warned below 1.5).")
+@click.option("--load-case", type=click.Choice(["vertical", "horizontal"]), default="vertical", show_default=True,
+              help="vertical: F = m (g + a) S; horizontal (sideways, friction carries it): F = m (g + a/μ) S.")
+@click.option("--friction", type=float, default=None, help="Friction coefficient μ for --load-case horizontal.")
 def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor, scheduler, gate, conservative,
-            no_record, report_dir):
+            no_record, report_dir, mass_kg, accel_m_s2, safety, load_case, friction):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
@@ -41,12 +50,19 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
     g.check_dp(dp_bar)
     meths = assess.instantiate(list(methods) or None)
     options = assess.Options(gate=gate, conservative=conservative)
+    load = None
+    if mass_kg is not None:
+        from .. import forces
+
+        load, load_warnings = forces.load_spec(mass_kg, accel_m_s2, safety, load_case, friction)
+        for w in load_warnings:
+            click.echo(f"workbench: warning: {w}", err=True)
     from ..history import Recorder
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
     if any(Path(f).is_dir() for f in files) or jobs or executor or scheduler:
         try:
-            _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options, rec)
+            _batch(files, g, list(methods), dp_bar, units, as_json, jobs, executor, scheduler, options, rec, load)
         finally:
             _finish(rec)
         return
@@ -68,10 +84,13 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         res["predictions"] = {k: v.to_dict() for k, v in res["predictions"].items()}
         for p in res["predictions"].values():
             p.pop("method", None)
+        if load:
+            _with_load(res, g, load)
         results.append(res)
         rec.add(res, "predict")
         if not as_json:
             _print_table(res, g)
+            _print_load(res)
         if _no_answer(res):
             failed += 1
             click.echo(f"workbench: error: {path}: no method answered (each one's error is in its row)", err=True)
@@ -82,7 +101,34 @@ def predict(files, gripper_name, methods, dp_bar, units, as_json, jobs, executor
         raise SystemExit(2)
 
 
-def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler, options, rec) -> None:
+def _with_load(res, g, load) -> None:
+    from .. import forces
+
+    res["load"] = load
+    forces.apply_load(res["predictions"], g, load)
+
+
+def _friction(load) -> str:
+    return "" if load["friction"] is None else f", μ {load['friction']:g}"
+
+
+def _print_load(res) -> None:
+    from .common import console
+
+    load = res.get("load")
+    if not load:
+        return
+    con = console()
+    con.print(f"load: {load['mass_kg']:g} kg, a {load['accel_m_s2']:g} m/s², {load['load_case']}"
+              f"{_friction(load)}, safety "
+              f"{load['safety']:g}: holding force {load['force_required_n']:.1f} N")
+    for name, p in res["predictions"].items():
+        if p.get("load"):
+            colour = "green" if p["load"]["holds"] else "red"
+            con.print(f"  [{colour}]{name}[/]: {p['load']['reason']}")
+
+
+def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler, options, rec, load=None) -> None:
     import json
     import sys
     from pathlib import Path
@@ -110,6 +156,8 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
         for done, (i, res) in enumerate(ex.map_unordered(assess.predict_path, jobs_list), 1):
             if isinstance(res, TaskError):
                 res = {"file": parts[i], "error": res.error}
+            if load and "error" not in res:
+                _with_load(res, g, load)
             if "error" in res:
                 failed += 1
                 if not as_json:
@@ -127,6 +175,7 @@ def _batch(paths, g, methods, dp_bar, units, as_json, jobs, executor, scheduler,
         for res in sorted(rows, key=lambda r: r["file"]):
             if "error" not in res:
                 _print_table(res, g)
+                _print_load(res)
     if failed:
         raise SystemExit(2)
 
@@ -158,6 +207,13 @@ def _note(p) -> str:
     return ""
 
 
+DECISION_STYLE = {"grasp": "bold green", "test": "bold yellow", "reject": "bold red"}
+
+
+def decision_cell(decision) -> str:
+    return f"[{DECISION_STYLE[decision]}]{decision}[/]" if decision in DECISION_STYLE else "-"
+
+
 def _print_table(res, g) -> None:
     from rich.table import Table
 
@@ -166,17 +222,17 @@ def _print_table(res, g) -> None:
     s = res["grid"]
     dp = next((p["dp_bar"] for p in res["predictions"].values()), g.dp_max_bar)
     t = Table(title=f"{res['file']} · {g.name} · Δp {dp:g} bar · {res['seconds']:.2f} s", title_justify="left")
-    for col in ("method", "C", "interval", "force N", "graspable", "note", "s"):
+    for col in ("method", "C", "interval", "force N", "graspable", "decision", "note", "s"):
         t.add_column(col, justify="left" if col in ("method", "note") else "right",
                      overflow="fold" if col == "note" else "ellipsis")
     for name, p in res["predictions"].items():
         if p["error"]:
-            t.add_row(name, "-", "-", "-", "[red]error[/]", f"[red]{p['error']}[/]", fmt(p["seconds"], ".2f"))
+            t.add_row(name, "-", "-", "-", "[red]error[/]", "-", f"[red]{p['error']}[/]", fmt(p["seconds"], ".2f"))
             continue
         grasp = {True: "[green]yes[/]", False: "[red]no[/]", None: "-"}[p["graspable"]]
         iv = p.get("interval")
         t.add_row(name, fmt(p["c_combined"]), f"{iv[0]:.2f}–{iv[1]:.2f}" if iv else "-", fmt(p["force_n"], ".1f"),
-                  grasp, _note(p), fmt(p["seconds"], ".2f"))
+                  grasp, decision_cell(p.get("decision")), _note(p), fmt(p["seconds"], ".2f"))
     console().print(t)
     console().print(f"permeable: {s['s_a_permeability']:.1%} of the {g.diameter_mm:g} mm disc, "
                     f"{s['s_a_permeability_porous']:.1%} of the {g.porous_diameter_mm:g} mm porous area "

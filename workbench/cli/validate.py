@@ -6,6 +6,8 @@ import click
 
 from .common import echo_json, fmt, gripper_option, json_option
 
+DECISION_STYLE = {"grasp": "green", "test": "yellow", "reject": "red"}
+
 
 @click.command()
 @gripper_option
@@ -34,9 +36,8 @@ def validate(gripper_name, dataset, methods, fast, show_objects, gate, interval_
         res = val.validate(g, dataset, list(methods) or None, fast=fast, progress=progress, gate=gate,
                            interval_folds=interval_folds, level=level)
     if save_intervals:
-        ivs = {n: {"q_c": m["interval_q_c"], "level": level, "n": m["interval_n"]}
-               for n, m in res["methods"].items() if m.get("interval_q_c") is not None}
-        g.intervals = {**g.intervals, **ivs}
+        ivs = val.stored_intervals(res, level)
+        g.intervals = val.merge_intervals(g.intervals, ivs, res.get("recommended"))
         res["saved_intervals"] = {"path": str(gripper_mod.save(g)), "methods": sorted(ivs)}
     if as_json:
         echo_json(res)
@@ -56,28 +57,52 @@ def _print(res, g, show_objects) -> None:
     con = console()
     t = Table(title=f"validation for {g.name}: {res['n_training']} training, {res['n_validation']} validation "
                     f"objects{' (--fast)' if res['fast'] else ''}, {res['seconds']:.1f} s", title_justify="left")
-    for c in ("method", "fit RMSE N", "LOO RMSE N", "LOO FP/FN", "cons. FP/FN", "coverage", "val RMSE N",
-              "val FP/FN", "s"):
+    rec = (res.get("recommended") or {}).get("method")
+    for c in ("method", "fit RMSE N", "LOO RMSE N", "LOO FP/FN", "grasp/test/reject", "false grasp",
+              "graspable→grasp", "ungraspable→reject", "coverage", "width C", "val RMSE N", "val FP/FN", "s"):
         t.add_column(c, justify="left" if c == "method" else "right")
     for name, m in res["methods"].items():
         if m.get("error"):
-            t.add_row(name, f"[red]{m['error']}[/]", "", "", "", "", "", "", "")
+            t.add_row(name, f"[red]{m['error']}[/]", *[""] * 11)
             continue
         v = m.get("validation") or {}
-        cons = m.get("conservative") or {}
-        t.add_row(name, fmt(m["rmse_n"], ".1f"), fmt(m["loo_rmse_n"], ".1f"),
+        d = m.get("decisions") or {}
+        iv = m.get("intervals") or {}
+        t.add_row(f"[bold]{name} *[/]" if name == rec else name, fmt(m["rmse_n"], ".1f"), fmt(m["loo_rmse_n"], ".1f"),
                   f"{m['false_positives']}/{m['false_negatives']}",
-                  f"{cons['false_positives']}/{cons['false_negatives']}" if cons else "-",
-                  fmt(cons.get("coverage"), ".0%"), fmt(v.get("rmse_n"), ".1f"),
+                  f"{d['grasp']}/{d['test']}/{d['reject']}" if d.get("n") else "-",
+                  (f"[red]{d['false_grasps']}[/]" if d["false_grasps"] else "0") if d.get("n") else "-",
+                  f"{d['graspable_grasp']}/{d['n_graspable']}" if d.get("n") else "-",
+                  f"{d['ungraspable_reject']}/{d['n_ungraspable']}" if d.get("n") else "-",
+                  fmt(iv.get("coverage"), ".0%"),
+                  f"{iv['mean_width_c']:.2f} ({iv['median_width_c']:.2f})" if iv else "-",
+                  fmt(v.get("rmse_n"), ".1f"),
                   f"{v['false_positives']}/{v['false_negatives']}" if v else "-", fmt(m.get("seconds"), ".1f"))
     con.print(t)
+    con.print(f"decisions: grasp when the {res['level']:.0%} interval's lower end reaches C {g.threshold_c:g}, "
+              "reject when its upper end is below (or the gate closed), test otherwise; width: mean (median) "
+              "interval width in C")
+    if rec:
+        con.print(f"[bold]recommended: {rec}[/] — {res['recommended']['reason']}")
+    elif any(not m.get("error") and m.get("decisions", {}).get("n") for m in res["methods"].values()):
+        con.print("[yellow]no method is recommended: every one decided grasp on a part measured below the "
+                  "threshold[/]")
+    for name, m in res["methods"].items():
+        iv = m.get("intervals") or {}
+        if iv.get("mean_width_like_training_c") is not None or iv.get("mean_width_unlike_training_c") is not None:
+            con.print(f"{name}: mean width {fmt(iv.get('mean_width_like_training_c'), '.3f')} for the "
+                      f"{iv['n_like_training']} parts like the training data, "
+                      f"{fmt(iv.get('mean_width_unlike_training_c'), '.3f')} for the {iv['n_unlike_training']} "
+                      f"unlike it; one width for all: {fmt(iv.get('mean_width_global_c'), '.3f')} "
+                      f"(coverage {fmt(iv.get('coverage_global'), '.0%')})")
     for lo in res.get("validation_left_out") or []:
         con.print(f"[yellow]validation object {lo['object']} left out: the same geometry is a training object "
                   f"({', '.join(lo['same_geometry_as'])})[/]")
     ok = {n: m for n, m in res["methods"].items() if not m.get("error")}
     if show_objects and ok:
         first = next(iter(ok.values()))
-        o = Table(title="per object (LOO / validation predictions; force in N at the maximum Δp)",
+        o = Table(title="per object (LOO / validation predictions; force in N at the maximum Δp; "
+                        "g/t/r: grasp/test/reject, red when wrong)",
                   title_justify="left")
         o.add_column("object")
         o.add_column("category")
@@ -92,6 +117,10 @@ def _print(res, g, show_objects) -> None:
                     {True: "grasp", False: "no", None: "-"}[r["predicted_graspable"]]
                 if r["outcome"] in ("FP", "FN"):
                     val = f"[red]{val} {r['outcome']}[/]"
+                if r.get("decision"):
+                    false = (r["decision"] == "grasp" and not r["measured_graspable"]) or \
+                            (r["decision"] == "reject" and r["measured_graspable"])
+                    val += f" [{'bold red' if false else DECISION_STYLE[r['decision']]}]{r['decision'][0]}[/]"
                 cells.append(val)
             o.add_row(*cells)
         con.print(o)
