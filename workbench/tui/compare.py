@@ -64,7 +64,8 @@ def object_rows(result: dict) -> tuple[list[str], list[dict]]:
                                                "measured_c": r["measured_c"],
                                                "measured_force_n": r["measured_force_n"]})
             row[name] = {"c": r["predicted_c"], "graspable": r["predicted_graspable"], "outcome": r["outcome"],
-                         "error": r["error"], "force_n": r["predicted_force_n"]}
+                         "error": r["error"], "force_n": r["predicted_force_n"], "decision": r.get("decision"),
+                         "interval": r.get("interval")}
     return methods, list(rows.values())
 
 
@@ -80,6 +81,38 @@ def rmse_rows(result: dict) -> tuple[list[str], list[list]]:
     return columns, rows
 
 
+DECISION_STYLE = {"grasp": "bold green", "test": "bold yellow", "reject": "bold red"}
+FALSE_DECISION_STYLE = "bold white on red"
+
+
+def decision_rows(result: dict) -> tuple[list[str], list[list]]:
+    """(columns, rows) of the decisions table: per method the leave-one-out grasp / test / reject counts, false
+    grasps, graspable parts decided grasp, ungraspable decided reject, interval coverage and mean width; the
+    recommended method first."""
+    rec = (result.get("recommended") or {}).get("method")
+    columns = ["method", "grasp", "test", "reject", "false grasp", "ok→grasp", "no→reject", "coverage", "width"]
+    rows = []
+    for name, res in result["methods"].items():
+        d, iv = res.get("decisions") or {}, res.get("intervals") or {}
+        if not d.get("n"):
+            continue
+        rows.append([name, d["grasp"], d["test"], d["reject"], d["false_grasps"],
+                     f"{d['graspable_grasp']}/{d['n_graspable']}", f"{d['ungraspable_reject']}/{d['n_ungraspable']}",
+                     iv.get("coverage"), iv.get("mean_width_c")])
+    rows.sort(key=lambda r: r[0] != rec)
+    return columns, rows
+
+
+def decision_text(p: dict | None) -> Text:
+    """One object's decision by one method: the word coloured, the interval; a false grasp or reject in red."""
+    if p is None or not p.get("decision"):
+        return Text("–")
+    iv = p.get("interval")
+    label = p["decision"] + (f" {iv[0]:.2f}–{iv[1]:.2f}" if iv else "")
+    false = p.get("false")
+    return Text(label + (" ✗" if false else ""), style=FALSE_DECISION_STYLE if false else DECISION_STYLE[p["decision"]])
+
+
 class CompareScreen(WorkbenchScreen):
     MODE = "compare"
     CSS_PATH = "compare.tcss"
@@ -91,6 +124,7 @@ class CompareScreen(WorkbenchScreen):
         Binding("o", "tab('tab-objects')", "Objects tab", show=False, id="compare.tab-objects"),
         Binding("r", "tab('tab-rmse')", "RMSE tab", show=False, id="compare.tab-rmse"),
         Binding("p", "tab('tab-scatter')", "Scatter tab", show=False, id="compare.tab-scatter"),
+        Binding("d", "tab('tab-decisions')", "Decisions tab", show=False, id="compare.tab-decisions"),
     ]
 
     def __init__(self):
@@ -123,6 +157,10 @@ class CompareScreen(WorkbenchScreen):
             with TabPane("RMSE", id="tab-rmse"):
                 yield DataTable(id="rmse", cursor_type="row", zebra_stripes=True)
                 yield Static("", id="rmse-note")
+            with TabPane("Decisions", id="tab-decisions"):
+                yield Static("", id="recommended")
+                yield DataTable(id="decisions", cursor_type="row", zebra_stripes=True)
+                yield DataTable(id="object-decisions", cursor_type="row", zebra_stripes=True)
             with TabPane("Scatter", id="tab-scatter"):
                 yield Static("run a comparison first", id="scatter-empty")
 
@@ -225,7 +263,9 @@ class CompareScreen(WorkbenchScreen):
         self.result = message.result
         r = message.result
         left_out = [lo["object"] for lo in r.get("validation_left_out") or []]
+        rec = (r.get("recommended") or {}).get("method")
         status.update(f"{r['n_training']} training, {r['n_validation']} validation objects · {r['seconds']:.1f} s"
+                      + (f" · recommended: {rec} (d: decisions)" if rec else "")
                       + (f" · left out (same geometry as a training object): {', '.join(left_out)}" if left_out
                          else ""))
         await self._show(r)
@@ -253,7 +293,50 @@ class CompareScreen(WorkbenchScreen):
         note = "RMSE of the force at Δp_max in N; LOO = each object predicted by a fit without it."
         self.query_one("#rmse-note", Static).update(Text(note + ("\n" + "\n".join(errors) if errors else ""),
                                                          style="dim"))
+        self._fill_decisions(result)
         await self._plot(result)
+
+    def _fill_decisions(self, result: dict) -> None:
+        """The recommended method and why, the decision record per method, and each object's decisions."""
+        rec = result.get("recommended")
+        banner = self.query_one("#recommended", Static)
+        if rec:
+            banner.update(Text.assemble(("recommended: ", "bold"), (rec["method"], "bold green"),
+                                        f" — {rec['reason']}"))
+        elif any((m.get("decisions") or {}).get("n") for m in result["methods"].values()):
+            banner.update(Text("no method recommended: each decided grasp on a part measured below the threshold",
+                               style="bold red"))
+        else:
+            banner.update(Text("no decisions: the comparison ran without intervals", style="dim"))
+        table = self.query_one("#decisions", DataTable)
+        table.clear(columns=True)
+        columns, rows = decision_rows(result)
+        for c in columns:
+            table.add_column(c, key=c)
+        for row in rows:
+            name = Text(row[0] + (" ★" if rec and row[0] == rec["method"] else ""),
+                        style="bold green" if rec and row[0] == rec["method"] else "")
+            cells = [name, *[Text(fmt(v, "d")) for v in row[1:4]],
+                     Text(fmt(row[4], "d"), style=FALSE_DECISION_STYLE if row[4] else ""), row[5], row[6],
+                     Text(fmt(row[7], ".0%")), Text(fmt(row[8], ".3f"))]
+            table.add_row(*cells, key=row[0])
+        objects = self.query_one("#object-decisions", DataTable)
+        objects.clear(columns=True)
+        methods = [r[0] for r in rows]
+        objects.add_column("object", key="object")
+        objects.add_column("meas. C", key="measured_c")
+        for m in methods:
+            objects.add_column(m, key=m)
+        thr = result.get("threshold_c", 0.0)
+        for row in self._rows:
+            cells = [row["object"], fmt(row["measured_c"])]
+            for m in methods:
+                p = dict(row.get(m) or {})
+                if p.get("decision"):
+                    p["false"] = (p["decision"] == "grasp" and row["measured_c"] < thr) or \
+                                 (p["decision"] == "reject" and row["measured_c"] >= thr)
+                cells.append(decision_text(p))
+            objects.add_row(*cells, key=row["object"])
 
     def _fill_objects(self) -> None:
         table = self.query_one("#objects", DataTable)
