@@ -262,3 +262,48 @@ def test_cli_mass_gives_the_dp_and_refuses_above_dp_max(cli, shapes_dir):
     assert r.returncode == 0 and "below 1.5" in r.stderr and "refused" in r.stdout
     r = cli("predict", str(shapes_dir / "plate.stl"), "-m", "cushion", "--mass", "1", "--load-case", "horizontal")
     assert r.returncode == 2 and "--friction" in r.stderr and "Traceback" not in r.stderr
+
+
+# ----------------------------------------------------------------------------- learning from pulls
+
+
+def test_refit_all_refits_each_calibrated_method_and_its_per_part_interval(fresh_home):
+    """After a new result (a plate measured), `calibrate --all` refits acs on every result and stores a per-part
+    interval from out-of-fold residuals; the gripper then gives predictions that interval."""
+    from workbench import calibrate as cal
+    from workbench.methods import TrainingSet
+
+    g = gripper_mod.get("default")
+    old = synthetic_training(7)
+    g.methods = {"acs": cal.calibrate("acs", g, objects=old, fast=True).state}
+    more = TrainingSet(list(synthetic_training(9, noise=0.02, seed=3)), old.name)
+    results = cal.refit_all(g, objects=more, fast=True, folds=3, methods=["acs"])
+    (r,) = results
+    assert r.calibration.n_objects == 9 and r.n_before == 7 and r.new_results
+    assert r.interval["kind"] == "normalised" and r.interval["n"] == 9 and r.cv_rmse_n > 0
+    cal.accept_all(results, g)
+    stored = gripper_mod.get("default")
+    assert stored.calibration("acs")["n_objects"] == 9 and stored.intervals["acs"]["kind"] == "normalised"
+    (m,) = assess.instantiate(["acs"])
+    from test_calibrate import plate
+
+    p = assess.predict_one(m, plate(150.0, 150.0), stored)
+    assert p.details["interval_kind"] == "normalised" and p.decision in decisions.DECISIONS
+
+
+def test_suggest_ranks_a_test_part_far_from_the_measured_ones_first():
+    from workbench import suggest
+
+    measured = [[0.3, 0.0, 1.0, 0.0, 0.0, 0.0], [0.05, 0.0, 1.0, 0.0, 0.0, 0.0], [0.2, 0.0, 1.0, 0.0, 0.0, 0.1],
+                [0.25, 0.0, 1.0, 1.0, 0.0, 0.2], [0.1, 0.0, 1.0, 2.0, 0.1, 0.1], [0.3, 0.0, 1.0, 0.0, 0.0, 0.3]]
+    model = intervals.ScaleModel(measured, [0.01, 0.01, 0.02, 0.03, 0.02, 0.01], 3, 0.5)
+    wavy = [0.2, 0.0, 1.0, 15.0, 0.0, 5.0]
+    c = [suggest.Candidate("settled", 0.3, (0.25, 0.35), "grasp", tuple(measured[0])),
+         suggest.Candidate("wavy-a", 0.2, (0.05, 0.35), "test", tuple(wavy)),
+         suggest.Candidate("wavy-b", 0.2, (0.06, 0.34), "test", tuple(w + 0.1 for w in wavy)),
+         suggest.Candidate("near", 0.16, (0.12, 0.2), "test", tuple(measured[2]))]
+    ranked = suggest.rank(c, model.to_dict(), 0.15)
+    # each wavy part settles itself and would be the nearest measured part of the other: score 2
+    assert [s.name for s in ranked[:2]] == ["wavy-a", "wavy-b"] and ranked[0].score == 2
+    assert ranked[0].helps == ("wavy-b",) and "nearest measured part of 1 other" in ranked[0].reason
+    assert ranked[-1].name == "settled" and ranked[-1].score == 0 and "already decided grasp" in ranked[-1].reason

@@ -9,6 +9,7 @@ progress callback propagates out of `calibrate` before anything is written, so n
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -134,3 +135,82 @@ def calibrate_leak(gripper, dataset: str | None = None, store=None) -> Calibrati
     names = sorted({s["object"] for s in samples})
     return CalibrationResult(LEAK, gripper.name, {"leak_cd": fit["leak_cd"]}, report, len(names), names,
                              dataset or "", time.perf_counter() - t0)
+
+
+@dataclass
+class RefitResult:
+    """One method refitted by `calibrate --all`: its calibration and its per-part interval from K-fold
+    out-of-fold residuals on the same objects, with what changed."""
+
+    calibration: CalibrationResult
+    interval: dict | None
+    n_before: int | None  # objects the stored calibration was fitted on
+    new_results: bool  # the stored calibration's objects differ from today's
+    cv_rmse_n: float | None
+    cv_rmse_before_n: float | None
+
+
+def refit_all(gripper, dataset: str | None = None, progress=None, fast: bool = False, folds: int = 5,
+              level: float = 0.9, objects=None, methods=None) -> list[RefitResult]:
+    """Refit every method the gripper has a calibration for (or `methods`), and its interval, from the store's
+    results. Writes nothing; `accept_all` stores them."""
+    import math
+
+    from . import intervals
+    from .validate import _FeatureCache, _predict, split_objects
+
+    if isinstance(gripper, str):
+        gripper = gripper_mod.get(gripper)
+    if objects is None:
+        from . import training
+
+        objects = training.training_set(gripper, dataset)
+    train, _ = split_objects(objects)
+    from .plugins import get_manager
+
+    registered = get_manager().methods()
+    names = list(methods) if methods else [n for n in gripper.methods
+                                           if n in registered and registered[n].stores_state]
+    bare = dataclasses.replace(gripper, intervals={})  # no stored interval touches the refit
+    feats = _FeatureCache(bare)
+    out = []
+    for k, name in enumerate(names):
+        def step(d, t, msg="", _k=k, _name=name):
+            if progress:
+                progress(_k, len(names), f"{_name} · {msg} {d}/{t}")
+
+        old = gripper.methods.get(name) or {}
+        cal = calibrate(name, gripper, dataset, progress=step, fast=fast, objects=objects)
+        method = _method(name, fast)
+        oof = intervals.cv_predictions(method, train, bare, lambda m, o, st: _predict(m, o, bare, st)[0], folds,
+                                       progress=step)
+        res = [None if c is None else c - o.c_combined for o, c in oof]
+        model = intervals.fit_normalised([feats.vector(o, c) for o, c in oof], res, level)
+        ok = [r for r in res if r is not None]
+        cv_rmse = gripper.force_n(1.0) * math.sqrt(sum(r * r for r in ok) / len(ok)) if ok else None
+        before = (gripper.intervals.get(name) or {})
+        iv = None
+        if model is not None:
+            iv = {**{k2: model[k2] for k2 in ("kind", "q_norm", "scale", "level", "n", "q_c")}, "folds": folds,
+                  "cv_rmse_n": cv_rmse}
+            if before.get("quality"):  # the leave-one-out record stays, marked as made on other objects
+                iv["quality"] = {**before["quality"], "stale": before.get("n") != len(ok)}
+            if before.get("recommended"):
+                iv["recommended"] = True
+        fp_before = old.get("training_fingerprint")
+        out.append(RefitResult(cal, iv, old.get("n_objects"), bool(fp_before) and fp_before != train.fingerprint(),
+                               cv_rmse, before.get("cv_rmse_n") or (before.get("quality") or {}).get("loo_rmse_n")))
+        if progress:
+            progress(k + 1, len(names), f"{name} done")
+    return out
+
+
+def accept_all(results: list[RefitResult], gripper):
+    """Store every refitted calibration and interval in the gripper at once; returns the path."""
+    if isinstance(gripper, str):
+        gripper = gripper_mod.get(gripper)
+    for r in results:
+        gripper.methods = {**gripper.methods, r.calibration.method: copy.deepcopy(r.calibration.state)}
+        if r.interval is not None:
+            gripper.intervals = {**gripper.intervals, r.calibration.method: copy.deepcopy(r.interval)}
+    return gripper_mod.save(gripper)

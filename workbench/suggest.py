@@ -69,3 +69,47 @@ def rank(candidates: list[Candidate], scale: dict | None, threshold_c: float) ->
         out.append(Suggestion(c.name, float(own) + len(helps), own, tuple(helps), width, "; ".join(parts)))
     out.sort(key=lambda s: (-s.score, -s.width_c, s.name))
     return out
+
+
+def candidates_from(paths, gripper, method_name: str | None = None, units: str = "mm", progress=None):
+    """(method name, candidates, the method's stored scale model) for parts given as files: each assessed with
+    the recommended method (or `method_name`), its per-part interval and decision. Parts whose geometry is a
+    measured object of the gripper are left out (nothing to learn from pulling them again)."""
+    from . import assess, geometry
+    from .errors import WorkbenchError
+    from .grid import GridParams
+
+    name = method_name or decisions.recommended_method(gripper)
+    if name is None:
+        raise WorkbenchError(f"no recommended method for gripper {gripper.name!r}: name one with --method, or run "
+                             "`workbench validate --save-intervals` first")
+    (method,) = assess.instantiate([name])
+    measured = _measured_hashes(gripper)
+    out, skipped = [], []
+    for i, path in enumerate(paths):
+        if progress:
+            progress(i, len(paths), str(path))
+        geom, _ = geometry.load_noting(path, units)
+        if getattr(geom, "content_hash", None) in measured:
+            skipped.append(str(path))
+            continue
+        get_grid = assess.grid_getter(geom)
+        p = assess.predict_one(method, geom, gripper, get_grid=get_grid)
+        if p.error or p.c_combined is None:
+            skipped.append(str(path))
+            continue
+        feats = intervals.part_features(get_grid(GridParams()), gripper)
+        vec = intervals.feature_vector(p.c_combined, feats)
+        out.append(Candidate(str(path), p.c_combined, tuple(p.interval) if p.interval else None, p.decision,
+                             tuple(vec) if vec else None))
+    iv = gripper.intervals.get(name) or {}
+    return name, out, iv.get("scale"), skipped
+
+
+def _measured_hashes(gripper) -> set:
+    try:
+        from . import training
+
+        return {o.geometry_hash for o in training.training_set(gripper) if o.geometry_hash}
+    except Exception:  # noqa: BLE001 - no store, no dataset: nothing is measured
+        return set()

@@ -14,8 +14,12 @@ from .common import echo_json, fmt, gripper_option, json_option
 @click.option("--dataset", "-d", default=None, help="Training dataset (default: every dataset with results).")
 @click.option("--fast", is_flag=True, help="The method's smaller search space (quicker, maybe less accurate).")
 @click.option("--dry-run", is_flag=True, help="Show the calibration without storing it.")
+@click.option("--all", "refit_all", is_flag=True,
+              help="Refit every calibrated method and its per-part interval from the stored results (after new pulls).")
+@click.option("--folds", type=click.IntRange(2), default=5, show_default=True,
+              help="With --all: K for the out-of-fold residuals behind each interval.")
 @json_option
-def calibrate(gripper_name, method_name, dataset, fast, dry_run, as_json):
+def calibrate(gripper_name, method_name, dataset, fast, dry_run, refit_all, folds, as_json):
     """Calibrate METHOD for the gripper on its training objects and store the result in the gripper.
 
     Ctrl-C stops cleanly: nothing is written unless the calibration finished."""
@@ -24,6 +28,9 @@ def calibrate(gripper_name, method_name, dataset, fast, dry_run, as_json):
     from ..progress import rich_progress
 
     g = gripper_mod.get(gripper_name)
+    if refit_all:
+        _all(g, dataset, fast, dry_run, folds, as_json)
+        return
     if method_name == cal.LEAK:  # the leak model's C_d from attempts with a reached Δp (workbench/leak.py)
         result = cal.calibrate_leak(g, dataset)
         path = None if dry_run else cal.accept(result, g)
@@ -41,6 +48,44 @@ def calibrate(gripper_name, method_name, dataset, fast, dry_run, as_json):
     _print(result, g, path)
 
 
+def _all(g, dataset, fast, dry_run, folds, as_json) -> None:
+    from rich.table import Table
+
+    from .. import calibrate as cal
+    from ..errors import WorkbenchError
+    from ..progress import rich_progress
+    from .common import console
+
+    with rich_progress(f"refitting every calibrated method for {g.name}", enabled=None if not as_json else False) \
+            as progress:
+        results = cal.refit_all(g, dataset, progress=progress, fast=fast, folds=folds)
+    if not results:
+        raise WorkbenchError(f"gripper {g.name!r} has no calibrated method to refit (`workbench calibrate -m NAME`)")
+    path = None if dry_run else cal.accept_all(results, g)
+    if as_json:
+        echo_json({"saved": None if path is None else str(path), "methods": [
+            {"method": r.calibration.method, "n_objects": r.calibration.n_objects, "n_before": r.n_before,
+             "new_results": r.new_results, "cv_rmse_n": r.cv_rmse_n, "cv_rmse_before_n": r.cv_rmse_before_n,
+             "interval": r.interval, "seconds": r.calibration.seconds} for r in results]})
+        return
+    t = Table(title=f"refit for {g.name}: every calibrated method and its interval ({folds}-fold residuals)",
+              title_justify="left")
+    for c in ("method", "objects", "in-sample RMSE N", f"{folds}-fold RMSE N (before)", "interval", "s"):
+        t.add_column(c, justify="left" if c == "method" else "right")
+    for r in results:
+        before = r.n_before if r.n_before is not None else "?"
+        n = f"{before} → {r.calibration.n_objects}" + (" new" if r.new_results else "")
+        iv = r.interval or {}
+        t.add_row(r.calibration.method, n, fmt(r.calibration.state.get("rmse_n"), ".1f"),
+                  f"{fmt(r.cv_rmse_n, '.1f')} ({fmt(r.cv_rmse_before_n, '.1f')})",
+                  f"per part, q {iv['q_norm']:.2f}" if iv.get("kind") == "normalised" else "-",
+                  fmt(r.calibration.seconds, ".1f"))
+    con = console()
+    con.print(t)
+    con.print("(before: the stored interval's K-fold RMSE, or its leave-one-out RMSE; `workbench validate "
+              "--save-intervals` measures the decisions again)")
+    con.print(f"stored in {path}" if path else "[yellow]dry run: nothing stored[/]")
+        return
 def _print_leak(result, path) -> None:
     from .common import console
 
