@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from test_calibrate import synthetic_training
+from test_calibrate import synthetic_training, tiny_dataset  # noqa: F401 - a fixture
 from test_validate import Spy, spy_registered  # noqa: F401 - the fixture registers the spy method
 from workbench import assess, decisions, forces, gripper as gripper_mod, intervals
 from workbench.grid import from_heights
@@ -307,3 +307,25 @@ def test_suggest_ranks_a_test_part_far_from_the_measured_ones_first():
     assert [s.name for s in ranked[:2]] == ["wavy-a", "wavy-b"] and ranked[0].score == 2
     assert ranked[0].helps == ("wavy-b",) and "nearest measured part of 1 other" in ranked[0].reason
     assert ranked[-1].name == "settled" and ranked[-1].score == 0 and "already decided grasp" in ranked[-1].reason
+
+
+def test_cli_validate_shows_decisions_and_saves_the_per_part_intervals(cli, tiny_dataset):  # noqa: F811
+    import json
+
+    env = {"WORKBENCH_HOME": str(tiny_dataset)}
+    r = cli("validate", "--dataset", "tiny", "--method", "acs", "--fast", "--intervals", "3", "--save-intervals",
+            "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    d = out["methods"]["acs"]["decisions"]
+    assert d["grasp"] + d["test"] + d["reject"] == out["n_training"] == 4
+    assert set(out["methods"]["acs"]["intervals"]) >= {"coverage", "mean_width_c", "median_width_c",
+                                                       "mean_width_like_training_c", "mean_width_unlike_training_c"}
+    from workbench import gripper as gm
+
+    iv = gm.get("default").intervals["acs"]  # the test's workspace (fresh_home) holds the saved gripper
+    assert iv["quality"]["n"] == 4 and iv["quality"]["false_grasps"] == d["false_grasps"]
+    assert iv.get("recommended", False) == (out["recommended"] is not None
+                                            and out["recommended"]["method"] == "acs")
+    r = cli("validate", "--dataset", "tiny", "--method", "acs", "--fast", "--intervals", "3", env=env)
+    assert r.returncode == 0 and "grasp/test/reject" in r.stdout and "false grasp" in r.stdout
