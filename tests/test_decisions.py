@@ -66,12 +66,12 @@ def _bowl(size_mm=200, radius_mm=150):
 def test_features_of_hand_made_grids():
     g = gripper_mod.get("default")
     plate = intervals.part_features(_plate(), g)
-    assert plate == pytest.approx({"s_a_permeability_porous": 0.0, "contact_fraction": 1.0, "relief_mm": 0.0,
-                                   "curvature": 0.0, "roughness_mm": 0.0}, abs=1e-9)
+    assert plate == pytest.approx({"s_a_permeability_porous": 0.0, "contact_fraction": 1.0, "relief_mm": 0.0},
+                                  abs=1e-9)
     wavy = intervals.part_features(_corrugated(), g)
-    assert wavy["roughness_mm"] > 3 and wavy["relief_mm"] > 10 and abs(wavy["curvature"]) < 0.2
+    assert wavy["relief_mm"] == pytest.approx(15, abs=1) and wavy["contact_fraction"] == 1.0
     bowl = intervals.part_features(_bowl(), g)
-    assert bowl["curvature"] > 0.5 and bowl["roughness_mm"] < 1  # a bowl: concave, smooth
+    assert 15 < bowl["relief_mm"] < 25  # a 150 mm sphere's cap over the 150 mm disc: 20 mm deep, 5-95 % a bit less
     small = intervals.part_features(_plate(60), g)
     assert small["s_a_permeability_porous"] > 0.4 and small["contact_fraction"] < 0.3
 

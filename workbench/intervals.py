@@ -80,20 +80,9 @@ def part_features(grid, gripper) -> dict:
     solid = inside & ~disc.permeable
     heights = disc.height_mm[solid]
     relief = float(np.percentile(heights, 95) - np.percentile(heights, 5)) if heights.size else 0.0
-    curvature, roughness = 0.0, 0.0
-    if heights.size >= 6:
-        # a quadratic surface through the contact: its Laplacian says bowl (> 0) or dome (< 0), what it leaves
-        # says corrugation or beads (the scores' weak points, paper 3.3.2)
-        x, y = disc.cell_centres_mm()
-        c = disc.reference_centre_mm()
-        x, y = (x[solid] - c[0]) / 100.0, (y[solid] - c[1]) / 100.0  # in 0.1 m, for a well-posed fit
-        a = np.column_stack([np.ones_like(x), x, y, x * x, y * y, x * y])
-        coef, *_ = np.linalg.lstsq(a, heights, rcond=None)
-        curvature = float(2 * (coef[3] + coef[4]) / 100.0)  # 1/mm·mm: mm per (0.1 m)^2, rescaled
-        roughness = float(np.std(heights - a @ coef))
     return {"s_a_permeability_porous": float(grid.s_a_permeability(gripper.porous_diameter_mm)),
             "contact_fraction": float(solid.sum() / inside.sum()) if inside.sum() else 0.0,
-            "relief_mm": relief, "curvature": curvature, "roughness_mm": roughness}
+            "relief_mm": relief}
 
 
 def feature_vector(c_pred: float, features: dict | None) -> list[float] | None:
