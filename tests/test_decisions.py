@@ -112,8 +112,8 @@ def test_decisions_on_hand_made_grids():
     assert gated.decision == decisions.REJECT and gated.c_combined == 0.0
     # the point verdict stays beside the decision; --conservative grasps only on `grasp`
     assert wavy.graspable is True
-    cons = assess.finish(Prediction("m", 0.30, 0.42, 1.0, True, {}), g, 0.0, assess.Options(conservative=True),
-                         intervals.part_features(_corrugated(), g))
+    cons = assess.finish(Prediction("m", 0.25, 0.42, 1.0, True, {}), g, 0.0, assess.Options(conservative=True),
+                         features=intervals.part_features(_corrugated(), g))
     assert cons.graspable is False and cons.decision == decisions.TEST
 
 

@@ -85,7 +85,8 @@ def _all(g, dataset, fast, dry_run, folds, as_json) -> None:
     con.print("(before: the stored interval's K-fold RMSE, or its leave-one-out RMSE; `workbench validate "
               "--save-intervals` measures the decisions again)")
     con.print(f"stored in {path}" if path else "[yellow]dry run: nothing stored[/]")
-        return
+
+
 def _print_leak(result, path) -> None:
     from .common import console
 

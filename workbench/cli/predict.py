@@ -25,7 +25,6 @@ from .common import echo_json, fmt, gripper_option, json_option, units_option
 @click.option("--no-record", is_flag=True, help="Do not store the assessments in the workspace's history.")
 @click.option("--report-dir", type=click.Path(file_okay=False), default=None,
               help="Write each part's HTML report into this folder, with an index.html.")
-
 @click.option("--mass", "mass_kg", type=float, default=None,
               help="Part mass in kg: the Δp each method needs to hold it (refused above the gripper's Δp_max).")
 @click.option("--accel", "accel_m_s2", type=float, default=0.0, show_default=True, help="Acceleration in m/s².")
