@@ -34,9 +34,73 @@ def run_cli(*args, env=None, input=None, timeout=300):
                           env=e, input=input, timeout=timeout)
 
 
+def cli_in_process(*args, env=None, input=None, timeout=300):
+    """The `workbench` command run in this process (click's CliRunner isolation: its own stdin, stdout, stderr and
+    environment), answering like `run_cli`: a CompletedProcess with the exit status and the text of both streams.
+    Start-up (imports, plugin discovery, fitted states) is paid once per test session instead of once per call.
+    A call whose env extends PYTHONPATH (a plugin 'installed' for that call, see `install_plugin`) gets those
+    folders on sys.path and a plugin manager of its own that discovers their entry points, as a new process would;
+    afterwards the folders, their modules, the manager and any command they added are gone again."""
+    import importlib
+
+    from workbench import cli as wb_cli, plugins
+
+    argv = [str(a) for a in args]
+    extra = [p for p in (env or {}).get("PYTHONPATH", "").split(os.pathsep) if p and p not in sys.path]
+    saved = (list(sys.path), plugins._manager, dict(wb_cli.cli.commands), set(sys.modules))
+    if extra:
+        sys.path[:0] = extra
+        importlib.invalidate_caches()
+        plugins._manager = None
+    try:
+        return _invoke(wb_cli, argv, env, input)
+    finally:
+        if extra:
+            sys.path[:], plugins._manager = saved[0], saved[1]
+            wb_cli.cli.commands.clear()
+            wb_cli.cli.commands.update(saved[2])
+            for name in set(sys.modules) - saved[3]:
+                if any(str(getattr(sys.modules[name], "__file__", "") or "").startswith(p) for p in extra):
+                    del sys.modules[name]
+            importlib.invalidate_caches()
+
+
+def _invoke(wb_cli, argv, env, input):
+    import traceback
+    import warnings
+
+    from click.testing import CliRunner
+
+    code = 0
+    shown = warnings.showwarning  # main() points it at its one-line printer; the test session keeps its own
+    with CliRunner().isolation(input=input, env=env) as (out, err, _):
+        with warnings.catch_warnings():
+            # a fresh interpreter's filters: each warning once per place, deprecations hidden
+            warnings.simplefilter("default")
+            for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
+                warnings.simplefilter("ignore", category)
+            try:
+                wb_cli.main(argv)
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+                if exc.code is not None and not isinstance(exc.code, int):
+                    print(exc.code, file=sys.stderr)
+            except BaseException:  # noqa: BLE001 - what the interpreter does with an uncaught exception
+                traceback.print_exc(file=sys.stderr)
+                code = 1
+            finally:
+                warnings.showwarning = shown
+        sys.stdout.flush()
+        sys.stderr.flush()
+        stdout, stderr = out.getvalue().decode(), err.getvalue().decode()
+    return subprocess.CompletedProcess(["workbench", *argv], code, stdout, stderr)
+
+
 @pytest.fixture
 def cli():
-    return run_cli
+    """The `workbench` command, run in-process (see `cli_in_process`); tests of what only a real process shows
+    (exit status and stderr of the installed command, interrupts) use `run_cli`."""
+    return cli_in_process
 
 
 @pytest.fixture(scope="session")

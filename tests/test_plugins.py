@@ -70,7 +70,9 @@ def throwaway_plugin(tmp_path):
     return tmp_path
 
 
-def test_throwaway_plugin_is_listed_and_used(throwaway_plugin, cli, shapes_dir):
+def test_throwaway_plugin_is_listed_and_used(throwaway_plugin, shapes_dir):
+    from conftest import run_cli as cli  # the real command in a new process: what a user's install does
+
     env = {"PYTHONPATH": str(throwaway_plugin) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     r = cli("methods", "--json", env=env)
     assert r.returncode == 0, r.stderr

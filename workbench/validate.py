@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 
-from . import assess, openings
+from . import assess, fits_cache, openings
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .methods import TrainingSet
@@ -23,7 +23,7 @@ def _instantiate(names, fast: bool) -> list:
     methods = assess.instantiate(list(names) if names else None)
     if fast:
         methods = [type(m)(**m.fast_params()) if hasattr(m, "fast_params") else m for m in methods]
-    return methods
+    return [fits_cache.caching(m) for m in methods]  # a run again refits nothing it fitted before
 
 
 def split_objects(objects) -> tuple[TrainingSet, TrainingSet]:
