@@ -137,6 +137,8 @@ class AssessScreen(WorkbenchScreen):
         self._shown_method: str | None = None
         self._shown = None  # (displayed grid, its masks) of the method whose picture is shown
         self._options = None
+        self._training_ready = threading.Event()  # cleared while a first-use dataset build runs
+        self._training_ready.set()
         # (widget, table cursor row) where a run put the focus; the Part path gets it back when the run ends
         # unless the operator has moved on since
         self._focus_parked = None
@@ -332,10 +334,18 @@ class AssessScreen(WorkbenchScreen):
         except Exception as exc:  # noqa: BLE001 - a bad file is a message, never a crash
             self.post_message(PartFailed(run, error_text(exc)))
             return
-        if any(m.needs_training and m.stored_state(g) is None for m in methods):
-            self._first_use_dataset()
         self._store, self._store_key = store, key
+        first_use = any(m.needs_training and m.stored_state(g) is None for m in methods)
+        if first_use:
+            self._training_ready.clear()
+        # the methods with a stored calibration answer now (the first verdict needs no dataset); the ones to be
+        # fitted wait in `_predict` for the first-use build, whose progress shows meanwhile
         self.post_message(PartLoaded(run, store, methods, g, dp_bar))
+        if first_use:
+            try:
+                self._first_use_dataset()
+            finally:
+                self._training_ready.set()
 
     def _first_use_dataset(self) -> None:
         """The first-use build (`datasets.ensure_training_data`, as the CLI's), before a method is fitted, so its
@@ -362,6 +372,8 @@ class AssessScreen(WorkbenchScreen):
         from .. import assess
 
         worker = get_current_worker()
+        if method.needs_training and method.stored_state(g) is None:
+            self._training_ready.wait()
         view = GridView(store)
         # predict_one turns any failure into this method's error and times everything, a first fit included
         kwargs = {"options": self._options} if self._options is not None else {}

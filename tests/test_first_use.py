@@ -1,0 +1,42 @@
+"""The first verdict in a fresh workspace does not wait for the shipped dataset's build: methods with a stored
+calibration answer while it runs, the methods fitted on it answer once it is done."""
+
+from __future__ import annotations
+
+import threading
+
+import trimesh
+
+from test_tui import SIZE, cell_text, wait_until
+from workbench.store import Store
+from workbench.tui.app import WorkbenchApp
+
+
+async def test_calibrated_methods_answer_while_the_first_use_build_runs(fresh_home, tmp_path, monkeypatch):
+    from textual.widgets import DataTable
+
+    import workbench.datasets as datasets
+
+    trimesh.creation.box((200, 200, 10)).export(tmp_path / "plate.stl")
+    release, started = threading.Event(), threading.Event()
+
+    def slow_build(name, store=None, progress=None):  # the paper's 31 shapes take seconds: one object, on a gate
+        started.set()
+        assert release.wait(60)
+        with Store() as s:
+            s.add_dataset(name)
+            s.add_object(name, "Flat surface", tmp_path / "plate.stl", category="flat", split="training")
+            s.set_c_combined("Flat surface", "default", 0.3, source="paper", dataset=name)
+        return {"objects": 1, "built": 1}
+
+    monkeypatch.setattr(datasets, "build_dataset", slow_build)
+    app = WorkbenchApp(file=str(tmp_path / "plate.stl"))
+    async with app.run_test(size=SIZE) as pilot:
+        table = app.screen.query_one("#methods", DataTable)
+        await wait_until(pilot, lambda: table.row_count > 0 and cell_text(table, "acs", "c") != "pending",
+                         what="acs from its stored calibration")
+        assert started.is_set() and not release.is_set()
+        assert cell_text(table, "acs", "grasp") in ("yes", "no")
+        assert cell_text(table, "cpd", "c") == "pending"  # fitted on the dataset being built
+        release.set()
+        await wait_until(pilot, lambda: cell_text(table, "cpd", "c") != "pending", what="cpd after the build")
