@@ -44,11 +44,12 @@ def test_tui_and_cli_writing_at_once_lose_nothing(workspace_with_part, tmp_path)
     script.write_text(TUI_LIKE_WRITER)
     n_tui, n_cli = 40, 12
     tui = subprocess.Popen([sys.executable, str(script), str(n_tui)], env=env)
-    cli_rc = []
-    for i in range(n_cli):
-        r = subprocess.run([sys.executable, "-m", "workbench", "results", "add", "part", "--dp", "0.3", "--force",
-                            str(150 + i), "--operator", "cli"], env=env, capture_output=True, text=True)
-        cli_rc.append((r.returncode, r.stderr))
+    # the CLI writers start at once too: they overlap the TUI-like writer and each other, and the test takes the
+    # time of the slowest instead of the sum
+    clis = [subprocess.Popen([sys.executable, "-m", "workbench", "results", "add", "part", "--dp", "0.3", "--force",
+                              str(150 + i), "--operator", "cli"], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True) for i in range(n_cli)]
+    cli_rc = [(p.wait(timeout=300), p.communicate()[1]) for p in clis]
     assert tui.wait(timeout=120) == 0
     assert all(rc == 0 for rc, _ in cli_rc), cli_rc
     with Store() as st:
@@ -114,7 +115,12 @@ def test_doctor_finds_and_repairs(workspace_with_part):
 def test_doctor_rebuilds_generated_geometry(fresh_home):
     from workbench import datasets
 
-    datasets.build_dataset("paper-training")
+    # a dataset of two generated objects (the paper's 31 take most of a minute to build, for one file)
+    (fresh_home / "datasets").mkdir()
+    (fresh_home / "datasets" / "mine.toml").write_text(
+        'name = "mine"\n[[objects]]\nname = "Edge 90° convex"\nshape = "edge"\n'
+        '[[objects]]\nname = "block"\nshape = "cuboid"\nparams = { side_mm = 40.0 }\n')
+    datasets.build_dataset("mine")
     with Store() as st:
         obj = st.get_object("Edge 90° convex")
     path = obj["geometry"]

@@ -22,14 +22,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
+from workbench import lazy
 from workbench.grid import HeightGrid
+
+ndimage = lazy.module("scipy.ndimage")  # imported on first use: every command loads this plugin
 
 EPS_MM = 1e-9  # the same tolerance as HeightGrid.cut: a cell centre on the circle is inside
 
 _NEIGHBOURS_8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
-_STRUCTURE = {4: ndimage.generate_binary_structure(2, 1), 8: ndimage.generate_binary_structure(2, 2)}
+# ndimage.generate_binary_structure(2, 1) and (2, 2), written out so that loading the plugin imports no scipy
+_STRUCTURE = {4: np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool), 8: np.ones((3, 3), bool)}
 COMBINE_MODES = ("top", "chain")
 
 

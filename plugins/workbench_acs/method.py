@@ -6,13 +6,15 @@ from __future__ import annotations
 import datetime as _dt
 
 import numpy as np
-from scipy import ndimage
 
+from workbench import lazy
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.methods import Method, Prediction
 
 from . import contact, fits, positions, table
+
+ndimage = lazy.module("scipy.ndimage")  # imported on first use: every command loads this plugin
 
 # The documented default search space (docs/methods.md): 3 x 3 x 10 x 8 = 720 combinations, each with every
 # cut-off diameter from 50 mm to the gripper's diameter in 0.1 mm steps (1001 for the 150 mm gripper).

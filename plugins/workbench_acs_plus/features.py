@@ -19,13 +19,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
-from scipy.special import erfc
 
+from workbench import lazy
 from workbench_acs import contact
 
+ndimage = lazy.module("scipy.ndimage")  # imported on first use: every command loads this plugin
+erfc = lazy.function("scipy.special", "erfc")
+
 COUNT_KINDS = ("contact", "graded", "pocket")
-_CROSS = ndimage.generate_binary_structure(2, 1)
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)  # ndimage.generate_binary_structure(2, 1)
 GRADE_REACH = 3.0  # a cell with roughness > Z_grasp + 3 w has g < 0.0014: it is left out of the segments
 
 

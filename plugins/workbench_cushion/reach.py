@@ -20,17 +20,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
+from workbench import lazy
 from workbench.grid import HeightGrid
 from workbench_acs.contact import EPS_MM
 from workbench_acs_plus.features import pockets
+
+ndimage = lazy.module("scipy.ndimage")  # imported on first use: every command loads this plugin
 
 FEATURES = ("seal", "leak_porous", "contact_rim", "contact_porous", "pocket")
 SEAL_GAP_MM = 0.5  # the `seal_gap_mm` option's value: air passes where the membrane stands off more than this
 _LOW_MM = -1.0e6  # "no surface here" for the closing: the ball falls past it
 _HIGH_MM = 1.0e6
-_EIGHT = ndimage.generate_binary_structure(2, 2)
+_EIGHT = np.ones((3, 3), bool)  # ndimage.generate_binary_structure(2, 2)
 
 
 @dataclass
