@@ -68,7 +68,9 @@ heights = arrays(np.float64, st.tuples(st.integers(1, 90), st.integers(1, 90)),
 
 
 @pytest.mark.parametrize("cls", CLASSES, ids=METHODS)
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+# 10 random grids per method (was 25): the cushion's alone took two minutes of the suite; the fixed parts and the
+# empty grid keep the cases a user meets, these look for crashes on odd shapes and resolutions
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
 @given(h=heights, d=st.sampled_from([1.0, 2.0, 3.0]))
 def test_random_grids_give_valid_predictions_or_our_error(cls, h, d):

@@ -1,0 +1,117 @@
+"""Where people wait (issue 15): start-up, a warm `workbench predict` of a new part with every method, one cpd
+prediction against the pool, and `validate` cold and warm (the fit cache), each against its target.
+
+    WORKBENCH_HOME=/tmp/bench-home .venv/bin/python benchmarks/bench_speed.py [--stages start,predict,cpd,validate]
+        [--repeat 3] [--methods acs,cpd]
+
+Every row gives the wall time and the CPU time (all threads and child processes): on a shared machine the wall
+time is an upper bound that grows with the load average (printed), the CPU time is what the work costs, and
+CPU / 2 is the floor of the wall time on 2 cores. "New part" means a box of a size no earlier repeat used, so its
+grid and cpd pairs are not in any cache; the workspace itself is warm (dataset built, training clouds cached)
+after the first stage that needs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import report  # noqa: E402
+
+TARGETS = {"start": 0.5, "predict": 1.5, "cpd": 1.0, "validate-warm": 60.0, "validate-cold": 180.0}
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_cmd(args, env) -> tuple[float, float]:
+    c0, t0 = _children_cpu(), time.perf_counter()
+    subprocess.run([sys.executable, "-m", "workbench", *args], env=env, check=True, capture_output=True)
+    return time.perf_counter() - t0, _children_cpu() - c0
+
+
+def new_part(d: Path, i: int) -> Path:
+    import trimesh
+
+    path = d / f"box{i}.stl"
+    trimesh.creation.box((70.0 + 3.7 * i, 90.0 + 2.3 * i, 12.0 + i)).export(path)
+    return path
+
+
+def row(work, target, walls, cpus, note=""):
+    return {"work": work, "target s": target, "wall s (median)": statistics.median(walls), "wall s (min)": min(walls),
+            "cpu s (median)": statistics.median(cpus), "load": round(os.getloadavg()[0], 1), "note": note}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stages", default="start,predict,cpd")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--methods", default="", help="validate only these (comma-separated); default all")
+    args = ap.parse_args(argv)
+    stages = set(args.stages.split(","))
+    os.environ.setdefault("WORKBENCH_HOME", tempfile.mkdtemp(prefix="bench-speed-"))
+    env = dict(os.environ)
+    parts = Path(tempfile.mkdtemp(prefix="bench-speed-parts-"))
+    rows = []
+
+    if "start" in stages:
+        res = [run_cmd(["--version"], env) for _ in range(args.repeat)]
+        rows.append(row("workbench --version (imports, plugins)", TARGETS["start"], *zip(*res)))
+
+    if "predict" in stages:
+        run_cmd(["predict", str(new_part(parts, 0))], env)  # warm-up: dataset, training clouds, calibrations
+        res = [run_cmd(["predict", str(new_part(parts, i))], env) for i in range(1, args.repeat + 1)]
+        rows.append(row("workbench predict NEW.stl, every method, process included", TARGETS["predict"],
+                        *zip(*res), "new part each time: cpd registers it against its shortlist"))
+
+    if "cpd" in stages:
+        from workbench import assess, cache, geometry, gripper as gripper_mod
+        from workbench_cpd import CPD
+
+        g, m = gripper_mod.get("default"), CPD()
+        state = assess.state_for(m, g)
+        walls, cpus = [], []
+        for i in range(100, 100 + args.repeat):
+            grid = cache.grid_for(geometry.load(new_part(parts, i)), m.grid_params())
+            c0, t0 = time.process_time(), time.perf_counter()
+            pred = m.predict(grid, g, state)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        rows.append(row("cpd: one new part against the 31 objects (empty pairs for it)", TARGETS["cpd"], walls, cpus,
+                        f"{pred.details['registered']} registered of a shortlist of {pred.details['shortlist']}"))
+
+    if "validate" in stages:
+        from workbench import fits_cache, gripper as gripper_mod
+        from workbench.validate import validate
+
+        g = gripper_mod.get("default")
+        methods = [m for m in args.methods.split(",") if m] or None
+        out = []
+        for label in ("validate-cold", "validate-warm"):
+            c0, t0 = time.process_time() + _children_cpu(), time.perf_counter()
+            res = validate(g, methods=methods)
+            out.append((time.perf_counter() - t0, time.process_time() + _children_cpu() - c0, res))
+        (w1, c1, r1), (w2, c2, r2) = out
+        same = all(r1["methods"][k].get("loo_rmse_n") == r2["methods"][k].get("loo_rmse_n") for k in r1["methods"])
+        fits = len(list((Path(os.environ["WORKBENCH_HOME"]) / "cache" / "fits").glob("*.pkl")))
+        rows.append(row(f"validate {args.methods or 'all methods'}: first run in this workspace",
+                        TARGETS["validate-cold"], [w1], [c1], f"{fits} fits kept (>= {fits_cache.MIN_SECONDS} s)"))
+        rows.append(row("validate again (fits from the fit cache)", TARGETS["validate-warm"], [w2], [c2],
+                        "same LOO figures" if same else "LOO FIGURES DIFFER"))
+
+    report("speed", rows)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
