@@ -67,6 +67,19 @@ def nn_rms(a_mm: np.ndarray, b_mm: np.ndarray, b_tree=None) -> float:
     return math.sqrt(0.5 * (np.mean(d_ab**2) + np.mean(d_ba**2)))
 
 
+def pose_rms(src: Cloud, tgt: Cloud, m: np.ndarray, t: np.ndarray, which: str = "points") -> float:
+    """`nn_rms(src @ m + t, tgt)` for a rigid pose (m a rotation) from the two clouds' own k-d trees, built once
+    per cloud: the source-to-target distances from the target's tree, the target-to-source ones from the source's
+    tree with the target moved back by the inverse pose (a rotation keeps distances). No tree of the moved source
+    is built for every pose scored, which was half the cost of a pair."""
+    a, b = getattr(src, f"{which}_mm"), getattr(tgt, f"{which}_mm")
+    if len(a) == 0 or len(b) == 0:
+        return math.inf
+    d_ab = tgt.tree(which).query(a @ m + t)[0]
+    d_ba = src.tree(which).query((b - t) @ m.T)[0]
+    return math.sqrt(0.5 * (np.mean(d_ab**2) + np.mean(d_ba**2)))
+
+
 def rigid_cpd(target_mm: np.ndarray, source_mm: np.ndarray, p: CPDParams, sigma2: float | None = None,
               parallel: bool = True):
     """Rigid CPD with the scale fixed to 1: (R, t, sigma2, iterations) with source @ R + t ~ target.
@@ -94,9 +107,8 @@ def cheap_distances(src: Cloud, tgt: Cloud, angles: list[float], which: str = "c
     if len(a) == 0 or len(b) == 0:
         return out
     shift = b.mean(axis=0) - a.mean(axis=0)
-    tree = tgt.tree(which)
     for i, ang in enumerate(angles):
-        out[i] = nn_rms(a @ rotation_z(ang) + shift, b, tree)
+        out[i] = pose_rms(src, tgt, rotation_z(ang), shift, which)
     return out
 
 
@@ -109,18 +121,18 @@ def kabsch(p_mm: np.ndarray, q_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r, qc - pc @ r
 
 
-def polish(src_mm: np.ndarray, tgt_mm: np.ndarray, tgt_tree, m: np.ndarray, t: np.ndarray,
+def polish(src: Cloud, tgt: Cloud, m: np.ndarray, t: np.ndarray, which: str = "refine",
            max_iterations: int = 30, tol_mm: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric ICP from a CPD pose: nearest neighbours both ways, one rigid fit on all pairs, repeated.
     It walks down to the local minimum of the very residual that is scored, so the score no longer depends on the
-    resolution CPD ran at (5 mm fast, 2 mm reference): CPD chooses the basin, the polish settles in it."""
-    from scipy.spatial import cKDTree
-
+    resolution CPD ran at (5 mm fast, 2 mm reference): CPD chooses the basin, the polish settles in it.
+    Both directions' neighbours come from the clouds' own trees (see `pose_rms`)."""
+    src_mm, tgt_mm = getattr(src, f"{which}_mm"), getattr(tgt, f"{which}_mm")
+    src_tree, tgt_tree = src.tree(which), tgt.tree(which)
     last = math.inf
     for _ in range(max_iterations):
-        moved = src_mm @ m + t
-        d1, j1 = tgt_tree.query(moved)
-        d2, j2 = cKDTree(moved).query(tgt_mm)
+        d1, j1 = tgt_tree.query(src_mm @ m + t)
+        d2, j2 = src_tree.query((tgt_mm - t) @ m.T)
         rms = math.sqrt(0.5 * (np.mean(d1**2) + np.mean(d2**2)))
         if last - rms < tol_mm:
             break
@@ -148,7 +160,7 @@ def screen_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> float:
     rz = rotation_z(angle)
     r, t, _, _ = rigid_cpd(tgt.screen_mm, src.screen_mm @ rz, p)
     m, t = _compose(rz, np.zeros(3), r, t)
-    return nn_rms(src.coarse_mm @ m + t, tgt.coarse_mm, tgt.tree("coarse"))
+    return pose_rms(src, tgt, m, t, "coarse")
 
 
 def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
@@ -164,18 +176,18 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
         r, t, s2, _ = rigid_cpd(tgt.coarse_mm, src.coarse_mm @ rz, p)
         n_reg += 1
         m, t = _compose(rz, np.zeros(3), r, t)
-        d = nn_rms(src.refine_mm @ m + t, tgt.refine_mm, tgt.tree("refine"))  # which pose: judged at 3 mm
+        d = pose_rms(src, tgt, m, t, "refine")  # which pose: judged at 3 mm
         if best is None or d < best[0]:
             best = (d, angles[i], m, t, s2)
     _, angle, m, t, s2 = best
-    m, t = polish(src.refine_mm, tgt.refine_mm, tgt.tree("refine"), m, t)
-    rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
+    m, t = polish(src, tgt, m, t)
+    rms = pose_rms(src, tgt, m, t)
     if p.refine:  # optional: CPD again on the refine clouds, from the coarse pose and variance
         r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4))
         n_reg += 1
         m2, tt2 = _compose(m, t, r2, t2)
-        m2, tt2 = polish(src.refine_mm, tgt.refine_mm, tgt.tree("refine"), m2, tt2)
-        rms2 = nn_rms(src.points_mm @ m2 + tt2, tgt.points_mm, tgt.tree())
+        m2, tt2 = polish(src, tgt, m2, tt2)
+        rms2 = pose_rms(src, tgt, m2, tt2)
         if rms2 < rms:  # the search looks for the best pose: a refinement is kept only when it helps
             rms, m, t = rms2, m2, tt2
     return PairResult(rms, angle, m, t, n_reg, time.perf_counter() - t0)
@@ -198,8 +210,8 @@ def register_reference(src: Cloud, tgt: Cloud, p: CPDParams, parallel: bool = Tr
         rz = rotation_z(angle)
         r, t, _, _ = rigid_cpd(b, a @ rz, p, parallel=parallel)
         m, t = _compose(rz, np.zeros(3), r, t)
-        m, t = polish(src.refine_mm, tgt.refine_mm, tgt.tree("refine"), m, t)
-        rms = nn_rms(src.points_mm @ m + t, tgt.points_mm, tgt.tree())
+        m, t = polish(src, tgt, m, t)
+        rms = pose_rms(src, tgt, m, t)
         if best is None or rms < best.rms_mm:
             best = PairResult(rms, angle, m, t, 0)
     best.registrations = len(angles)
