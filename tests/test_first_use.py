@@ -19,23 +19,24 @@ async def test_calibrated_methods_answer_while_the_first_use_build_runs(fresh_ho
 
     trimesh.creation.box((200, 200, 10)).export(tmp_path / "plate.stl")
     release, started = threading.Event(), threading.Event()
+    built = threading.Lock()
 
-    def slow_build(name, store=None, progress=None):  # the paper's 31 shapes take seconds: one object, on a gate
+    def slow_first_use(progress=None):  # the paper's 31 shapes take seconds: one object, behind a gate
         started.set()
         assert release.wait(60)
-        with Store() as s:
-            s.add_dataset(name)
-            s.add_object(name, "Flat surface", tmp_path / "plate.stl", category="flat", split="training")
-            s.set_c_combined("Flat surface", "default", 0.3, source="paper", dataset=name)
-        return {"objects": 1, "built": 1}
+        with built, Store() as s:
+            if not s.list_datasets():
+                s.add_dataset("mine")
+                s.add_object("mine", "Flat surface", tmp_path / "plate.stl", category="flat", split="training")
+                s.set_c_combined("Flat surface", "default", 0.3, source="paper", dataset="mine")
 
-    monkeypatch.setattr(datasets, "build_dataset", slow_build)
+    monkeypatch.setattr(datasets, "ensure_training_data", slow_first_use)
     app = WorkbenchApp(file=str(tmp_path / "plate.stl"))
     async with app.run_test(size=SIZE) as pilot:
         table = app.screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count > 0 and cell_text(table, "acs", "c") != "pending",
                          what="acs from its stored calibration")
-        assert started.is_set() and not release.is_set()
+        await wait_until(pilot, started.is_set, what="the first-use build under way")
         assert cell_text(table, "acs", "grasp") in ("yes", "no")
         assert cell_text(table, "cpd", "c") == "pending"  # fitted on the dataset being built
         release.set()
