@@ -58,6 +58,8 @@ def main(argv=None):
     ap.add_argument("--stages", default="start,predict,cpd")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--methods", default="", help="validate only these (comma-separated); default all")
+    ap.add_argument("--fast", action="store_true", help="validate --fast (the methods' fast_params)")
+    ap.add_argument("--interval-folds", type=int, default=5, help="validate's interval folds (0: none)")
     args = ap.parse_args(argv)
     stages = set(args.stages.split(","))
     os.environ.setdefault("WORKBENCH_HOME", tempfile.mkdtemp(prefix="bench-speed-"))
@@ -100,12 +102,13 @@ def main(argv=None):
         out = []
         for label in ("validate-cold", "validate-warm"):
             c0, t0 = time.process_time() + _children_cpu(), time.perf_counter()
-            res = validate(g, methods=methods)
+            res = validate(g, methods=methods, fast=args.fast, interval_folds=args.interval_folds)
             out.append((time.perf_counter() - t0, time.process_time() + _children_cpu() - c0, res))
         (w1, c1, r1), (w2, c2, r2) = out
         same = all(r1["methods"][k].get("loo_rmse_n") == r2["methods"][k].get("loo_rmse_n") for k in r1["methods"])
         fits = len(list((Path(os.environ["WORKBENCH_HOME"]) / "cache" / "fits").glob("*.pkl")))
-        rows.append(row(f"validate {args.methods or 'all methods'}: first run in this workspace",
+        what = f"validate {args.methods or 'all methods'}{' --fast' if args.fast else ''}, {args.interval_folds} folds"
+        rows.append(row(f"{what}: first run in this workspace",
                         TARGETS["validate-cold"], [w1], [c1], f"{fits} fits kept (>= {fits_cache.MIN_SECONDS} s)"))
         rows.append(row("validate again (fits from the fit cache)", TARGETS["validate-warm"], [w2], [c2],
                         "same LOO figures" if same else "LOO FIGURES DIFFER"))
