@@ -34,21 +34,25 @@ VERSION = 1  # bump when what a stored file holds changes
 _code_keys: dict[str, str] = {}
 
 
-def _package_dir(module_name: str) -> Path | None:
+def _sources(module_name: str) -> list[Path]:
+    """The files of a top-level module: every module of a package, or the one file of a plain module (a plugin
+    that is one file in site-packages must not name all of site-packages)."""
     mod = sys.modules.get(module_name.split(".")[0])
     path = getattr(mod, "__file__", None)
-    return Path(path).parent if path else None
+    if not path:
+        return []
+    path = Path(path)
+    return sorted(path.parent.rglob("*.py")) if path.name == "__init__.py" else [path]
 
 
 def code_key(module_name: str) -> str:
-    """Names the code a method's fit runs: the core's modules and the method's package, by size and mtime."""
+    """Names the code a method's fit runs: the core's modules and the method's own, by size and mtime."""
     top = module_name.split(".")[0]
     if top not in _code_keys:
         h = hashlib.sha256()
-        for d in {_package_dir("workbench"), _package_dir(top)} - {None}:
-            for p in sorted(d.rglob("*.py")):
-                st = p.stat()
-                h.update(f"{p.relative_to(d)}|{st.st_size}|{st.st_mtime_ns};".encode())
+        for p in sorted(set(_sources("workbench")) | set(_sources(top))):
+            st = p.stat()
+            h.update(f"{p}|{st.st_size}|{st.st_mtime_ns};".encode())
         _code_keys[top] = h.hexdigest()[:16]
     return _code_keys[top]
 
