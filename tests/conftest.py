@@ -51,12 +51,13 @@ def cli_in_process(*args, env=None, input=None, timeout=300):
     if extra:
         sys.path[:0] = extra
         importlib.invalidate_caches()
-        plugins._manager = None
+        plugins.reset_manager(None)
     try:
         return _invoke(wb_cli, argv, env, input)
     finally:
         if extra:
-            sys.path[:], plugins._manager = saved[0], saved[1]
+            sys.path[:] = saved[0]
+            plugins.reset_manager(saved[1])
             wb_cli.cli.commands.clear()
             wb_cli.cli.commands.update(saved[2])
             for name in set(sys.modules) - saved[3]:
