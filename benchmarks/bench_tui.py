@@ -1,5 +1,5 @@
-"""The TUI's speed targets (issue 6): the first screen under 2 s after launch; re-assessing a part whose grid is
-cached under 1 s.
+"""The TUI's speed targets (issues 6 and 15): the first screen under 2 s after launch; the first verdict in a fresh
+workspace under 5 s; re-assessing a part whose grid is cached under 0.3 s.
 
     .venv/bin/python benchmarks/bench_tui.py [--repeat 3] [--skip-assess]
 
@@ -63,9 +63,14 @@ async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, 
         table = screen.query_one("#methods", DataTable)
         t0 = time.perf_counter()
         await pilot.press("f5")
+        screen.first_verdict_s = None  # the first method to answer with a C (and so a verdict)
         while not (table.row_count and len(screen._predictions) == len(screen._order)):
+            if screen.first_verdict_s is None and any(p.c_combined is not None for p in screen._predictions.values()):
+                screen.first_verdict_s = time.perf_counter() - t0
             await pilot.pause(0.01)
         elapsed = time.perf_counter() - t0
+        if screen.first_verdict_s is None:
+            screen.first_verdict_s = elapsed
         if dp is None:  # the same app again with another Δp: grids from memory
             screen.query_one("#dp", Input).value = "0.3"
             t1 = time.perf_counter()
@@ -98,7 +103,9 @@ def main() -> None:
             os.environ["WORKBENCH_HOME"] = str(home)
             part = Path(tmp) / "plate.stl"
             trimesh.creation.box((200, 200, 10)).export(part)
-            first, _, preds = asyncio.run(assess_s(part))
+            first, screen, preds = asyncio.run(assess_s(part))
+            rows.append({"what": "first verdict, fresh workspace (a calibrated method's C)",
+                         "median_s": screen.first_verdict_s, "best_s": screen.first_verdict_s, "target_s": 5.0})
             rows.append({"what": f"first assess, {len(preds)} methods (first use: dataset + fits)",
                          "median_s": first, "best_s": first, "target_s": "-"})
             again = []
@@ -108,9 +115,9 @@ def main() -> None:
                 again.append(s)
                 dp_again.append(screen.dp_again_s)
             rows.append({"what": "re-assess, new app (grids from disk cache)", "median_s": statistics.median(again),
-                         "best_s": min(again), "target_s": 1.0})
+                         "best_s": min(again), "target_s": 0.3})
             rows.append({"what": "re-assess, new Δp (grids in memory)", "median_s": statistics.median(dp_again),
-                         "best_s": min(dp_again), "target_s": 1.0})
+                         "best_s": min(dp_again), "target_s": 0.3})
             for name, p in preds.items():
                 rows.append({"what": f"  {name}", "median_s": p.seconds, "best_s": p.seconds,
                              "target_s": "error: " + p.error[:40] if p.error else "-"})
