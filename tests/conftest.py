@@ -66,6 +66,11 @@ def cli_in_process(*args, env=None, input=None, timeout=300):
             importlib.invalidate_caches()
 
 
+# output goes to a pipe: no terminal size unless the call gives one (the test session's own COLUMNS/LINES, e.g.
+# from xdist's worker or a Textual test app, would otherwise narrow every table)
+_TERMINAL_ENV = {"COLUMNS": None, "LINES": None}
+
+
 def _invoke(wb_cli, argv, env, input):
     import traceback
     import warnings
@@ -74,7 +79,7 @@ def _invoke(wb_cli, argv, env, input):
 
     code = 0
     shown = warnings.showwarning  # main() points it at its one-line printer; the test session keeps its own
-    with CliRunner().isolation(input=input, env=env) as (out, err, _):
+    with CliRunner().isolation(input=input, env={**_TERMINAL_ENV, **(env or {})}) as (out, err, _):
         with warnings.catch_warnings():
             # a fresh interpreter's filters: each warning once per place, deprecations hidden
             warnings.simplefilter("default")

@@ -162,10 +162,12 @@ def gate_method():
 @pytest.fixture
 def no_training(monkeypatch):
     """Methods that need training find none (fast, no paper dataset built): they answer with their error."""
-    from workbench import training
+    from workbench import datasets, training
     from workbench.methods import TrainingSet
 
     monkeypatch.setattr(training, "training_set", lambda gripper, dataset=None: TrainingSet())
+    # nor is the shipped dataset built on first use behind the screen's back (its CPU slowed the keys under test)
+    monkeypatch.setattr(datasets, "ensure_training_data", lambda progress=None: None)
 
 
 async def test_assess_every_method_gets_a_row_pending_then_filled(tmp_path, gate_method, no_training):
@@ -291,7 +293,8 @@ async def test_zoom_hides_the_table_and_keys_still_reach_the_screen(shapes_dir, 
         path = screen.query_one("#path", Input).value
         table.focus()
         await pilot.press("z")
-        assert screen.has_class("-zoom") and not table.display
+        await wait_until(pilot, lambda: screen.has_class("-zoom"), what="zoomed")
+        assert not table.display
         assert app.focused is not None and app.focused.id == "layers" and app.focused.display
         await pilot.press("z")  # back
         assert not screen.has_class("-zoom") and app.focused is table

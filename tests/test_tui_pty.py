@@ -12,10 +12,10 @@ import pytest
 pexpect = pytest.importorskip("pexpect")
 
 
-def spawn(home, *args):
+def spawn(home, *args, cwd=None):
     env = dict(os.environ, WORKBENCH_HOME=str(home), TERM="xterm-256color", COLUMNS="80", LINES="24")
     return pexpect.spawn(sys.executable, ["-m", "workbench", *args], env=env, dimensions=(24, 80),
-                         encoding="utf-8", codec_errors="replace", timeout=30)
+                         encoding="utf-8", codec_errors="replace", timeout=30, cwd=cwd)
 
 
 def quit_and_check(child) -> str:
@@ -41,7 +41,8 @@ def test_starts_draws_and_quits_cleanly(tmp_path):
 
 
 def test_opens_a_file_and_quits_while_work_runs(tmp_path, shapes_dir):
-    child = spawn(tmp_path / "home", str(shapes_dir / "plate.stl"))
+    # the name as typed in its folder: a long temporary path (xdist's popen-gwN) is cut in the 80-column field
+    child = spawn(tmp_path / "home", "plate.stl", cwd=shapes_dir)
     child.expect("plate.stl")
     child.expect("permeability|first use")  # a method's row, or the training dataset being built for the others
     out = quit_and_check(child)
