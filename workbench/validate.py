@@ -14,7 +14,7 @@ import math
 import statistics
 import time
 
-from . import assess, decisions, openings
+from . import assess, decisions, fits_cache, openings
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .methods import TrainingSet
@@ -25,7 +25,7 @@ def _instantiate(names, fast: bool) -> list:
     methods = assess.instantiate(list(names) if names else None)
     if fast:
         methods = [type(m)(**m.fast_params()) if hasattr(m, "fast_params") else m for m in methods]
-    return methods
+    return [fits_cache.caching(m) for m in methods]  # a run again refits nothing it fitted before
 
 
 def split_objects(objects) -> tuple[TrainingSet, TrainingSet]:
