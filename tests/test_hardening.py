@@ -191,3 +191,126 @@ def test_a_deeply_nested_gripper_toml_is_one_error(fresh_home):
     assert res.exit_code == 0 and "deep.toml" in res.output
     res = _invoke("predict", "--gripper", "deep", "x.stl")
     assert res.exit_code == 2 and "nested too deeply" in res.output
+
+
+# -- no tracebacks ---------------------------------------------------------------------------------------------
+def _one_line_error(res, text):
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
+
+
+def test_a_damaged_database_is_one_line_and_doctor_restores_a_backup(one_object, tmp_path):
+    from workbench import doctor
+
+    assert _invoke("results", "add", "plate", "--dp", "0.4", "--force", "300").exit_code == 0
+    assert _invoke("backup", str(tmp_path / "bk")).exit_code == 0
+    db = one_object / "workbench.db"
+    for name in ("workbench.db-wal", "workbench.db-shm"):
+        (one_object / name).unlink(missing_ok=True)
+    db.write_bytes(db.read_bytes()[:3000])  # truncated
+    for args in (["results", "list"], ["backup", str(tmp_path / "bk2")]):
+        _one_line_error(_invoke(*args), "the workspace database is damaged")
+    res = _invoke("doctor")
+    assert res.exit_code == 1 and "Traceback" not in res.output and "--restore" in res.stdout, res.output
+    db.write_bytes(b"not a database at all" * 100)
+    _one_line_error(_invoke("results", "list"), "run `workbench doctor`")
+    assert not doctor.check()["ok"]
+    res = _invoke("doctor", "--restore", str(tmp_path / "bk"))
+    assert res.exit_code == 0, res.output
+    assert list(one_object.glob("workbench.db.damaged-*")), "the damaged file is kept"
+    listed = json.loads(_invoke("results", "list", "--json").stdout)
+    assert [(r["object"], r["n_attempts"]) for r in listed] == [("plate", 1)]
+
+
+def test_closed_stdin_is_not_a_traceback(fresh_home):
+    res = subprocess.run([sys.executable, "-m", "workbench"], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "WORKBENCH_HOME": str(fresh_home)}, preexec_fn=lambda: os.close(0))
+    assert res.returncode == 2 and "Traceback" not in res.stderr and res.stderr.count("\n") == 1, res.stderr
+
+
+def test_a_binary_objects_csv_is_one_line(fresh_home, shapes_dir, tmp_path):
+    import shutil
+
+    d = tmp_path / "in"
+    d.mkdir()
+    shutil.copy(shapes_dir / "plate.stl", d)
+    (d / "objects.csv").write_bytes(b"\xff\xfe\x00\x01binary")
+    _one_line_error(_invoke("dataset", "import", str(d)), "objects.csv")
+
+
+@pytest.mark.parametrize("name,text", [
+    ("huge.pcd", "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1000000000\nHEIGHT 1\n"
+                 "POINTS 1000000000\nDATA binary\n\x00\x00"),
+    ("huge.ply", "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000\nproperty float x\n"
+                 "property float y\nproperty float z\nend_header\n\x00\x00\x00\x00"),
+    ("ascii.ply", "ply\nformat ascii 1.0\nelement vertex 100000000\nproperty float x\nproperty float y\n"
+                  "property float z\nend_header\n1 2 3\n"),
+])
+def test_a_header_claiming_more_than_the_file_holds_is_refused_before_reading(tmp_path, name, text):
+    from workbench import geometry
+    from workbench.errors import GeometryError
+
+    p = tmp_path / name
+    p.write_bytes(text.encode("latin-1"))
+    with pytest.raises(GeometryError, match="claims"):
+        geometry.load(p)
+
+
+def test_a_missing_texture_is_one_warning_line(tmp_path):
+    import trimesh
+
+    from workbench import geometry
+
+    p = tmp_path / "tex.ply"
+    trimesh.creation.box((50, 50, 10)).export(p, encoding="ascii")
+    p.write_text(p.read_text().replace("format ascii 1.0\n", "format ascii 1.0\ncomment TextureFile gone.png\n", 1))
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom = geometry.load(p)
+    assert len(geom.faces) == 12
+    texts = [str(w.message) for w in caught if "unable to load image" in str(w.message)]
+    assert len(texts) == 1 and "\n" not in texts[0]
+
+
+def test_a_part_in_the_wrong_units_is_refused_before_any_method(fresh_home, tmp_path):
+    import trimesh
+
+    p = tmp_path / "block.stl"
+    trimesh.creation.box((2700, 2900, 50)).export(p)  # a 684-byte STL of a 2.7 x 2.9 m block
+    t0 = time.monotonic()
+    _one_line_error(_invoke("predict", str(p)), "too large to assess")
+    assert time.monotonic() - t0 < 30
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return "\nState:\tZ" not in fh.read()
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_batch_workers_end_with_their_parent(fresh_home, sig):
+    code = textwrap.dedent("""
+        import threading, time
+        from workbench.executor import LocalExecutor
+        ex = LocalExecutor(2)
+        it = ex.map_unordered(time.sleep, [120, 120])
+        threading.Thread(target=lambda: list(it), daemon=True).start()
+        while ex._pool is None or len(ex._pool._processes) < 2:
+            time.sleep(0.05)
+        print(*ex._pool._processes, flush=True)
+        time.sleep(120)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    pids = [int(x) for x in proc.stdout.readline().split()]
+    assert len(pids) == 2 and all(_alive(p) for p in pids)
+    proc.send_signal(sig)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 15
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids)

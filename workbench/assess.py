@@ -176,6 +176,9 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
            grid_params: GridParams | None = None, options: Options = Options()) -> dict:
     """Every method's answer for a part, plus the permeability summary of its default grid."""
     t0 = time.perf_counter()
+    from .guards import check_part
+
+    check_part(geom)  # before any grid or method: a part in the wrong units must not take the machine's memory
     methods = instantiate(methods) if methods is None or isinstance(methods[0], str) else methods
     grids: dict = {}
     get_grid = grid_getter(geom, grids)

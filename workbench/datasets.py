@@ -103,16 +103,21 @@ def generate(shape: str, params: dict):
 
 
 @contextlib.contextmanager
-def build_lock():
+def build_lock(wait: bool = True):
     """The workspace's build lock (an fcntl lock on a file): one dataset build at a time, across processes and
-    threads, so concurrent first uses wait for one build instead of each fitting on what another wrote so far."""
+    threads, so concurrent first uses wait for one build instead of each fitting on what another wrote so far.
+    Yields True when held; with `wait=False`, yields False at once if a build holds it."""
     import fcntl
 
     path = workspace.home() / BUILD_LOCK
     with open(path, "a+b") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
@@ -338,8 +343,13 @@ def import_dir(directory, name: str | None = None, results_csv=None, store: Stor
 
 
 def _read_objects_csv(path: Path) -> dict:
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.DictReader(fh, strict=True))
+    except UnicodeDecodeError:
+        raise WorkbenchError(f"{path}: not a UTF-8 text CSV file") from None
+    except csv.Error as exc:
+        raise WorkbenchError(f"{path}: malformed CSV: {exc}") from None
     if rows and "file" not in rows[0]:
         raise WorkbenchError(f"{path}: needs a 'file' column")
     return {r["file"]: {k: (v or "").strip() for k, v in r.items() if k} for r in rows}

@@ -9,14 +9,12 @@ from pathlib import Path
 
 from . import workspace
 from .errors import WorkbenchError
+from .store import DB_NAME, DatabaseDamaged, damaged_message
 
 
 def check(repair: bool = False, progress=None) -> dict:
     """Database integrity and foreign keys, missing or corrupt geometry files (rebuilt from their recipe when the
     object was generated), unreadable or orphaned cache files and left-over temporary files."""
-    from .geometry import file_hash
-    from .store import Store
-
     home = workspace.home()
     # repairable: how many of the problems --repair would try to fix (for the hint after a plain check)
     report = {"workspace": str(home), "problems": [], "repaired": [], "repairable": 0, "ok": True}
@@ -27,10 +25,27 @@ def check(repair: bool = False, progress=None) -> dict:
         if fixed:
             report["repaired"].append(fixed)
 
+    try:
+        _check_store(repair, progress, problem, report)
+    except (sqlite3.DatabaseError, DatabaseDamaged) as exc:  # doctor reports the damage it exists for
+        text = str(exc) if isinstance(exc, DatabaseDamaged) else damaged_message(exc, home / DB_NAME)
+        problem(f"{text.replace('; run `workbench doctor`', '')}: restore it from a backup with `workbench doctor "
+                "--restore BACKUP_DIR` (a folder `workbench backup` wrote; the damaged file is kept beside it)",
+                repairable=False)
+    _check_files(home, repair, problem)
+    report["ok"] = not report["problems"] or len(report["repaired"]) == len(report["problems"])
+    return report
+
+
+def _check_store(repair, progress, problem, report) -> None:
+    from .geometry import file_hash
+    from .store import Store
+
     with Store() as st:
         integrity = st.conn.execute("PRAGMA integrity_check").fetchone()[0]
         if integrity != "ok":
-            problem(f"database integrity: {integrity}", repairable=False)
+            problem(f"the workspace database is damaged (integrity check: {integrity}): restore it from a backup "
+                    "with `workbench doctor --restore BACKUP_DIR`", repairable=False)
         for row in st.conn.execute("PRAGMA foreign_key_check").fetchall():
             problem(f"foreign key: row {row[1]} of table {row[0]} refers to a missing {row[2]}", repairable=False)
         objects = st.list_objects()
@@ -64,8 +79,34 @@ def check(repair: bool = False, progress=None) -> dict:
                     report["problems"].append(f"dataset {state['dataset']!r}: cannot finish the build: {exc}")
             problem(f"dataset {state['dataset']!r} is only partly built ({state['present']} of {state['expected']} "
                     "objects, a build was stopped part-way): --repair finishes it", fixed)
+        _unreferenced(st, repair, problem)
         if repair:
             st.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+
+
+def _unreferenced(st, repair: bool, problem) -> None:
+    """Geometry files no object refers to (a killed import's copies). Inside a write transaction, so no other
+    writer is between writing a file and the row that refers to it while the files are listed or removed."""
+    gdir = st.root / "geometry"
+    if not gdir.is_dir():
+        return
+    with st.transaction() as c:
+        referenced = {r[0] for r in c.execute("SELECT geometry_file FROM objects").fetchall()}
+        stray = [p for p in gdir.rglob("*") if p.is_file() and not p.name.startswith(".tmp-")
+                 and p.relative_to(st.root).as_posix() not in referenced]
+        if not stray:
+            return
+        size_mb = sum(p.stat().st_size for p in stray) / 1e6
+        fixed = None
+        if repair:
+            for p in stray:
+                p.unlink(missing_ok=True)
+            fixed = f"removed {len(stray)} unreferenced geometry file(s) ({size_mb:.1f} MB)"
+        problem(f"{len(stray)} geometry file(s) ({size_mb:.1f} MB) in {gdir} belong to no object (left by a stopped "
+                f"import or a deleted dataset), e.g. {stray[0].name}", fixed)
+
+
+def _check_files(home: Path, repair: bool, problem) -> None:
     cache_dir = home / "cache"
     for p in cache_dir.rglob("*") if cache_dir.exists() else []:
         if p.is_file() and p.suffix == ".tmp":
@@ -80,8 +121,12 @@ def check(repair: bool = False, progress=None) -> dict:
                 problem(f"unreadable cache file {p}", _unlink(p) if repair else None)
     for p in (home / "geometry").rglob(".tmp-*") if (home / "geometry").exists() else []:
         problem(f"left-over temporary file {p}", _unlink(p) if repair else None)
-    report["ok"] = not report["problems"] or len(report["repaired"]) == len(report["problems"])
-    return report
+    from . import datasets
+
+    with datasets.build_lock(wait=False) as free:
+        # a build's temporary meshes: left-overs only while no build is running
+        for p in sorted((home / "tmp").glob("*.stl")) if free and (home / "tmp").is_dir() else []:
+            problem(f"left-over temporary file {p}", _unlink(p) if repair else None)
 
 
 def _unlink(p: Path) -> str:
@@ -109,11 +154,57 @@ def _rebuild(obj: dict, path: Path) -> str | None:
     return f"rebuilt {path} from its recipe"
 
 
+def restore(backup_dir: str | Path) -> dict:
+    """Put a backup's database (and the geometry and gripper files the workspace lacks) in place of a damaged
+    one. The backup's database must pass its integrity check; the workspace's own database is kept beside it as
+    workbench.db.damaged-TIME, never deleted."""
+    import time
+
+    home = workspace.home()
+    src = Path(backup_dir)
+    db = src / DB_NAME
+    if not (src / "backup.json").is_file() or not db.is_file():
+        raise WorkbenchError(f"{src}: not a folder written by `workbench backup` (no backup.json and {DB_NAME})")
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            ok = con.execute("PRAGMA integrity_check").fetchone()[0]
+            files = [r[0] for r in con.execute("SELECT geometry_file FROM objects").fetchall()]
+        finally:
+            con.close()
+    except sqlite3.DatabaseError as exc:
+        raise WorkbenchError(f"{db}: the backup's database is damaged too: {exc}") from None
+    if ok != "ok":
+        raise WorkbenchError(f"{db}: the backup's database fails its integrity check: {ok}")
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    kept = None
+    for suffix in ("", "-wal", "-shm"):
+        cur = home / f"{DB_NAME}{suffix}"
+        if cur.exists():
+            dest = home / f"{DB_NAME}{suffix}.damaged-{stamp}"
+            cur.replace(dest)
+            kept = kept or dest
+    tmp = home / f".{DB_NAME}.restore.tmp"
+    shutil.copyfile(db, tmp)
+    tmp.replace(home / DB_NAME)
+    copied = 0
+    for rel in files:
+        s, d = src / rel, home / rel
+        if s.is_file() and not d.exists():
+            d.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(s, d)
+            copied += 1
+    for g in (src / "grippers").glob("*.toml") if (src / "grippers").is_dir() else []:
+        if not (home / "grippers" / g.name).exists():
+            (home / "grippers").mkdir(exist_ok=True)
+            shutil.copy2(g, home / "grippers" / g.name)
+    return {"restored_from": str(src), "objects": len(files), "geometry_files": copied,
+            "damaged_kept_as": str(kept) if kept else None}
+
+
 def backup(out: str | Path) -> dict:
     """A consistent copy of the workspace while others write: SQLite's online backup of the database (a
     snapshot at one transaction boundary), then the geometry files it refers to and the gripper files."""
-    from .store import DB_NAME
-
     home = workspace.home()
     out = Path(out)
     if out.resolve().is_relative_to(home.resolve()):  # a copy inside the workspace would copy itself next time

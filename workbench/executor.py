@@ -102,7 +102,7 @@ class LocalExecutor(Executor):
             fork = (self.start == "fork" or (self.start == "auto" and threading.active_count() == 1)) \
                 and "fork" in mp.get_all_start_methods()
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork" if fork else "spawn"),
-                                             initializer=_ignore_sigint if fork else None)
+                                             initializer=_worker_init, initargs=(os.getpid(), fork))
         return self._pool
 
     def map_unordered(self, fn, items):
@@ -125,6 +125,31 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+
+PARENT_POLL_S = 0.5
+
+
+def _worker_init(parent_pid: int, forked: bool) -> None:
+    if forked:
+        _ignore_sigint()
+    _die_with_parent(parent_pid)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """In each worker: end this process when the parent is gone (SIGTERM or SIGKILL of `predict DIR --jobs N`
+    leaves no worker running on; the resource tracker then ends with its last user). A daemon thread polls the
+    parent's pid, since a killed parent runs no clean-up of its own."""
+    import threading
+    import time
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(PARENT_POLL_S)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 class _ChunkCall:

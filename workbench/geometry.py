@@ -177,6 +177,15 @@ def scale_to_mm(geom: Geometry, units: str) -> Geometry:
     return geom
 
 
+_READER_NOTES: dict[str, list[str]] = {}
+
+
+def note_reader(path, message: str) -> None:
+    """A reader's library said something while reading `path` (e.g. trimesh's "unable to load image"): `read`
+    shows it as one warning line, without the library's traceback."""
+    _READER_NOTES.setdefault(str(path), []).append(message)
+
+
 def read(path: str | Path, tolerance_mm: float | None = None) -> Geometry:
     """The file as its reader returns it (the file's numbers, all bodies, the file's axes), not yet validated."""
     import inspect
@@ -214,6 +223,8 @@ def read(path: str | Path, tolerance_mm: float | None = None) -> Geometry:
     except Exception as exc:  # a reader library's own error is the file's problem, not ours
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GeometryError(path, f"cannot read as .{ext}: {msg[:200]}") from None
+    for note in _READER_NOTES.pop(str(path), []):  # a library's log noise: one line each
+        warnings.warn(note, InputWarning, stacklevel=2)
     geom.source = str(path)
     return geom
 

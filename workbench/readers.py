@@ -8,22 +8,55 @@ glTF/GLB through trimesh, and any of the mesh formats inside a `.zip`. What a re
 from __future__ import annotations
 
 import io
+import logging
 import re
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from .errors import GeometryError
-from .geometry import Geometry
+from .geometry import Geometry, note_reader
 from .hookspecs import hookimpl
 
 
+class _Collect(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record):
+        msg = record.getMessage().strip()
+        if msg not in self.messages:
+            self.messages.append(msg)
+
+
+_trimesh_log_lock = threading.Lock()
+
+
+
 def _trimesh_load(path: Path, ext: str):
+    """trimesh's load, with what it logs (e.g. "unable to load image!" and its traceback for a PLY whose texture
+    is missing) turned into one warning line per message instead of a traceback on stderr."""
     import trimesh
 
     with open(path, "rb") as fh:
         data = fh.read()
-    return trimesh.load(io.BytesIO(data), file_type=ext, force=None, process=False)
+    log = logging.getLogger("trimesh")
+    handler = _Collect()
+    with _trimesh_log_lock:
+        old = log.propagate
+        log.addHandler(handler)
+        log.propagate = False
+        try:
+            obj = trimesh.load(io.BytesIO(data), file_type=ext, force=None, process=False)
+        finally:
+            log.removeHandler(handler)
+            log.propagate = old
+    if handler.messages:  # geometry.load silences readers' own warnings; it shows these notes as one line each
+        for m in handler.messages:
+            note_reader(path, f"{path}: the reader said: {m.rstrip('!')} (ignored)")
+    return obj
 
 
 def _scene_meshes(scene) -> list[tuple[str, object]]:
@@ -122,18 +155,99 @@ def _check_stl(path: Path) -> str:
     return "binary"
 
 
+# the least bytes one element of a declared count takes in a file: a header that claims more than the file can hold
+# is refused before any reader allocates for it (a 113-byte PCD claiming 10^9 points grew past 8.8 GB)
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _ply_header_check(path: Path, head: bytes, size: int) -> None:
+    end = head.find(b"end_header")
+    if end < 0:
+        if len(head) >= 65536:
+            raise GeometryError(path, "PLY header has no end_header in its first 64 KiB")
+        raise GeometryError(path, "not a PLY file (no end_header)")
+    lines = head[:end].decode("latin-1").splitlines()
+    fmt = next((ln.split()[1] for ln in lines if ln.startswith("format ") and len(ln.split()) > 1), "")
+    body = size - end - len(b"end_header")
+    counts: list[list] = []  # [element, count, least bytes per element in binary, properties]
+    for ln in lines:
+        parts = ln.split()
+        if parts[:1] == ["element"] and len(parts) >= 3:
+            try:
+                n = int(parts[2])
+            except ValueError:
+                raise GeometryError(path, f"PLY header: element count {parts[2]!r} is not a number") from None
+            if n < 0:
+                raise GeometryError(path, f"PLY header: negative element count {n}")
+            counts.append([parts[1], n, 0, 0])
+        elif parts[:1] == ["property"] and counts and len(parts) >= 2:
+            # a list takes at least its own count; a scalar its type's size
+            counts[-1][2] += _PLY_SIZES.get(parts[2] if parts[1] == "list" and len(parts) >= 3 else parts[1], 1)
+            counts[-1][3] += 1
+    # an ASCII value takes at least 2 bytes (a digit and a separator)
+    need = sum(n * (per if fmt.startswith("binary") else 2 * props) for _, n, per, props in counts)
+    if need > body:
+        claims = ", ".join(f"{n} {e}" for e, n, _, _ in counts)
+        raise GeometryError(path, f"PLY header claims more data than the file holds ({claims} need at least {need} "
+                                  f"bytes, the file has {max(body, 0)} after its header)")
+
+
 def read_ply(path: Path) -> Geometry:
+    size = path.stat().st_size
     with open(path, "rb") as fh:
-        if not fh.read(3) == b"ply":
-            raise GeometryError(path, "not a PLY file (no 'ply' header)")
+        head = fh.read(65536)
+    if not head[:3] == b"ply":
+        raise GeometryError(path, "not a PLY file (no 'ply' header)")
+    _ply_header_check(path, head, size)
     return _to_geometry(_trimesh_load(path, "ply"), path, mesh_only=False)
 
 
+def _pcd_header_check(path: Path, head: bytes, size: int) -> None:
+    """POINTS (or WIDTH x HEIGHT) against the file's size: each point takes at least SIZE x COUNT bytes in a
+    binary file, 2 bytes per field in an ASCII one."""
+    fields: dict[str, list[str]] = {}
+    data_at = None
+    for m in re.finditer(rb"^[ \t]*([A-Z]+)[ \t]*([^\n]*)$", head, flags=re.M):
+        key = m.group(1).decode("ascii")
+        fields.setdefault(key, m.group(2).decode("latin-1").split())
+        if key == "DATA":
+            data_at = m.end()
+            break
+    if data_at is None:
+        raise GeometryError(path, "not a PCD file (no DATA line in its header)")
+
+    def ints(key, default=None):
+        try:
+            return [int(v) for v in fields[key]] if key in fields else default
+        except ValueError:
+            raise GeometryError(path, f"PCD header: {key} {' '.join(fields[key])!r} is not whole numbers") from None
+
+    points = (ints("POINTS") or [None])[0]
+    if points is None:
+        w, h = (ints("WIDTH") or [0])[0], (ints("HEIGHT") or [1])[0]
+        points = w * h
+    if points < 0:
+        raise GeometryError(path, f"PCD header: negative point count {points}")
+    sizes = ints("SIZE", [4] * max(1, len(fields.get("FIELDS", ["x", "y", "z"]))))
+    counts = ints("COUNT", [1] * len(sizes))
+    kind = (fields.get("DATA") or ["ascii"])[0].lower()
+    per = sum(s * c for s, c in zip(sizes, counts)) if kind == "binary" else 2 * max(1, sum(counts))
+    if kind == "binary_compressed":
+        per = 0  # compressed: the size says nothing about the count; open3d checks the sizes it decodes
+    body = size - data_at
+    if per and points * per > body:
+        raise GeometryError(path, f"PCD header claims {points} points ({points * per} bytes at least), the file has "
+                                  f"{max(body, 0)} bytes of data")
+
+
 def read_pcd(path: Path) -> Geometry:
+    size = path.stat().st_size
     with open(path, "rb") as fh:
-        head = fh.read(2048)
+        head = fh.read(8192)
     if b"DATA" not in head or (b"FIELDS" not in head and b"VERSION" not in head):
         raise GeometryError(path, "not a PCD file (no PCD header)")
+    _pcd_header_check(path, head, size)
     import open3d as o3d  # slow import: only here
 
     pcd = o3d.io.read_point_cloud(str(path), format="pcd")

@@ -134,6 +134,19 @@ MIGRATIONS: list[tuple[int, str]] = [
 SCHEMA_VERSION = MIGRATIONS[-1][0]
 
 
+class DatabaseDamaged(WorkbenchError):
+    """The workspace database file cannot be read as a database (corrupt, truncated, not SQLite)."""
+
+
+def damaged_message(exc: Exception, path=None) -> str:
+    """One line for an sqlite3 error: a busy database is not a damaged one."""
+    text = str(exc) or type(exc).__name__
+    if isinstance(exc, sqlite3.OperationalError) and ("locked" in text or "busy" in text):
+        return f"the workspace database is busy ({text}): another workbench holds it; try again"
+    where = f" ({path})" if path else ""
+    return f"the workspace database is damaged{where}: {text}; run `workbench doctor`"
+
+
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
@@ -167,13 +180,18 @@ class Store:
         self._lock = threading.RLock()
         self._depth = 0  # nesting of transaction()
         self._new_geometry: list[str] = []  # geometry files written inside the open transaction
-        self.conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
-        self.conn.row_factory = sqlite3.Row
-        self.conn.execute("PRAGMA journal_mode=WAL")
-        self.conn.execute("PRAGMA synchronous=FULL")
-        self.conn.execute("PRAGMA foreign_keys=ON")
-        self.conn.execute("PRAGMA busy_timeout=30000")
-        self._migrate()
+        self.conn = None
+        try:
+            self.conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
+            self.conn.row_factory = sqlite3.Row
+            self.conn.execute("PRAGMA journal_mode=WAL")
+            self.conn.execute("PRAGMA synchronous=FULL")
+            self.conn.execute("PRAGMA foreign_keys=ON")
+            self.conn.execute("PRAGMA busy_timeout=30000")
+            self._migrate()
+        except sqlite3.DatabaseError as exc:  # not a database, or a truncated one: one line, never a traceback
+            self.close()
+            raise DatabaseDamaged(damaged_message(exc, self.path)) from None
 
     # -- plumbing ------------------------------------------------------------------------------------------
     def __enter__(self) -> "Store":

@@ -60,7 +60,19 @@ def fail(message: str) -> None:
     sys.exit(2)
 
 
+def _std_streams() -> None:
+    """A closed stdin/stdout/stderr (`workbench 0<&-`) is the null device: nothing to read, nothing shown."""
+    import os
+
+    for name, mode in (("stdin", "r"), ("stdout", "w"), ("stderr", "w")):
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, mode))
+
+
 def main(argv=None) -> None:
+    import sqlite3
+
+    _std_streams()
     warnings.showwarning = _show_warning
     try:
         _load_commands()
@@ -81,3 +93,11 @@ def main(argv=None) -> None:
     except KeyboardInterrupt:
         click.echo("workbench: interrupted", err=True)
         sys.exit(130)
+    except sqlite3.DatabaseError as exc:  # a query on a damaged file, wherever it ran
+        from ..store import damaged_message
+
+        fail(damaged_message(exc))
+    except RecursionError:
+        fail("an input file is nested too deeply to read")
+    except UnicodeDecodeError as exc:
+        fail(f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})")

@@ -9,11 +9,25 @@ from .common import echo_json, json_option
 
 @click.command()
 @click.option("--repair", is_flag=True, help="Repair what can be repaired safely.")
+@click.option("--restore", "restore_dir", type=click.Path(file_okay=False, exists=True), default=None,
+              help="Replace a damaged database with the one of a `workbench backup` folder (the damaged file is "
+                   "kept beside it).")
 @json_option
-def doctor(repair, as_json):
-    """Check the workspace: database integrity, geometry files, caches."""
+def doctor(repair, restore_dir, as_json):
+    """Check the workspace: database integrity, partial dataset builds, geometry files (missing, corrupt or
+    unreferenced), caches."""
     from .. import doctor as doctor_mod
     from ..progress import rich_progress
+
+    if restore_dir:
+        out = doctor_mod.restore(restore_dir)
+        if as_json:
+            echo_json(out)
+        else:
+            click.echo(f"restored the database from {out['restored_from']} ({out['objects']} objects, "
+                       f"{out['geometry_files']} geometry files copied); the damaged one is kept as "
+                       f"{out['damaged_kept_as']}")
+        return
 
     with rich_progress("checking", enabled=None if not as_json else False) as progress:
         rep = doctor_mod.check(repair, progress)

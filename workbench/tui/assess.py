@@ -325,6 +325,9 @@ class AssessScreen(WorkbenchScreen):
                 store = self._store
             else:
                 geom, noted = geometry.load_noting(p, units)
+                from ..guards import check_part
+
+                check_part(geom, str(p))  # the CLI's size guard, before any method
                 for w in noted:  # "probably in metres", a sparse cloud, NaN points: the CLI's stderr lines
                     self.app.call_from_thread(self.notify, w, severity="warning", timeout=10)
                 store = GridStore(geom)
