@@ -314,3 +314,73 @@ def test_batch_workers_end_with_their_parent(fresh_home, sig):
     while any(_alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not any(_alive(p) for p in pids)
+
+
+# -- lossless CSV round trips -----------------------------------------------------------------------------------
+def test_names_with_newlines_quotes_and_hash_survive_export_and_import(one_object, tmp_path):
+    from workbench.store import Store
+
+    with Store() as st:
+        st.add_object("mine", "#3 part", one_object / "geometry" / next(
+            p.relative_to(one_object / "geometry") for p in (one_object / "geometry").rglob("*.stl")))
+        st.add_attempts("#3 part", "default", [(0.4, 250.0)], operator='ann\n"the" operator, b', dataset="mine")
+        st.add_attempts("plate", "default", [(0.3, 120.0), (0.4, 170.0)], operator="bo", dataset="mine")
+    out = tmp_path / "res.csv"
+    assert _invoke("results", "export", "--out", str(out)).exit_code == 0
+    with Store() as st:
+        before = sorted((a["object"], a["dp_bar"], a["force_n"], a["operator"], a["timestamp"])
+                        for a in st.all_attempts())
+        for name in ("#3 part", "plate"):
+            st.delete_results(name, "default", "mine")
+    res = _invoke("results", "import", str(out))
+    assert res.exit_code == 0, res.output
+    with Store() as st:
+        after = sorted((a["object"], a["dp_bar"], a["force_n"], a["operator"], a["timestamp"])
+                       for a in st.all_attempts())
+    assert after == before and len(after) == 3
+
+
+@pytest.mark.parametrize("body,message", [
+    ('object,dp_bar,force_n\nplate,0.2,10\n"plate,0.3,20\n', "line 3: malformed CSV row"),
+    ('object,dp_bar,force_n\nplate,0.2,10\n"pl"ate,0.3,20\n', "line 3: malformed CSV row"),
+    ("object,dp_bar,force_n\nplate,0.2,10\nplate,0.3,20,5\n", "line 3: 4 values for 3 columns"),
+])
+def test_a_malformed_row_is_refused_with_its_line(one_object, tmp_path, body, message):
+    p = tmp_path / "bad.csv"
+    p.write_text(body)
+    _one_line_error(_invoke("results", "import", str(p)), message)
+
+
+def test_comments_only_before_the_header(tmp_path):
+    from workbench.results import read_results_csv
+
+    p = tmp_path / "r.csv"
+    p.write_text("# measured today\nobject,dp,force\n#3,0.2,10\n\nplate,0.3,20\n")
+    rows = read_results_csv(p)
+    assert [(r["object"], r["line"]) for r in rows] == [("#3", 3), ("plate", 5)]
+
+
+
+def _fields():
+    from hypothesis import strategies as st
+
+    return st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12).map(
+        str.strip)
+
+
+def test_csv_round_trip_of_arbitrary_text_property(tmp_path):
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from workbench.results import CSV_COLUMNS, read_results_csv, write_csv
+
+    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(st.fixed_dictionaries({c: _fields() for c in CSV_COLUMNS}), min_size=1, max_size=5))
+    def round_trip(rows):
+        p = tmp_path / "rt.csv"
+        write_csv(p, CSV_COLUMNS, rows)
+        back = [{k: v for k, v in r.items() if k != "line"} for r in read_results_csv(p)]
+        kept = [r for r in rows if any(v for v in r.values())]  # an all-empty row is a blank line
+        assert back == kept
+
+    round_trip()

@@ -21,6 +21,7 @@ from pathlib import Path
 from . import workspace
 from .errors import GeometryError, WorkbenchError
 from .methods import TrainingSet
+from .results import CSV_COLUMNS, write_csv
 from .store import PAPER_DATASET, SPLITS, Store
 
 SHIPPED_DIR = Path(__file__).resolve().parent / "manifests"
@@ -406,10 +407,7 @@ def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper:
         o["geometry"] = str(dest)
         obj_rows.append({"file": dest.name, "name": o["name"], "category": o["category"], "split": o["split"],
                          "notes": o["notes"]})
-    with open(out / OBJECTS_CSV, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, ["file", "name", "category", "split", "notes"])
-        w.writeheader()
-        w.writerows(obj_rows)
+    write_csv(out / OBJECTS_CSV, ["file", "name", "category", "split", "notes"], obj_rows)
     write_results_csv(out / RESULTS_CSV, store, dataset=name)
     summary["out_dir"] = str(out)
     (out / DATASET_JSON).write_text(json.dumps(summary, indent=2, ensure_ascii=False), encoding="utf-8")
@@ -446,9 +444,5 @@ def write_results_csv(path, store: Store, dataset: str | None = None, object: st
             rows.append({"object": r["object"], "dataset": r["dataset"], "gripper": r["gripper"], "dp_bar": "",
                          "force_n": "", "c_combined": repr(r["c_direct"]), "operator": "",
                          "timestamp": r["updated"], "source": r["direct_source"] or "direct"})
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, ["object", "dataset", "gripper", "dp_bar", "force_n", "dp_reached_bar", "c_combined",
-                                "operator", "timestamp", "source"], restval="")
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(path, CSV_COLUMNS, rows)
     return len(rows)

@@ -66,28 +66,67 @@ def fit_c_combined(dp_bar, force_n, a_tmax_mm2: float) -> FitResult:
 #   operator    who measured (optional; default: --operator or the login name)
 #   timestamp   when (optional ISO 8601; default: now) - kept so an exported file re-imports unchanged
 #   source      where a direct C_combined comes from (optional; e.g. "paper"; default: "direct")
-# Blank lines and lines starting with '#' are skipped. Row numbers in messages are the file's line numbers.
+# Fields follow RFC 4180: a field holding a comma, a quote or a newline is quoted (exports quote every field), so
+# any text round-trips. Lines starting with '#' before the header line are comments; after it every line is data
+# (an object named "#3" is a row, never a comment). Blank lines are skipped. A malformed row (an unterminated
+# quote, a stray quote, too many values) is refused with its line number; line numbers are the file's.
 
 CSV_ALIASES = {"dp": "dp_bar", "force": "force_n", "reached": "dp_reached_bar", "c": "c_combined", "name": "object"}
-CSV_COLUMNS = ("object", "dataset", "gripper", "dp_bar", "force_n", "dp_reached_bar", "c_combined", "operator", "timestamp", "source")
+CSV_COLUMNS = ("object", "dataset", "gripper", "dp_bar", "force_n", "dp_reached_bar", "c_combined", "operator",
+               "timestamp", "source")
 
 
-def read_results_csv(path) -> list[dict]:
-    """Rows of a results CSV as dicts with a `line` number; values are kept as text for the caller to check."""
+def write_csv(path, columns, rows) -> None:
+    """Rows (dicts) as a CSV every reader here reads back unchanged: every data field quoted (a name starting
+    with '#', holding a comma, quote or newline stays one field); the header's plain column names are not."""
+    import csv
+
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(columns) + "\r\n")
+        csv.DictWriter(fh, list(columns), restval="", quoting=csv.QUOTE_ALL).writerows(rows)
+
+
+def csv_records(path):
+    """(line number, values) of each non-blank record of a CSV file, with the '#' comment lines before its
+    header left out; a malformed record raises a WorkbenchError with its line."""
     import csv
     from pathlib import Path
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise WorkbenchError(f"{path}: cannot read: {exc}") from None
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+        fh = open(path, newline="", encoding="utf-8-sig")
+    except OSError as exc:
+        raise WorkbenchError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    with fh:
+        reader = csv.reader(fh, strict=True)
+        header_seen = False
+        line = 1
+        while True:
+            try:
+                values = next(reader)
+            except StopIteration:
+                return
+            except UnicodeDecodeError:
+                raise WorkbenchError(f"{path}: not UTF-8 text (near line {reader.line_num + 1})") from None
+            except csv.Error as exc:
+                raise WorkbenchError(f"{path}: line {line}: malformed CSV row: {exc}") from None
+            start, line = line, reader.line_num + 1
+            if not values or all(not v.strip() for v in values):
+                continue
+            if not header_seen and values[0].lstrip().startswith("#"):
+                continue
+            header_seen = True
+            yield start, values
+
+
+def read_results_csv(path) -> list[dict]:
+    """Rows of a results CSV as dicts with a `line` number; values are kept as text for the caller to check."""
+    records = csv_records(path)
+    first = next(records, None)
+    if first is None:
         raise WorkbenchError(f"{path}: no header line")
-    header_line, header = lines[0]
-    reader = csv.reader([header])
-    cols = [CSV_ALIASES.get(c.strip().lower(), c.strip().lower()) for c in next(reader)]
+    header_line, header = first
+    cols = [CSV_ALIASES.get(c.strip().lower(), c.strip().lower()) for c in header]
     unknown = [c for c in cols if c not in CSV_COLUMNS]
     if unknown:
         raise WorkbenchError(f"{path}: line {header_line}: unknown column(s) {', '.join(unknown)} "
@@ -95,11 +134,10 @@ def read_results_csv(path) -> list[dict]:
     if not ({"dp_bar", "force_n"} <= set(cols) or "c_combined" in cols):
         raise WorkbenchError(f"{path}: needs columns dp_bar and force_n, or c_combined")
     out = []
-    for number, ln in lines[1:]:
-        values = next(csv.reader([ln]))
+    for number, values in records:
         if len(values) > len(cols):
-            raise WorkbenchError(f"{path}: row {number}: {len(values)} values for {len(cols)} columns")
-        row = {c: (values[i].strip() if i < len(values) else "") for i, c in enumerate(cols)}
+            raise WorkbenchError(f"{path}: line {number}: {len(values)} values for {len(cols)} columns")
+        row = dict(zip(cols, [v.strip() for v in values] + [""] * (len(cols) - len(values))))
         row["line"] = number
         out.append(row)
     return out

@@ -538,24 +538,48 @@ class Store:
 
     @staticmethod
     def _unstored(c, attempts: list) -> list:
-        """The attempts not already stored (see `add_entries`), in their order; inside the caller's transaction."""
-        stored: dict = {}
+        """The attempts not already stored (see `add_entries`), in their order; inside the caller's transaction.
+        Stored attempts are indexed by value (and by value, time and operator), so a file of n rows onto m stored
+        ones takes O(n + m), not O(n m)."""
+        from collections import defaultdict, deque
+
+        exact: dict = defaultdict(deque)  # (oid, gripper, dp, f, ts, op) -> stored ids, oldest first
+        by_value: dict = defaultdict(list)  # (oid, gripper, dp, f) -> [(id, ts, op)], oldest first
         for oid, gname in {(a[0], a[1].name) for a in attempts}:
-            stored[(oid, gname)] = [tuple(r) for r in c.execute(
-                "SELECT id, dp_bar, force_n, timestamp, operator FROM attempts WHERE object_id = ? AND gripper = ?",
-                (oid, gname)).fetchall()]
+            for sid, sdp, sf, sts, sop in c.execute(
+                    "SELECT id, dp_bar, force_n, timestamp, operator FROM attempts WHERE object_id = ? AND gripper = ?"
+                    " ORDER BY id", (oid, gname)).fetchall():
+                exact[(oid, gname, sdp, sf, sts, sop)].append(sid)
+                by_value[(oid, gname, sdp, sf)].append((sid, sts, sop))
         used: set = set()
+        start: dict = defaultdict(int)  # per value: the candidates before it are all used
         keep = [True] * len(attempts)
         # rows that name their timestamp and operator are matched first, so a vaguer row cannot take their match
         order = sorted(range(len(attempts)), key=lambda i: (attempts[i][5] is None) + (attempts[i][6] is None))
         for i in order:
             oid, g, dp, f, _, ts, op = attempts[i][:7]
-            for sid, sdp, sf, sts, sop in stored[(oid, g.name)]:
-                if (sid not in used and sdp == dp and sf == f and (ts is None or ts == sts)
-                        and (op is None or op == sop)):
-                    used.add(sid)
-                    keep[i] = False
-                    break
+            match = None
+            if ts is not None and op is not None:
+                q = exact.get((oid, g.name, dp, f, ts, op))
+                while q:
+                    sid = q.popleft()
+                    if sid not in used:
+                        match = sid
+                        break
+            else:
+                key = (oid, g.name, dp, f)
+                cands = by_value.get(key, ())
+                k = start[key]
+                while k < len(cands) and cands[k][0] in used:
+                    k += 1
+                start[key] = k
+                for sid, sts, sop in cands[k:]:
+                    if sid not in used and (ts is None or ts == sts) and (op is None or op == sop):
+                        match = sid
+                        break
+            if match is not None:
+                used.add(match)
+                keep[i] = False
         return [a for a, k in zip(attempts, keep) if k]
 
     def _refit(self, c, object_id: int, gripper_name: str, a_tmax_mm2) -> FitResult | None:

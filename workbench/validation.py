@@ -52,12 +52,14 @@ def attempt(dp_bar, force_n, gripper, where: str = "") -> tuple[float, float]:
     held is a 0 N attempt, a real measurement) and below FORCE_FACTOR x Δp_max·A_tmax."""
     dp = as_float(dp_bar, "Δp", where, "bar")
     force = as_float(force_n, "force", where, "N")
+    top = max_force_n(gripper)
+    if MIN_DP_BAR <= dp <= gripper.dp_max_bar and 0 <= force < top:
+        return dp, force  # the common case, without building a message
     if not MIN_DP_BAR <= dp <= gripper.dp_max_bar:
         raise WorkbenchError(f"{_at(where)}Δp = {dp:g} bar is outside [{MIN_DP_BAR:g}, {gripper.dp_max_bar:g}] bar, "
                              f"the range of gripper {gripper.name!r}")
     if force < 0:
         raise WorkbenchError(f"{_at(where)}force = {force:g} N must be >= 0")
-    top = max_force_n(gripper)
     if force >= top:
         raise WorkbenchError(f"{_at(where)}force = {force:g} N is not physical for gripper {gripper.name!r}: it must "
                              f"stay below {FORCE_FACTOR:g} x Δp_max·A_tmax = {top:.4g} N (a unit slip?)")

@@ -11,7 +11,8 @@ from .common import echo_json, fmt, json_option
 CSV_HELP = """CSV layout (header line required, columns in any order, case-insensitive):
 object, gripper (optional here: they default to OBJECT and --gripper), dp_bar (alias dp) and force_n (alias
 force) for a raw attempt, or c_combined (alias c) for a directly known value; optional dataset, operator,
-timestamp, source. Lines starting with # are skipped. An attempt already stored (same dp and force, and the
+timestamp, source. Quote a field holding a comma, a quote or a newline (exports quote every field). Lines
+starting with # before the header line are comments; after it every line is data. An attempt already stored (same dp and force, and the
 same timestamp and operator when the row gives them) is skipped and counted, so a file imports once."""
 
 
