@@ -310,12 +310,13 @@ def test_export_refuses_a_folder_that_is_not_empty(fresh_home, lab_dir, tmp_path
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
     (out / "notes.txt").unlink()
     assert cli("dataset", "export", "lab", "--out", out, env=env).returncode == 0  # an empty folder is fine
-    (out / "stale.stl").write_bytes(b"x")  # as if an earlier export of another dataset had written it ...
-    with open(out / "objects.csv", "a") as fh:  # ... and listed it
+    (out / "stale.stl").write_bytes(b"x")  # a file of someone else's ...
+    with open(out / "objects.csv", "a") as fh:  # ... planted in the export's objects.csv: never deleted by it
         fh.write("stale.stl,stale,,,\n")
     with Store() as st:
         st.delete_object("square60", "lab")
     r = cli("dataset", "export", "lab", "--out", out, "--force", env=env)
     assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["cloud.xyz", "dataset.json", "objects.csv", "plate.stl",
-                                                      "results.csv"]
+    # the earlier export's own files (its marker lists them) are replaced, square60's is gone, the planted one stays
+    assert sorted(p.name for p in out.iterdir()) == [".workbench-export", "cloud.xyz", "dataset.json", "objects.csv",
+                                                      "plate.stl", "results.csv", "stale.stl"]

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -384,3 +385,69 @@ def test_csv_round_trip_of_arbitrary_text_property(tmp_path):
         assert back == kept
 
     round_trip()
+
+
+# -- stay inside the workspace ---------------------------------------------------------------------------------
+def test_an_import_never_follows_a_symlink(fresh_home, shapes_dir, tmp_path):
+    import shutil
+
+    from workbench import datasets
+
+    outside = tmp_path / "outside.stl"
+    shutil.copy(shapes_dir / "square60.stl", outside)
+    d = tmp_path / "in"
+    d.mkdir()
+    shutil.copy(shapes_dir / "plate.stl", d)
+    (d / "linked.stl").symlink_to(outside)
+    out = datasets.import_dir(d)
+    assert out["imported"] == ["plate"]
+    assert any("symbolic link" in s["error"] and s["file"].endswith("linked.stl") for s in out["skipped"])
+    (d / "results.csv").symlink_to(tmp_path / "elsewhere.csv")
+    with pytest.raises(Exception, match="symbolic link"):
+        datasets.import_dir(d, name="again")
+
+
+def test_export_force_needs_its_own_marker_and_is_all_or_nothing(one_object, tmp_path, monkeypatch):
+    from workbench import datasets
+    from workbench.errors import WorkbenchError
+    from workbench.store import Store
+
+    foreign = tmp_path / "docs"
+    foreign.mkdir()
+    (foreign / "objects.csv").write_text("file,name\nthesis.txt,x\n")
+    (foreign / "thesis.txt").write_text("years of work")
+    with pytest.raises(WorkbenchError, match="no .workbench-export marker"):
+        datasets.export_dataset("mine", foreign, force=True)
+    assert (foreign / "thesis.txt").read_text() == "years of work"
+
+    def dies(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    real = datasets.write_results_csv
+    monkeypatch.setattr(datasets, "write_results_csv", dies)
+    with pytest.raises(OSError):
+        datasets.export_dataset("mine", tmp_path / "new")
+    assert not (tmp_path / "new").exists() and not list(tmp_path.glob(".new.export-*"))
+    monkeypatch.setattr(datasets, "write_results_csv", real)
+    long_name = "n" * 5000
+    with Store() as st:
+        st.add_object("mine", long_name, next((one_object / "geometry").rglob("*.stl")))
+    out = datasets.export_dataset("mine", tmp_path / "new")
+    assert all(len(Path(o["geometry"]).name) < 120 for o in out["objects"])
+    back = datasets.import_dir(tmp_path / "new", name="back")
+    assert sorted(back["imported"]) == sorted([long_name, "plate"])
+
+
+def test_doctor_finds_and_removes_unreferenced_geometry(one_object):
+    from workbench import doctor
+    from workbench.geometry import load
+
+    stray = one_object / "geometry" / "zz" / ("f" * 64 + ".stl")
+    stray.parent.mkdir(parents=True)
+    stray.write_bytes(b"x" * 1000)  # as a killed import's copy
+    rep = doctor.check()
+    assert not rep["ok"] and any("belong to no object" in p for p in rep["problems"])
+    rep = doctor.check(repair=True)
+    assert rep["ok"] and not stray.exists()
+    kept = list((one_object / "geometry").rglob("*.stl"))
+    assert len(kept) == 1 and len(load(kept[0]).faces) > 0

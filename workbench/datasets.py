@@ -265,8 +265,16 @@ def training_set(gripper, dataset: str | None = None, progress=None) -> Training
         return st.training_objects(gripper, dataset)
 
 
+MAX_STEM = 80  # file names stay well under every file system's 255 bytes, whatever the object's name
+
+
 def _safe_file_name(name: str) -> str:
     s = re.sub(r"[^\w.+-]+", "_", name, flags=re.UNICODE).strip("._")
+    if len(s.encode("utf-8")) > MAX_STEM:  # a long name keeps its start and a hash of the whole, so it stays unique
+        import hashlib
+
+        digest = hashlib.sha256(name.encode("utf-8")).hexdigest()[:10]
+        s = s.encode("utf-8")[:MAX_STEM].decode("utf-8", "ignore").rstrip("._") + "-" + digest
     return s or "object"
 
 
@@ -287,6 +295,9 @@ def import_dir(directory, name: str | None = None, results_csv=None, store: Stor
     d = Path(directory)
     if not d.is_dir():
         raise WorkbenchError(f"{d}: not a directory")
+    for meta_file in (OBJECTS_CSV, RESULTS_CSV, DATASET_JSON):
+        if (d / meta_file).is_symlink():
+            raise WorkbenchError(f"{d / meta_file}: is a symbolic link; an import never follows one out of its folder")
     dsname = name or d.resolve().name
     meta = _read_objects_csv(d / OBJECTS_CSV) if (d / OBJECTS_CSV).is_file() else {}
     res_path = Path(results_csv) if results_csv else (d / RESULTS_CSV if (d / RESULTS_CSV).is_file() else None)
@@ -295,9 +306,14 @@ def import_dir(directory, name: str | None = None, results_csv=None, store: Stor
     formats = get_manager().formats()
     # the files an export writes next to the geometry are read (or ignored), never imported as objects
     skip_paths = {p.resolve() for p in (res_path, d / OBJECTS_CSV, d / DATASET_JSON) if p is not None}
-    files = [p for p in sorted(d.iterdir()) if p.is_file() and not p.name.startswith(".")
-             and p.resolve() not in skip_paths]
+    entries = [p for p in sorted(d.iterdir()) if not p.name.startswith(".")]
     loaded, skipped = [], []
+    # a symbolic link is never followed: an import reads only the folder's own files (a link to /etc/shadow, or
+    # to a folder elsewhere, is reported and left alone)
+    for p in entries:
+        if p.is_symlink():
+            skipped.append({"file": str(p), "error": "a symbolic link: not followed (copy the file into the folder)"})
+    files = [p for p in entries if not p.is_symlink() and p.is_file() and p.resolve() not in skip_paths]
     for i, p in enumerate(files):
         if progress:
             progress(i, len(files), p.name)
@@ -375,9 +391,9 @@ def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper:
                    force: bool = False) -> dict:
     """A dataset's objects with their geometry paths; with `out_dir`, a self-contained folder that
     `import_dir` reads back: the geometry files, objects.csv, results.csv (every attempt and direct value of
-    every gripper) and dataset.json. A folder that is not empty is refused (as `workbench backup` does) unless
-    `force`, which first removes the files of the export already there (those its objects.csv names, and the
-    three metadata files); any other file stays."""
+    every gripper) and dataset.json, all or nothing (written to a temporary folder, then renamed). A folder that
+    is not empty is refused (as `workbench backup` does) unless `force` and it holds an earlier export's marker
+    file: then only the files that marker lists are replaced; any other file stays."""
     if store is None:
         with Store() as st:
             return export_dataset(name, out_dir, st, gripper, force)
@@ -387,13 +403,54 @@ def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper:
     import shutil
 
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise WorkbenchError(f"{out}: exists and is not a folder")
+    old = None
     if out.is_dir() and any(out.iterdir()):
         if not force:
             raise WorkbenchError(f"{out}: exists and is not empty (give --force to replace an export there)")
-        _remove_export(out)
-    out.mkdir(parents=True, exist_ok=True)
+        old = _export_marker(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # everything is written to a temporary folder beside `out` first: a failure leaves no half export behind
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.export-"))
+    try:
+        written = _write_export(summary, tmp, out, store, name)
+        if old is None:
+            if out.is_dir():
+                out.rmdir()  # empty
+            os.rename(tmp, out)
+        else:
+            for f in old:  # only what the earlier export wrote (its marker says), never what a CSV there names
+                (out / f).unlink(missing_ok=True)
+            for f in written:
+                os.replace(tmp / f, out / f)
+            os.replace(tmp / EXPORT_MARKER, out / EXPORT_MARKER)  # last: the folder is this export's now
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    summary["out_dir"] = str(out)
+    return summary
+
+
+EXPORT_MARKER = ".workbench-export"
+
+
+def _export_marker(out: Path) -> list[str]:
+    """The files an earlier export wrote in `out`, from its marker; a folder without one is not replaced."""
+    marker = out / EXPORT_MARKER
+    if marker.is_symlink() or not marker.is_file():
+        raise WorkbenchError(f"{out}: not a folder `workbench dataset export` wrote (no {EXPORT_MARKER} marker): "
+                             "--force replaces only an earlier export; choose an empty or new folder")
+    try:
+        files = json.loads(marker.read_text(encoding="utf-8"))["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise WorkbenchError(f"{marker}: unreadable export marker; remove the folder's export yourself") from None
+    # bare file names of this folder only, never a path elsewhere
+    return [f for f in files if isinstance(f, str) and Path(f).name == f and f not in ("", ".", "..")]
+
+
+def _write_export(summary: dict, tmp: Path, out: Path, store: Store, name: str) -> list[str]:
+    import shutil
+
     used: set[str] = set()
     obj_rows = []
     for o in summary["objects"]:
@@ -402,30 +459,18 @@ def export_dataset(name: str, out_dir=None, store: Store | None = None, gripper:
         while stem.lower() in used:
             stem, k = f"{base}-{k}", k + 1
         used.add(stem.lower())
-        dest = out / f"{stem}{Path(o['geometry']).suffix}"
-        shutil.copyfile(o["geometry"], dest)
-        o["geometry"] = str(dest)
-        obj_rows.append({"file": dest.name, "name": o["name"], "category": o["category"], "split": o["split"],
+        fname = f"{stem}{Path(o['geometry']).suffix}"
+        shutil.copyfile(o["geometry"], tmp / fname)
+        o["geometry"] = str(out / fname)
+        obj_rows.append({"file": fname, "name": o["name"], "category": o["category"], "split": o["split"],
                          "notes": o["notes"]})
-    write_csv(out / OBJECTS_CSV, ["file", "name", "category", "split", "notes"], obj_rows)
-    write_results_csv(out / RESULTS_CSV, store, dataset=name)
+    write_csv(tmp / OBJECTS_CSV, ["file", "name", "category", "split", "notes"], obj_rows)
+    write_results_csv(tmp / RESULTS_CSV, store, dataset=name)
     summary["out_dir"] = str(out)
-    (out / DATASET_JSON).write_text(json.dumps(summary, indent=2, ensure_ascii=False), encoding="utf-8")
-    return summary
-
-
-def _remove_export(out: Path) -> None:
-    """The files an earlier export wrote in `out` (so a forced export leaves no stale geometry behind)."""
-    old = []
-    if (out / OBJECTS_CSV).is_file():
-        try:
-            old = list(_read_objects_csv(out / OBJECTS_CSV))
-        except (OSError, UnicodeDecodeError, WorkbenchError, csv.Error):
-            old = []
-    for f in [*old, OBJECTS_CSV, RESULTS_CSV, DATASET_JSON]:
-        p = out / f
-        if Path(f).name == f and p.is_file():  # a bare file name of this folder, never a path elsewhere
-            p.unlink()
+    (tmp / DATASET_JSON).write_text(json.dumps(summary, indent=2, ensure_ascii=False), encoding="utf-8")
+    written = [r["file"] for r in obj_rows] + [OBJECTS_CSV, RESULTS_CSV, DATASET_JSON]
+    (tmp / EXPORT_MARKER).write_text(json.dumps({"files": written}, indent=2), encoding="utf-8")
+    return written
 
 
 def write_results_csv(path, store: Store, dataset: str | None = None, object: str | None = None,
