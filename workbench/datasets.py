@@ -63,6 +63,8 @@ def load_manifest(name: str) -> dict:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise WorkbenchError(f"{path}: cannot read manifest: {exc}") from None
+    except RecursionError:
+        raise WorkbenchError(f"{path}: cannot read manifest: nested too deeply") from None
     where = str(path)
     for key in ("name", "objects"):
         if key not in data:

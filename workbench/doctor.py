@@ -91,7 +91,7 @@ def _unreferenced(st, repair: bool, problem) -> None:
     if not gdir.is_dir():
         return
     with st.transaction() as c:
-        referenced = {r[0] for r in c.execute("SELECT geometry_file FROM objects").fetchall()}
+        referenced = set(_geometry_files(c))
         stray = [p for p in gdir.rglob("*") if p.is_file() and not p.name.startswith(".tmp-")
                  and p.relative_to(st.root).as_posix() not in referenced]
         if not stray:
@@ -102,8 +102,8 @@ def _unreferenced(st, repair: bool, problem) -> None:
             for p in stray:
                 p.unlink(missing_ok=True)
             fixed = f"removed {len(stray)} unreferenced geometry file(s) ({size_mb:.1f} MB)"
-        problem(f"{len(stray)} geometry file(s) ({size_mb:.1f} MB) in {gdir} belong to no object (left by a stopped "
-                f"import or a deleted dataset), e.g. {stray[0].name}", fixed)
+        problem(f"{len(stray)} geometry file(s) ({size_mb:.1f} MB) in {gdir} belong to no object or assessment (left "
+                f"by a stopped import or a deleted dataset), e.g. {stray[0].name}", fixed)
 
 
 def _check_files(home: Path, repair: bool, problem) -> None:
@@ -169,7 +169,8 @@ def restore(backup_dir: str | Path) -> dict:
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         try:
             ok = con.execute("PRAGMA integrity_check").fetchone()[0]
-            files = [r[0] for r in con.execute("SELECT geometry_file FROM objects").fetchall()]
+            n_objects = con.execute("SELECT COUNT(*) FROM objects").fetchone()[0]
+            files = _geometry_files(con)
         finally:
             con.close()
     except sqlite3.DatabaseError as exc:
@@ -187,19 +188,35 @@ def restore(backup_dir: str | Path) -> dict:
     tmp = home / f".{DB_NAME}.restore.tmp"
     shutil.copyfile(db, tmp)
     tmp.replace(home / DB_NAME)
-    copied = 0
-    for rel in files:
-        s, d = src / rel, home / rel
-        if s.is_file() and not d.exists():
-            d.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(s, d)
-            copied += 1
+    copied = _copy_missing(files, src, home)
     for g in (src / "grippers").glob("*.toml") if (src / "grippers").is_dir() else []:
         if not (home / "grippers" / g.name).exists():
             (home / "grippers").mkdir(exist_ok=True)
             shutil.copy2(g, home / "grippers" / g.name)
-    return {"restored_from": str(src), "objects": len(files), "geometry_files": copied,
+    return {"restored_from": str(src), "objects": n_objects, "geometry_files": copied,
             "damaged_kept_as": str(kept) if kept else None}
+
+
+def _geometry_files(con) -> list[str]:
+    """Every geometry file (relative to the workspace) a database refers to: its objects' and, once the
+    assessments table exists, the copies of assessed parts."""
+    files = [r[0] for r in con.execute("SELECT geometry_file FROM objects").fetchall()]
+    if con.execute("SELECT 1 FROM sqlite_master WHERE name = 'assessments'").fetchone():
+        files += [r[0] for r in con.execute("SELECT DISTINCT geometry_file FROM assessments "
+                                            "WHERE geometry_file IS NOT NULL").fetchall()]
+    return files
+
+
+def _copy_missing(files, src: Path, dst: Path) -> int:
+    """Copy the geometry files (paths relative to the workspace) that `dst` lacks; returns how many."""
+    copied = 0
+    for rel in files:
+        s, d = src / rel, dst / rel
+        if s.is_file() and not d.exists():
+            d.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(s, d)
+            copied += 1
+    return copied
 
 
 def backup(out: str | Path) -> dict:
@@ -218,21 +235,11 @@ def backup(out: str | Path) -> dict:
         src.backup(dst)
     finally:
         src.close()
-    files = [r[0] for r in dst.execute("SELECT geometry_file FROM objects").fetchall()]
-    n_objects = len(files)
-    if dst.execute("SELECT 1 FROM sqlite_master WHERE name = 'assessments'").fetchone():
-        # the copies of assessed parts, so a restored history still reopens them
-        files += [r[0] for r in dst.execute("SELECT DISTINCT geometry_file FROM assessments "
-                                            "WHERE geometry_file IS NOT NULL").fetchall()]
+    n_objects = dst.execute("SELECT COUNT(*) FROM objects").fetchone()[0]
+    files = _geometry_files(dst)  # the copies of assessed parts too, so a restored history still reopens them
     n_attempts = dst.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
     dst.close()
-    copied = 0
-    for rel in files:
-        s, d = home / rel, out / rel
-        if s.exists() and not d.exists():
-            d.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(s, d)
-            copied += 1
+    copied = _copy_missing(files, home, out)
     if (home / "grippers").exists():
         shutil.copytree(home / "grippers", out / "grippers", dirs_exist_ok=True)
     manifest = {"source": str(home), "objects": n_objects, "geometry_files": copied, "attempts": n_attempts}
