@@ -442,6 +442,12 @@ def test_doctor_finds_and_removes_unreferenced_geometry(one_object):
     from workbench import doctor
     from workbench.geometry import load
 
+    from workbench.store import Store
+
+    with Store() as st:  # an assessed part's copy is referenced by its assessment: never removed
+        st.add_assessment({"source": "predict", "file": "lid.stl", "file_name": "lid.stl", "geometry_hash": "h",
+                           "gripper": "default", "calibration": "c", "versions": "{}"}, [],
+                          geometry_path=tmp_lid(one_object))
     stray = one_object / "geometry" / "zz" / ("f" * 64 + ".stl")
     stray.parent.mkdir(parents=True)
     stray.write_bytes(b"x" * 1000)  # as a killed import's copy
@@ -450,4 +456,12 @@ def test_doctor_finds_and_removes_unreferenced_geometry(one_object):
     rep = doctor.check(repair=True)
     assert rep["ok"] and not stray.exists()
     kept = list((one_object / "geometry").rglob("*.stl"))
-    assert len(kept) == 1 and len(load(kept[0]).faces) > 0
+    assert len(kept) == 2 and all(len(load(k).faces) > 0 for k in kept)
+
+
+def tmp_lid(home):
+    import trimesh
+
+    p = home / "lid.stl"
+    trimesh.creation.box((70, 70, 5)).export(p)
+    return p
