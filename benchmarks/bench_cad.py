@@ -133,7 +133,7 @@ def main(step: str | None) -> None:
         return assess.assess(geometry.load(small, check_pose=False), g, meths)
 
     def all_poses():
-        return poses.assess_poses(small, g, meths)
+        return assess.assess_poses(small, g, meths)
 
     c0 = cpu_seconds()
     b1, m1, _ = timeit(single, repeat=3)

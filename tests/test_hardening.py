@@ -80,7 +80,7 @@ def test_a_killed_build_is_never_used_and_doctor_finishes_it(fresh_home, shapes_
     with pytest.raises(WorkbenchError, match=f"only partly built \\({have} of {n} objects\\)"):
         training.training_set(g)
     # a prediction refuses rather than answering from the partial set
-    res = _invoke("predict", str(shapes_dir / "plate.stl"), "-m", "cpd")
+    res = _invoke("predict", str(shapes_dir / "plate.stl"), "-m", "cpd", "--json")  # JSON: no table width folds it
     assert res.exit_code == 2 and "partly built" in res.output
     listed = {r["name"]: r for r in json.loads(_invoke("dataset", "list", "--json").output)}
     assert listed["mine"]["partial"] and not listed["mine"]["built"] and listed["mine"]["expected_objects"] == n

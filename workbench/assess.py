@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import statistics
 import threading
 import time
 from dataclasses import dataclass
@@ -242,14 +243,14 @@ def predict_path(job: dict) -> dict:
 
 
 def _predict_poses_job(job: dict) -> dict:
-    """A batch item with --poses: every resting pose of the part (`poses.assess_poses`)."""
+    """A batch item with --poses: every resting pose of the part (`assess_poses`)."""
     from . import gripper as gripper_mod
     from . import poses
 
     try:
         g = gripper_mod.get(job.get("gripper", "default"))
         read = {k: job.get(k) for k in ("units", "body", "tolerance_mm")}
-        return poses.assess_poses(job["file"], g, job.get("methods") or None, job.get("dp_bar"), read,
+        return assess_poses(job["file"], g, job.get("methods") or None, job.get("dp_bar"), read,
                                   Options(job.get("gate", True), job.get("conservative", False)))
     except WorkbenchError as exc:
         return {"file": job["file"], "error": str(exc)}
@@ -261,3 +262,52 @@ def list_parts(directory) -> list[str]:
 
     exts = set(get_manager().formats())
     return sorted(str(p) for p in Path(directory).iterdir() if p.is_file() and p.suffix.lower().lstrip(".") in exts)
+
+
+# --- every resting pose (poses.py only knows poses: assessing them lives here, beside `assess`) ------------------------------------------------------------------------------------------
+
+def assess_poses(path, gripper, methods, dp_bar=None, read: dict | None = None, options=None, progress=None) -> dict:
+    """Each resting pose of the part above POSES_MIN_PROBABILITY assessed by every method, most likely first, and
+    the index of the best (most methods graspable, then the highest median C)."""
+    import time
+    import warnings
+
+    from . import geometry
+    from .poses import POSES_MIN_PROBABILITY, apply, footprint_mm, resting_poses
+
+    t0 = time.perf_counter()
+    read = dict(read or {})
+    read.pop("approach", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom = geometry.load(path, read.get("units"), approach="+z", body=read.get("body"),
+                             tolerance_mm=read.get("tolerance_mm"), check_pose=False)
+        notes: list[str] = []
+        found = [p for p in resting_poses(geom, notes) if p.probability >= POSES_MIN_PROBABILITY]
+    noted = [str(w.message) for w in caught] + notes
+    rows = []
+    options = options or Options()
+    for i, pose in enumerate(found):
+        if progress:
+            progress(i, len(found), f"pose {pose.name}")
+        posed = apply(geom, pose)
+        res = assess(posed, gripper, methods, dp_bar, options=options)
+        rows.append({"pose": pose.to_dict(), "face_up_mm": list(footprint_mm(geom, pose)), "grid": res["grid"],
+                     "predictions": {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
+                                     for k, v in res["predictions"].items()}})
+    if progress:
+        progress(len(found), len(found), "done")
+    return {"file": str(path), "gripper": gripper.name, "units": dict(geom.units), "min_probability":
+            POSES_MIN_PROBABILITY, "poses": rows, "best": _best_pose(rows), "warnings": noted,
+            "seconds": time.perf_counter() - t0}
+
+
+def _best_pose(rows: list[dict]) -> int | None:
+    scored = []
+    for i, r in enumerate(rows):
+        answered = [p for p in r["predictions"].values() if not p.get("error") and p.get("graspable") is not None]
+        if answered:  # a classifier (permeability) answers yes/no without a C
+            cs = [p["c_combined"] for p in answered if p.get("c_combined") is not None]
+            n_yes = sum(bool(p["graspable"]) for p in answered)
+            scored.append((n_yes, statistics.median(cs) if cs else -1.0, -i))
+    return -max(scored)[2] if scored else None

@@ -125,16 +125,17 @@ def resolve(geom, approach: str | None = "+z") -> Pose:
 
 def apply(geom, pose: Pose):
     """The geometry as the gripper meets it in `pose` (a copy; the identity returns `geom` itself)."""
-    from .geometry import Geometry
+    import dataclasses
 
     if pose.is_identity:
         geom.pose = pose.to_dict()
         return geom
-    out = Geometry(vertices=geom.vertices @ pose.matrix.T, faces=geom.faces, source=geom.source,
-                   content_hash=(hashlib.sha256(f"{geom.content_hash}|pose={pose.key()}".encode()).hexdigest()
-                                 if geom.content_hash else ""),
-                   meta=dict(geom.meta), units=dict(geom.units), pose=pose.to_dict())
-    return out
+    # a copy of the same dataclass: poses works on geometry without importing its module (no import cycle)
+    return dataclasses.replace(
+        geom, vertices=geom.vertices @ pose.matrix.T,
+        content_hash=(hashlib.sha256(f"{geom.content_hash}|pose={pose.key()}".encode()).hexdigest()
+                      if geom.content_hash else ""),
+        meta=dict(geom.meta), units=dict(geom.units), pose=pose.to_dict())
 
 
 # --- resting poses ---------------------------------------------------------------------------------------------
@@ -359,51 +360,3 @@ def check_upward_face(geom) -> str | None:
     return (f"{geom.source}: as given (+z up) the part is {long_:.0f} × {short:.0f} mm seen from the gripper and "
             f"{height:.0f} mm high; it most likely rests {b_long:.0f} × {b_short:.0f} mm face up "
             f"(probability {best.probability:.0%}): {use} assesses it as it lies on a table")
-
-
-# --- every resting pose ------------------------------------------------------------------------------------------
-
-def assess_poses(path, gripper, methods, dp_bar=None, read: dict | None = None, options=None, progress=None) -> dict:
-    """Each resting pose of the part above POSES_MIN_PROBABILITY assessed by every method, most likely first, and
-    the index of the best (most methods graspable, then the highest median C)."""
-    import time
-    import warnings
-
-    from . import assess, geometry
-
-    t0 = time.perf_counter()
-    read = dict(read or {})
-    read.pop("approach", None)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        geom = geometry.load(path, read.get("units"), approach="+z", body=read.get("body"),
-                             tolerance_mm=read.get("tolerance_mm"), check_pose=False)
-        notes: list[str] = []
-        found = [p for p in resting_poses(geom, notes) if p.probability >= POSES_MIN_PROBABILITY]
-    noted = [str(w.message) for w in caught] + notes
-    rows = []
-    options = options or assess.Options()
-    for i, pose in enumerate(found):
-        if progress:
-            progress(i, len(found), f"pose {pose.name}")
-        posed = apply(geom, pose)
-        res = assess.assess(posed, gripper, methods, dp_bar, options=options)
-        rows.append({"pose": pose.to_dict(), "face_up_mm": list(footprint_mm(geom, pose)), "grid": res["grid"],
-                     "predictions": {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
-                                     for k, v in res["predictions"].items()}})
-    if progress:
-        progress(len(found), len(found), "done")
-    return {"file": str(path), "gripper": gripper.name, "units": dict(geom.units), "min_probability":
-            POSES_MIN_PROBABILITY, "poses": rows, "best": _best(rows), "warnings": noted,
-            "seconds": time.perf_counter() - t0}
-
-
-def _best(rows: list[dict]) -> int | None:
-    scored = []
-    for i, r in enumerate(rows):
-        answered = [p for p in r["predictions"].values() if not p.get("error") and p.get("graspable") is not None]
-        if answered:  # a classifier (permeability) answers yes/no without a C
-            cs = [p["c_combined"] for p in answered if p.get("c_combined") is not None]
-            n_yes = sum(bool(p["graspable"]) for p in answered)
-            scored.append((n_yes, float(np.median(cs)) if cs else -1.0, -i))
-    return -max(scored)[2] if scored else None

@@ -8,7 +8,7 @@ from .common import echo_json, fmt
 
 
 def predict_poses(files, g, meths, dp_bar, read, as_json, options) -> None:
-    from .. import poses
+    from .. import assess
     from ..errors import WorkbenchError
     from ..progress import rich_progress
 
@@ -16,7 +16,7 @@ def predict_poses(files, g, meths, dp_bar, read, as_json, options) -> None:
     for path in files:
         try:
             with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
-                res = poses.assess_poses(path, g, meths, dp_bar, read, options, progress)
+                res = assess.assess_poses(path, g, meths, dp_bar, read, options, progress)
         except WorkbenchError as exc:
             failed += 1
             click.echo(f"workbench: error: {exc}", err=True)
