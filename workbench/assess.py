@@ -166,9 +166,29 @@ def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=
         pred = finish(pred, gripper, porous, options, op)
     except Exception as exc:  # noqa: BLE001 - reported as this method's error
         msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
-        pred = Prediction(method.name, None, gripper.dp_max_bar if dp_bar is None else dp_bar, None, None,
-                          error=msg)
+        dp = gripper.dp_max_bar if dp_bar is None else dp_bar
+        pred = _gated_instead(method.name, dp, gripper, get_grid, options, msg) or Prediction(
+            method.name, None, dp, None, None, error=msg)
     pred.seconds = time.perf_counter() - t0
+    return pred
+
+
+def _gated_instead(name: str, dp_bar: float, gripper, get_grid, options: Options, error: str):
+    """A method that failed on a part the gate closes answers as every other method does there (C = 0, reject),
+    with its failure kept in the gate's details: a tiny part is not "error" for one method and "no" for the next."""
+    if not options.gate:
+        return None
+    try:
+        porous = get_grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm)
+    except Exception:  # noqa: BLE001 - no grid: the method's own error stands
+        return None
+    if porous <= gripper.gate_max_porous_permeability:
+        return None
+    pred = Prediction(name, 0.0, dp_bar, 0.0, False, details={"gate": {
+        "passed": False, "s_a_permeability_porous": float(porous), "max": gripper.gate_max_porous_permeability,
+        "ungated_c_combined": None, "ungated_error": error}})
+    pred.interval = [0.0, 0.0] if name in gripper.intervals else None
+    pred.decision = decisions.decide(0.0, pred.interval, gripper.threshold_c, True)
     return pred
 
 

@@ -29,8 +29,11 @@ from .partopts import part_options
 @click.option("--no-record", is_flag=True, help="Do not store the assessments in the workspace's history.")
 @click.option("--report-dir", type=click.Path(file_okay=False), default=None,
               help="Write each part's HTML report into this folder, with an index.html.")
+@click.option("--strict", is_flag=True, help="A units warning (the file is probably in other units) is an error.")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
+              help="Write one line per part (recommendation, decision, C, interval, required Δp) to this CSV.")
 def predict(files, gripper_name, methods, dp_bar, units, approach, body, tolerance_mm, all_poses, as_json, jobs,
-            executor, scheduler, gate, conservative, no_record, report_dir):
+            executor, scheduler, gate, conservative, no_record, report_dir, strict, csv_path):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
@@ -49,7 +52,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
     read = {"units": units, "approach": approach, "body": body, "tolerance_mm": tolerance_mm}
-    batch = any(Path(f).is_dir() for f in files) or jobs or executor or scheduler
+    batch = any(Path(f).is_dir() for f in files) or jobs or executor or scheduler or csv_path
     if all_poses and not batch:
         from . import posetable
 
@@ -58,7 +61,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
     if batch:
         try:
             _batch(files, g, list(methods), dp_bar, {**read, "poses": all_poses}, as_json, jobs, executor,
-                   scheduler, options, rec)
+                   scheduler, options, rec, strict, csv_path)
         finally:
             _finish(rec)
         return
@@ -68,6 +71,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
             geom, noted = geometry.load_noting(path, **read)
             for w in noted:  # still on stderr for a person, and in the JSON (as in a batch's lines)
                 click.echo(f"workbench: warning: {w}", err=True)
+            _refuse_if_strict(noted, strict)
             with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
                 res = assess.assess(geom, g, meths, dp_bar, progress=progress, options=options)
             if noted:
@@ -94,21 +98,34 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
         raise SystemExit(2)
 
 
-def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, options, rec) -> None:
+def _refuse_if_strict(noted, strict: bool) -> None:
+    from ..errors import WorkbenchError
+    from ..recommendation import is_units_warning
+
+    units = [w for w in noted if is_units_warning(w)]
+    if strict and units:
+        raise WorkbenchError(f"{units[0]} (--strict: a units warning is an error)")
+
+
+def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, options, rec, strict=False,
+           csv_path=None) -> None:
     import json
     import sys
     from pathlib import Path
 
     from .. import assess
+    from ..errors import WorkbenchError
     from ..executor import TaskError, get_executor
     from ..methods import _jsonable
     from ..progress import rich_progress
 
-    parts = []
-    for p in paths:
-        parts.extend(assess.list_parts(p) if Path(p).is_dir() else [p])
+    from .parttable import batch_row, parts_and_skipped, print_batch, write_csv
+
+    parts, skipped = parts_and_skipped(paths)
+    if not as_json:
+        for path, why in skipped:
+            click.echo(f"workbench: skipped {path}: {why}", err=True)
     if not parts:
-        from ..errors import WorkbenchError
         from ..plugins import get_manager
 
         exts = ", ".join(f".{e}" for e in sorted(get_manager().formats()))
@@ -122,6 +139,11 @@ def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, 
         for done, (i, res) in enumerate(ex.map_unordered(assess.predict_path, jobs_list), 1):
             if isinstance(res, TaskError):
                 res = {"file": parts[i], "error": res.error}
+            if strict and "error" not in res:
+                try:
+                    _refuse_if_strict(res.get("warnings") or [], strict)
+                except WorkbenchError as exc:
+                    res = {"file": res["file"], "error": str(exc), "warnings": res.get("warnings")}
             if "error" in res:
                 failed += 1
                 if not as_json:
@@ -133,15 +155,18 @@ def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, 
             if as_json:
                 sys.stdout.write(json.dumps(_jsonable(res)) + "\n")
                 sys.stdout.flush()
-            else:
-                rows.append(res)
+            rows.append(res)
             progress(done, len(parts), Path(parts[i]).name)
+    table = [batch_row(res, g) for res in sorted(rows, key=lambda r: r["file"])]
+    if csv_path:
+        write_csv(table, csv_path)
     if not as_json:
         from .posetable import print_poses
 
         for res in sorted(rows, key=lambda r: r["file"]):
-            if "error" not in res:
-                (print_poses if "poses" in res else _print_table)(res, g)
+            if "error" not in res and "poses" in res:
+                print_poses(res, g)
+        print_batch(table, g, skipped)
     if failed:
         raise SystemExit(2)
 
@@ -158,48 +183,12 @@ def _no_answer(res: dict) -> bool:
     return bool(preds) and all((p.get("error") if isinstance(p, dict) else p.error) for p in preds)
 
 
-def _note(p) -> str:
-    """One short line per method: the gate if it closed, else the method's own `summary`, else a number."""
-    gate = p["details"].get("gate")
-    if gate and not gate["passed"]:
-        return "gated: " + (gate.get("reason") or f"porous area {gate['s_a_permeability_porous']:.0%} open")
-    if gate and gate.get("leak"):
-        return str(gate["leak"])
-    if p["details"].get("summary"):
-        return str(p["details"]["summary"])
-    for k, v in p["details"].items():
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and k != "interval_level":
-            return f"{k}={fmt(v)}"
-    return ""
+def _print_table(res, g, mass_kg=None, safety=2.0) -> None:
+    """The recommendation first, then every method (the printing lives in parttable)."""
+    from .parttable import print_part
 
-
-def _print_table(res, g) -> None:
-    from rich.table import Table
-
+    print_part(res, g, mass_kg, safety)
     from .common import console
-
-    s = res["grid"]
-    dp = next((p["dp_bar"] for p in res["predictions"].values()), g.dp_max_bar)
-    t = Table(title=f"{res['file']} · {g.name} · Δp {dp:g} bar · {res['seconds']:.2f} s", title_justify="left")
-    for col in ("method", "C", "interval", "force N", "graspable", "note", "s"):
-        t.add_column(col, justify="left" if col in ("method", "note") else "right",
-                     overflow="fold" if col == "note" else "ellipsis")
-    for name, p in res["predictions"].items():
-        if p["error"]:
-            t.add_row(name, "-", "-", "-", "[red]error[/]", f"[red]{p['error']}[/]", fmt(p["seconds"], ".2f"))
-            continue
-        grasp = {True: "[green]yes[/]", False: "[red]no[/]", None: "-"}[p["graspable"]]
-        iv = p.get("interval")
-        t.add_row(name, fmt(p["c_combined"]), f"{iv[0]:.2f}–{iv[1]:.2f}" if iv else "-", fmt(p["force_n"], ".1f"),
-                  grasp, _note(p), fmt(p["seconds"], ".2f"))
-    console().print(t)
-    console().print(f"permeable: {s['s_a_permeability']:.1%} of the {g.diameter_mm:g} mm disc, "
-                    f"{s['s_a_permeability_porous']:.1%} of the {g.porous_diameter_mm:g} mm porous area "
-                    f"({s['n_perm']}/{s['n_total']} cells of {s['d_grid_mm']:g} mm)")
-    if res.get("openings"):
-        from ..openings import summary
-
-        console().print(f"openings: {summary(res['openings'])}")
     from .partopts import read_note
 
     console().print(read_note(res))
