@@ -36,8 +36,8 @@ def test_the_recommendation_is_the_answered_method_with_the_narrowest_validated_
     r = rec.recommend(result, g)
     assert r["method"] == "b"  # c is narrower but failed; d has no validated interval
     assert r["decision"] == "grasp" and r["c_combined"] == 0.25
-    assert r["reason"] == ("b: narrowest validated interval (±0.12, leave-one-out on 31 objects); "
-                           "seal over 98% of the rim; 1 of 2 other methods agree.")
+    assert r["reason"] == ("b: best leave-one-out interval (±0.12); "
+                           "seal over 98% of the rim; 1 of 2 others agree.")
     assert rec.recommend({"predictions": {"d": pred("d", 0.2)}}, g) is None
 
 
@@ -88,7 +88,7 @@ def test_predict_table_starts_with_the_recommendation(cli, shapes_dir):
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert lines[1].startswith("recommended: acs · ")
-    assert "acs: narrowest validated interval" in lines[2]
+    assert "acs: best leave-one-out interval" in lines[2]
     assert "interval" in r.stdout and "★ acs" in r.stdout
 
 

@@ -50,8 +50,7 @@ def recommend(result: dict, gripper) -> dict | None:
     if rec is None:
         return None
     rec = dict(rec)
-    if not rec.get("reason"):
-        rec["reason"] = reason(rec["method"], result, gripper)
+    rec["reason"] = reason(rec["method"], result, gripper, rec.get("reason"))
     return rec
 
 
@@ -84,19 +83,21 @@ def _phrases(details: dict) -> list[str]:
     return out
 
 
-def reason(name: str, result: dict, gripper) -> str:
-    """One sentence: why this method, what it measured, and how many of the others agree with its decision."""
+def reason(name: str, result: dict, gripper, why: str | None = None) -> str:
+    """One sentence: why this method (the core's words when it gave them), what it measured, and how many of the
+    other methods agree with its decision."""
     preds = result.get("predictions") or {}
     p = preds.get(name)
     iv = (gripper.intervals or {}).get(name) or {}
-    why = (f"{name}: narrowest validated interval (±{float(iv['q_c']):.2f}, leave-one-out on {iv.get('n', '?')} "
-           f"objects)") if "q_c" in iv else f"{name}"
+    if not why:
+        why = f"{name}: best leave-one-out interval (±{float(iv['q_c']):.2f})" if "q_c" in iv else name
+    why = why.rstrip(".")
     details = _get(p, "details") or {}
     said = _phrases(details)
     decision = _get(p, "decision")
     others = [q for n, q in preds.items() if n != name and _answered(q) and _get(q, "decision")]
     agree = sum(1 for q in others if _get(q, "decision") == decision)
-    tail = f"{agree} of {len(others)} other methods agree" if others else ""
+    tail = f"{agree} of {len(others)} others agree" if others else ""
     return "; ".join([why] + said + ([tail] if tail else [])) + "."
 
 
@@ -115,14 +116,14 @@ def required_dp_bar(c_combined: float | None, mass_kg: float, safety: float, gri
     return float(forces.min_dp_bar(mass_kg, safety, c_combined, gripper.a_tmax_mm2, G_M_S2))
 
 
-def dp_text(dp_bar: float | None, gripper) -> str:
-    """The required Δp, or why it is refused (above the gripper's Δp_max)."""
+def dp_text(dp_bar: float | None, gripper, short: bool = False) -> str:
+    """The required Δp, or why it is refused (above the gripper's Δp_max); `short` fits 6 characters."""
     if dp_bar is None:
         return "–"
     if not math.isfinite(dp_bar):
-        return "none holds"
+        return "none" if short else "none holds"
     if dp_bar > gripper.dp_max_bar:
-        return f"{dp_bar:.2f}>max"
+        return "over" if short else f"{dp_bar:.2f}>max"
     return f"{dp_bar:.3f}"
 
 

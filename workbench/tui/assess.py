@@ -1,4 +1,6 @@
-"""Assess: pick a part, a gripper and Δp; every registered method runs in its own worker and fills its row.
+"""Assess: pick a part, a gripper and Δp; every registered method runs in its own worker and fills its row. On top
+the one recommendation (its decision, C, interval, force, the Δp the mass needs and why), the part's warnings naming
+the control that fixes them, and where the gripper does better than at the centre (the placement map).
 
 The grids a run builds are shared between the methods of the run (one lock per grid parameters, so two methods
 wanting the same grid build it once) and kept while the part stays the same, so a new Δp or gripper answers from
@@ -18,18 +20,23 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
-from textual.widgets import Button, Checkbox, DataTable, Input, Label, Select, SelectionList, Static
+from textual.widgets import Button, DataTable, Input, Label, Select, SelectionList, Static
 from textual.widgets.selection_list import Selection
 
 from .common import (
     WorkbenchScreen, WorkProgress, error_text, fmt, gripper_select, parse_float, pct, refresh_gripper_select,
     thread_worker, worker_progress,
 )
+from .fields import PathInput, Tick, TickList
 from .picture import BASE_LAYERS, GridPicture, Legend, display_grid, method_masks, picture
 
-COLUMNS = [("method", "method"), ("c", "C"), ("force", "F N"), ("grasp", "grasp"), ("s_d", "S_perm D"),
-           ("s_p", "S_perm P"), ("secs", "time")]
+COLUMNS = [("method", "method"), ("c", "C"), ("interval", "interval"), ("force", "F N"), ("grasp", "grasp"),
+           ("decision", "decide"), ("dp_req", "Δp req"), ("s_p", "S_P"), ("secs", "time")]
+# S_perm of the whole disc is in a method's details (Enter); the porous area's, which the gate judges, is a column
 PENDING = Text("pending", style="italic dim")
+APPROACHES = ["+z", "-z", "+x", "-x", "+y", "-y"]  # the side the gripper comes from (the part's own axes)
+DECISION_STYLE = {"grasp": "bold green", "test": "bold yellow", "reject": "bold red"}
+PLACE_STEP_MM = 10.0  # the placement map's step in Assess (`workbench place --step` refines it)
 
 
 def note(p) -> str:
@@ -92,15 +99,22 @@ class GridView:
 
 
 class PartLoaded(Message):
-    def __init__(self, run: int, store: GridStore, methods: list, gripper, dp_bar: float):
+    def __init__(self, run: int, store: GridStore, methods: list, gripper, dp_bar: float, warnings: list[str]):
         super().__init__()
         self.run, self.store, self.methods, self.gripper, self.dp_bar = run, store, methods, gripper, dp_bar
+        self.warnings = warnings
 
 
 class PartFailed(Message):
     def __init__(self, run: int, problem: str):
         super().__init__()
         self.run, self.problem = run, problem
+
+
+class PlaceDone(Message):
+    def __init__(self, run: int, pm=None, problem: str | None = None, method: str = "", step_mm: float = 0.0):
+        super().__init__()
+        self.run, self.pm, self.problem, self.method, self.step_mm = run, pm, problem, method, step_mm
 
 
 class MethodDone(Message):
@@ -112,12 +126,18 @@ class MethodDone(Message):
 class AssessScreen(WorkbenchScreen):
     MODE = "assess"
     CSS_PATH = "assess.tcss"
+    # a method still running after this long is stopped waiting for: its row says so and the run ends without it
+    METHOD_BUDGET_S = 180.0
     # short footer descriptions (80 columns hold them all); help shows the tooltip
     BINDINGS = [
         Binding("ctrl+o", "browse", "Open", tooltip="Open file", id="assess.open"),
         Binding("f5", "run", "Assess", id="assess.run"),
         Binding("ctrl+r", "run", "Assess", show=False, id="assess.run2"),
         Binding("z", "zoom", "Zoom", tooltip="Zoom picture", id="assess.zoom"),
+        Binding("m", "map", "Map", tooltip="Placement map: where on the part the gripper holds best",
+                id="assess.map"),
+        Binding("p", "place", "Place", show=False, tooltip="Map the placement again with the recommended method",
+                id="assess.place"),
         Binding("ctrl+n", "register", "Register", tooltip="Register results", id="assess.register"),
         Binding("f7", "report", "Report", tooltip="Write the HTML report of this assessment", show=False,
                 id="assess.report"),
@@ -133,38 +153,61 @@ class AssessScreen(WorkbenchScreen):
         self._predictions: dict = {}
         self._grids: dict = {}
         self._order: list[str] = []
+        self._methods: dict = {}
         self._layer_on = {key: True for key, _ in BASE_LAYERS}
         self._shown_method: str | None = None
         self._shown = None  # (displayed grid, its masks) of the method whose picture is shown
         self._options = None
+        self._warnings: list[str] = []
+        self._rec: dict | None = None
+        self._placement = None  # (PlacementMap, method name, step) of the current part
+        self._map_on = False
+        self._last_part: str | None = None  # the path last assessed: a new one resets the units unless pinned
+        self._units_set_by_operator = False
+        self._setting_units = False
+        self._store_noted: list[str] = []
+        self._place_command = ""
+        self._run_args = None
         # (widget, table cursor row) where a run put the focus; the Part path gets it back when the run ends
         # unless the operator has moved on since
         self._focus_parked = None
 
     # ------------------------------------------------------------------ layout
     def compose_body(self) -> ComposeResult:
+        from ..geometry import UNITS_TO_MM
+
         with Horizontal(classes="row"):
             yield Label("Part ", classes="label")
-            yield Input(placeholder="path to a mesh or point cloud, Enter to assess (ctrl+o: browse)", id="path",
-                        compact=True)
+            yield PathInput(placeholder="path to a mesh or point cloud, Enter (ctrl+o: browse)", id="path",
+                            compact=True)
             yield Label(" units ", classes="label")
-            from ..geometry import UNITS_TO_MM
-
             yield Select([(u, u) for u in UNITS_TO_MM], value=getattr(self.app, "units", None) or "mm", id="units",
-                         allow_blank=False, compact=True)
-            yield Button("Browse", id="browse", compact=True)
+                         allow_blank=False, compact=True, tooltip="the file's units; reset to mm for a new part")
+            yield Tick("pin", False, id="pin-units", compact=True, tooltip="keep these units for the next parts")
+            yield Label(" from ", classes="label")
+            yield Select([(a, a) for a in APPROACHES], value="+z", id="approach", allow_blank=False, compact=True,
+                         tooltip="the side of the part the gripper approaches from")
         with Horizontal(classes="row"):
             yield Label("Gripper ", classes="label")
             yield gripper_select(self.app)
             yield Label(" Δp ", classes="label")
             yield Input(id="dp", compact=True, classes="number")
-            yield Label(" bar ", classes="label")
-            # the verdict rules of `workbench predict --gate/--no-gate --conservative`
-            yield Checkbox("gate", True, id="gate", compact=True,
-                           tooltip="the permeability check at the porous diameter gates every method (paper 4.6)")
-            yield Checkbox("conservative", True, id="conservative", compact=True,  # the TUI default (issue 7)
-                           tooltip="graspable only if the interval's lower end reaches the threshold")
+            yield Label(" bar  mass ", classes="label")
+            yield Input(id="mass", compact=True, classes="number", placeholder="kg",
+                        tooltip="the part's mass: the Δp each method needs to hold it")
+            yield Label(" kg ×", classes="label")
+            yield Input("2", id="safety", compact=True, classes="number short",
+                        tooltip="safety factor on the part's weight")
             yield Button("Assess", id="run", variant="primary", compact=True)
+        with Horizontal(classes="row"):
+            # the verdict rules of `workbench predict --gate/--no-gate --conservative`
+            yield Tick("gate", True, id="gate", compact=True,
+                       tooltip="the permeability check at the porous diameter gates every method (paper 4.6)")
+            yield Tick("conservative", True, id="conservative", compact=True,  # the TUI default (issue 7)
+                       tooltip="graspable only if the interval's lower end reaches the threshold")
+            yield Static("", id="placement")
+        yield Static("", id="rec")
+        yield Static("", id="warnings")
         table = DataTable(id="methods", cursor_type="row", zebra_stripes=True)
         for key, label in COLUMNS:
             table.add_column(label, key=key)
@@ -173,17 +216,19 @@ class AssessScreen(WorkbenchScreen):
         with Horizontal(id="view"):
             yield GridPicture(id="picture")
             with Vertical(id="side"):
-                yield SelectionList[str](*[Selection(label, key, True) for key, label in BASE_LAYERS], id="layers")
+                yield TickList(*[Selection(label, key, True) for key, label in BASE_LAYERS], id="layers")
                 yield Legend(id="legend")
 
     def on_mount(self) -> None:
         self._started = 0.0
         self.set_interval(1.0, self._tick_pending)
         self.active_gripper_changed()
+        self._show_warnings()
         self.query_one("#path", Input).focus()
         file = getattr(self.app, "file", None)
         if file:
             self.query_one("#path", Input).value = str(file)
+            self._units_set_by_operator = True  # `workbench part.stl --units in`: meant for this part
             self.action_run()
             self._park_focus()
 
@@ -211,6 +256,19 @@ class AssessScreen(WorkbenchScreen):
     def _gripper_changed(self, event: Select.Changed) -> None:
         self._fill_dp(force=True)
 
+    @on(Select.Changed, "#units")
+    def _units_changed(self, event: Select.Changed) -> None:
+        if self._setting_units:
+            return
+        self._units_set_by_operator = True
+        if self._order:  # the part on screen was read in other units: read it again
+            self.action_run()
+
+    @on(Select.Changed, "#approach")
+    def _approach_changed(self, event: Select.Changed) -> None:
+        if self._order:
+            self.action_run()
+
     # ------------------------------------------------------------------ actions
     def action_browse(self) -> None:
         from ..plugins import get_manager
@@ -234,7 +292,16 @@ class AssessScreen(WorkbenchScreen):
     @on(Input.Submitted)
     def _submitted(self, event: Input.Submitted) -> None:
         event.stop()
+        if event.input.id in ("mass", "safety") and self._order:
+            self._refresh_mass()  # a new mass needs no new assessment
+            self.query_one("#methods", DataTable).focus()
+            return
         self.action_run()
+
+    @on(Input.Changed, "#mass, #safety")
+    def _mass_changed(self) -> None:
+        if self._order:
+            self._refresh_mass()
 
     def action_zoom(self) -> None:
         self.toggle_class("-zoom")
@@ -244,11 +311,36 @@ class AssessScreen(WorkbenchScreen):
     def action_register(self) -> None:
         self.app.switch_mode("register")
 
+    def action_map(self) -> None:
+        """The picture shows the placement map (force at each gripper centre) or the part under the gripper."""
+        if self._placement is None:
+            self._detail(Text("No placement map yet for this part (p maps it).", style="yellow"))
+            return
+        self._map_on = not self._map_on
+        if self._map_on:
+            self._draw_map()
+        elif self._shown_method:
+            self._show(self._shown_method)
+
+    def action_place(self) -> None:
+        if self._order and len(self._predictions) == len(self._order):
+            self._start_placement(force=True)
+
+    def _mass(self) -> tuple[float, float] | None:
+        """(mass kg, safety) when a mass is entered; raises ValueError with an operator's message when invalid."""
+        text = self.query_one("#mass", Input).value.strip()
+        if not text:
+            return None
+        mass = parse_float(text, "mass", 0.0)
+        safety = parse_float(self.query_one("#safety", Input).value or "1", "safety factor", 0.0)
+        return mass, safety
+
     def action_run(self) -> None:
         from ..errors import WorkbenchError
         from ..gripper import get
 
-        path = self.query_one("#path", Input).value.strip()
+        path_field = self.query_one("#path", PathInput)
+        path = path_field.value.strip()
         if not path:
             self._problem("Type a part's path or press ctrl+o to browse.")
             return
@@ -256,20 +348,36 @@ class AssessScreen(WorkbenchScreen):
         try:
             g = get(name)
             dp_bar = parse_float(self.query_one("#dp", Input).value, "Δp", 0.0, g.dp_max_bar)
+            self._mass()
         except (WorkbenchError, ValueError) as exc:
             self._problem(str(exc))
             return
+        part = str(Path(path).expanduser())
+        if part != self._last_part and self._last_part is not None and not self._units_set_by_operator \
+                and not self.query_one("#pin-units", Tick).value:
+            self._set_units("mm")  # a new part is read in its own units, not the last part's
+        self._last_part, self._units_set_by_operator = part, False
+        path_field.mark_submitted()
         units = self.query_one("#units", Select).value
+        approach = self.query_one("#approach", Select).value
         self._run_id += 1
         self.workers.cancel_group(self, "assess")
+        self.workers.cancel_group(self, "place")
         self._gripper = g
-        self.query_one("#detail", Static).update(Text(f"loading {path} …", style="dim"))
+        self._detail(Text(f"loading {path} …", style="dim"))
         self._options = self._verdict_options()
-        self._load(self._run_id, path, units, g, dp_bar)
+        self._load(self._run_id, path, units, approach, g, dp_bar)
         if isinstance(self.focused, Input):
             self._park_focus()
         else:
             self._focus_parked = None
+
+    def _set_units(self, units: str) -> None:
+        select = self.query_one("#units", Select)
+        if select.value != units:
+            self._setting_units = True
+            select.value = units
+            self.call_after_refresh(setattr, self, "_setting_units", False)
 
     def _park_focus(self) -> None:
         """While a run goes on the focus waits on the results table (arrows browse the rows as they come)."""
@@ -300,42 +408,78 @@ class AssessScreen(WorkbenchScreen):
         options = getattr(assess, "Options", None)
         if options is None:
             return None
-        return options(gate=self.query_one("#gate", Checkbox).value,
-                       conservative=self.query_one("#conservative", Checkbox).value)
+        return options(gate=self.query_one("#gate", Tick).value,
+                       conservative=self.query_one("#conservative", Tick).value)
 
-    @on(Checkbox.Changed)
+    @on(Tick.Changed, "#gate, #conservative")
     def _verdict_changed(self) -> None:
         if self._order:  # a part is loaded: answer again under the new rule (grids are in memory)
             self.action_run()
 
+    def _detail(self, text) -> None:
+        self.query_one("#detail", Static).update(text)
+
     def _problem(self, message: str) -> None:
-        self.query_one("#detail", Static).update(Text(message, style="bold red"))
-        self.notify(message, severity="error", timeout=6)
+        """A problem is said where the results would be (it stays until the next run, no toast to miss)."""
+        self._detail(Text(message, style="bold red"))
+
+    def _clear(self) -> None:
+        """Nothing of a previous part stays on screen under a new path."""
+        self.query_one("#methods", DataTable).clear()
+        self._predictions, self._grids, self._order, self._methods = {}, {}, [], {}
+        self._shown_method, self._shown, self._rec = None, None, None
+        self._placement, self._map_on = None, False
+        self.query_one("#picture", GridPicture).show(None, "no part")
+        self.query_one("#legend", Legend).show([])
+        self.query_one("#rec", Static).update("")
+        self.query_one("#placement", Static).update("")
+
+    def _show_warnings(self) -> None:
+        """The part's warnings stay on screen while it is shown, each naming the control that fixes it."""
+        from ..recommendation import for_tui
+
+        box = self.query_one("#warnings", Static)
+        box.display = bool(self._warnings)
+        text = Text()
+        for w in self._warnings:
+            head, sep, rest = w.partition(": ")
+            text.append("⚠ ", style="bold yellow")
+            text.append(for_tui(f"{Path(head).name}: {rest}" if sep and "/" in head else w) + "\n")
+        text.rstrip()
+        box.update(text)
 
     # ------------------------------------------------------------------ workers
     @thread_worker("assess", ask_before_quit=False)
-    def _load(self, run: int, path: str, units: str, g, dp_bar: float) -> None:
+    def _load(self, run: int, path: str, units: str, approach: str, g, dp_bar: float) -> None:
+        import inspect
+
         from .. import assess, geometry
+        from ..grid import GridParams
 
         try:
             p = Path(path).expanduser()
             st = p.stat() if p.exists() else None
-            key = (str(p.resolve()), units, st.st_mtime_ns if st else None, st.st_size if st else None)
+            key = (str(p.resolve()), units, approach, st.st_mtime_ns if st else None, st.st_size if st else None)
             if self._store is not None and key == self._store_key:
-                store = self._store
+                store, noted = self._store, self._store_noted
             else:
-                geom, noted = geometry.load_noting(p, units)
-                for w in noted:  # "probably in metres", a sparse cloud, NaN points: the CLI's stderr lines
-                    self.app.call_from_thread(self.notify, w, severity="warning", timeout=10)
+                kwargs = {}
+                if approach != "+z":
+                    if "approach" not in inspect.signature(geometry.load_noting).parameters:
+                        raise ValueError(f"approach {approach}: this core reads parts from +z only")
+                    kwargs["approach"] = approach
+                geom, noted = geometry.load_noting(p, units, **kwargs)
                 store = GridStore(geom)
+                _guard(geom, g)
+                store.get(GridParams())  # the gate's grid, before any method: a grid too large is refused here
             methods = assess.instantiate()
         except Exception as exc:  # noqa: BLE001 - a bad file is a message, never a crash
             self.post_message(PartFailed(run, error_text(exc)))
             return
         if any(m.needs_training and m.stored_state(g) is None for m in methods):
             self._first_use_dataset()
-        self._store, self._store_key = store, key
-        self.post_message(PartLoaded(run, store, methods, g, dp_bar))
+        self._store, self._store_key, self._store_noted = store, key, noted
+        self.post_message(PartLoaded(run, store, methods, g, dp_bar, list(noted)))
 
     def _first_use_dataset(self) -> None:
         """The first-use build (`datasets.ensure_training_data`, as the CLI's), before a method is fitted, so its
@@ -352,8 +496,10 @@ class AssessScreen(WorkbenchScreen):
     def on_work_progress(self, message: WorkProgress) -> None:
         if message.key == "first-use":
             done = f" {message.done}/{message.total}" if message.total else ""
-            self.query_one("#detail", Static).update(
-                Text(f"first use: building the paper-training dataset{done} {message.text}", style="yellow"))
+            self._detail(Text(f"first use: building the paper-training dataset{done} {message.text}", style="yellow"))
+        elif message.key == "place":
+            box = self.query_one("#placement", Static)
+            box.update(Text(f"mapping placement {message.done}/{message.total} …", style="dim"))
 
     @thread_worker("assess", ask_before_quit=False)
     def _predict(self, run: int, method, store: GridStore, g, dp_bar: float) -> None:
@@ -369,9 +515,32 @@ class AssessScreen(WorkbenchScreen):
         if not worker.is_cancelled:
             self.post_message(MethodDone(run, method.name, pred, view.first()))
 
+    @thread_worker("place", ask_before_quit=False)
+    def _place(self, run: int, method, store: GridStore, g, dp_bar: float, step_mm: float) -> None:
+        from .. import assess, placement
+        from ..grid import GridParams
+        from ..progress import Cancelled
+
+        try:
+            state = assess.state_for(method, g)
+            params = method.grid_params(g, state)
+            grid = store.get(params)
+            options = self._options or assess.Options()
+            pm = placement.place(grid, method, g, state, step_mm, dp_bar, None, worker_progress(self, "place"),
+                                 options, store.get(GridParams()) if options.gate else None)
+        except Cancelled:
+            return
+        except Exception as exc:  # noqa: BLE001 - the map's failure is a line, never a crash
+            self.post_message(PlaceDone(run, None, error_text(exc), method.name, step_mm))
+            return
+        self.post_message(PlaceDone(run, pm, None, method.name, step_mm))
+
     # ------------------------------------------------------------------ results
     def on_part_failed(self, message: PartFailed) -> None:
         if message.run == self._run_id:
+            self._clear()
+            self._warnings = []
+            self._show_warnings()
             self._problem(message.problem)
             self._run_ended()
 
@@ -381,38 +550,51 @@ class AssessScreen(WorkbenchScreen):
         self.app.assessed_path = message.store.geom.source
         table = self.query_one("#methods", DataTable)
         before = table.cursor_row
-        table.clear()
-        self._predictions, self._grids = {}, {}
+        self._clear()
+        self._warnings = message.warnings
+        self._show_warnings()
         self._order = [m.name for m in message.methods]
+        self._methods = {m.name: m for m in message.methods}
         for m in message.methods:
-            table.add_row(m.name, PENDING, "", "", "", "", "", key=m.name)
+            table.add_row(m.name, PENDING, *[""] * (len(COLUMNS) - 2), key=m.name)
         if self._focus_parked is not None and self._focus_parked[1] == before:
             self._focus_parked = (table, table.cursor_row)  # new rows moved the cursor, not the operator
         geom = message.store.geom
-        self.query_one("#detail", Static).update(
-            Text(f"{Path(geom.source).name}: {len(geom.vertices)} {'vertices' if geom.is_mesh else 'points'}, "
-                 f"{geom.extent_mm[0]:.0f}×{geom.extent_mm[1]:.0f}×{geom.extent_mm[2]:.0f} mm · "
-                 f"{len(message.methods)} methods running", style="dim"))
+        self._run_args = (message.store, message.gripper, message.dp_bar)
+        self._detail(Text(f"{Path(geom.source).name}: {len(geom.vertices)} {'vertices' if geom.is_mesh else 'points'}"
+                          f", {geom.extent_mm[0]:.0f}×{geom.extent_mm[1]:.0f}×{geom.extent_mm[2]:.0f} mm · "
+                          f"{len(message.methods)} methods running", style="dim"))
+        self.query_one("#rec", Static).update(Text("recommendation: waiting for the methods …", style="dim"))
         if not message.methods:
-            self.query_one("#detail", Static).update("No methods are registered.")
+            self._detail("No methods are registered.")
             self._run_ended()
         self._started = time.monotonic()
         for m in message.methods:
             self._predict(message.run, m, message.store, message.gripper, message.dp_bar)
 
     def _tick_pending(self) -> None:
-        """The time column of a method still running counts up, so a slow one is seen to be working."""
+        """The time column of a method still running counts up, so a slow one is seen to be working; past the
+        budget it is given up on (its row says so) and the others' run ends without it."""
         pending = [n for n in self._order if n not in self._predictions]
         if not pending:
             return
         table = self.query_one("#methods", DataTable)
-        elapsed = f"{time.monotonic() - self._started:.0f}s…"
+        elapsed_s = time.monotonic() - self._started
         for name in pending:
-            table.update_cell(name, "secs", elapsed, update_width=True)
+            if elapsed_s > self.METHOD_BUDGET_S:
+                from ..methods import Prediction
+
+                dp = self._run_args[2]
+                self.post_message(MethodDone(self._run_id, name, Prediction(
+                    name, None, dp, None, None, error=f"stopped waiting after {self.METHOD_BUDGET_S:.0f} s "
+                                                      f"(the time budget); the other methods are not held up"),
+                    None))
+            else:
+                table.update_cell(name, "secs", f"{elapsed_s:.0f}s…", update_width=True)
 
     def on_method_done(self, message: MethodDone) -> None:
-        if message.run != self._run_id:
-            return
+        if message.run != self._run_id or message.name in self._predictions:
+            return  # a run since replaced, or a method already given up on
         p, g = message.prediction, self._gripper
         self._predictions[message.name] = p
         self._grids[message.name] = message.grid
@@ -424,17 +606,25 @@ class AssessScreen(WorkbenchScreen):
             grasp = Text("–")
         else:
             grasp = Text("yes", style="bold green") if p.graspable else Text("no", style="bold red")
-        c = fmt(p.c_combined)
-        values = {"c": c, "force": fmt(p.force_n, ".1f"), "grasp": grasp, "s_d": pct(s_d), "s_p": pct(s_p),
+        from .. import recommendation as rec
+
+        values = {"c": rec.c_text(p.c_combined, g.threshold_c),
+                  "interval": rec.interval_text(p.interval, g.threshold_c), "force": fmt(p.force_n, ".1f"),
+                  "grasp": grasp, "decision": _decision_cell(p),
+                  "s_p": pct(s_p),
                   "secs": f"{p.seconds:.2f}s" if p.seconds < 10 else f"{p.seconds:.0f}s"}
         for key, value in values.items():
             table.update_cell(message.name, key, value, update_width=True)
+        self._refresh_mass(only=message.name)
         highlighted = self._highlighted()
         if highlighted is None or highlighted == message.name or self._shown_method is None:
             self._show(highlighted or message.name)
         if len(self._predictions) == len(self._order):
             n_ok = sum(1 for q in self._predictions.values() if not q.error)
-            self.notify(f"{n_ok}/{len(self._order)} methods answered", timeout=3)
+            self._recommend()
+            self._detail_for(self._highlighted() or message.name,
+                             suffix=f" · {n_ok}/{len(self._order)} methods answered")
+            self._start_placement()
             self._run_ended()
             self._record(message.run, self._result(), g)
 
@@ -504,6 +694,146 @@ class AssessScreen(WorkbenchScreen):
                         severity="warning", timeout=8)
         self.action_run()
 
+    # ------------------------------------------------------------------ the recommendation, mass and placement
+    def _result(self) -> dict:
+        return {"file": self._last_part, "predictions": dict(self._predictions)}
+
+    def _recommend(self) -> None:
+        from .. import recommendation as rec
+
+        self._rec = rec.recommend(self._result(), self._gripper)
+        table = self.query_one("#methods", DataTable)
+        for name in self._order:
+            table.update_cell(name, "method", f"★{name}" if self._rec and name == self._rec["method"] else name,
+                              update_width=True)
+        self._show_rec()
+
+    def _show_rec(self) -> None:
+        from .. import recommendation as rec
+
+        box = self.query_one("#rec", Static)
+        g, r = self._gripper, self._rec
+        if r is None:
+            box.update(Text("recommendation: none (no method with a validated interval answered)", style="yellow"))
+            return
+        t = Text()
+        t.append(f"★ {r['method']} ", style="bold")
+        t.append(f"{(r.get('decision') or '–').upper()}", style=DECISION_STYLE.get(r.get("decision"), "bold"))
+        t.append(f" C {rec.c_text(r.get('c_combined'), g.threshold_c)} "
+                 f"[{rec.interval_text(r.get('interval'), g.threshold_c)}] {fmt(r.get('force_n'), '.0f')} N")
+        try:
+            mass = self._mass()
+        except ValueError as exc:
+            mass = None
+            t.append(f" · {exc}", style="red")
+        if mass:
+            dp = rec.required_dp_bar(r.get("c_combined"), mass[0], mass[1], g)
+            if rec.mass_refused(dp, g):
+                t.append(f" · {mass[0]:g} kg: needs {rec.dp_text(dp, g)} > {g.dp_max_bar:g} bar: REFUSED",
+                         style="bold red")
+            else:
+                t.append(f" · {mass[0]:g} kg×{mass[1]:g}: Δp {rec.dp_text(dp, g)} bar")
+        t.append("\n")
+        t.append(r["reason"], style="dim")
+        box.update(t)
+
+    def _refresh_mass(self, only: str | None = None) -> None:
+        """The Δp each method needs for the mass entered (and the recommendation's), without re-assessing."""
+        from .. import recommendation as rec
+
+        try:
+            mass = self._mass()
+        except ValueError:
+            mass = None
+        table = self.query_one("#methods", DataTable)
+        g = self._gripper
+        for name in [only] if only else list(self._predictions):
+            p = self._predictions.get(name)
+            if p is None:
+                continue
+            if mass is None or p.error:
+                value = Text("–")
+            else:
+                dp = rec.required_dp_bar(p.c_combined, mass[0], mass[1], g)
+                value = Text(rec.dp_text(dp, g, short=True), style="red" if rec.mass_refused(dp, g) else "")
+            table.update_cell(name, "dp_req", value, update_width=True)
+        if only is None and self._rec is not None:
+            self._show_rec()
+
+    def _placement_method(self):
+        """The method to map placement with: the recommended one when it predicts on one grid, else the best
+        validated single-grid method that answered."""
+        from ..grid import GridParams
+
+        g = self._gripper
+        names = ([self._rec["method"]] if self._rec else []) + sorted(
+            (n for n in self._order if n in (g.intervals or {})), key=lambda n: g.intervals[n].get("q_c", 1.0))
+        for name in names:
+            m, p = self._methods.get(name), self._predictions.get(name)
+            if m is None or p is None or p.error or p.c_combined is None:
+                continue
+            try:
+                from .. import assess
+
+                if isinstance(m.grid_params(g, assess.state_for(m, g)), GridParams):
+                    return m
+            except Exception:  # noqa: BLE001 - a method that cannot say its grid is not mapped
+                continue
+        return None
+
+    def _start_placement(self, force: bool = False) -> None:
+        """Map where the gripper holds best when the part is larger than the gripper and the centre is not a
+        sure grasp (or on `p`)."""
+        store, g, dp = self._run_args
+        ext = store.geom.extent_mm
+        if not force and (self._rec is None or self._rec.get("decision") == "grasp"
+                          or max(ext[0], ext[1]) <= g.porous_diameter_mm):
+            return
+        method = self._placement_method()
+        if method is None:
+            return
+        box = self.query_one("#placement", Static)
+        box.update(Text(f"mapping placement ({method.name}) …", style="dim"))
+        self._place(self._run_id, method, store, g, dp, PLACE_STEP_MM)
+
+    def on_place_done(self, message: PlaceDone) -> None:
+        if message.run != self._run_id:
+            return
+        box = self.query_one("#placement", Static)
+        if message.pm is None:
+            box.update(Text(f"placement: {message.problem}", style="red"))
+            return
+        self._placement = (message.pm, message.method, message.step_mm)
+        best = message.pm.best()
+        centre = self._predictions.get(message.method)
+        c0 = centre.c_combined if centre is not None else None
+        path = self._last_part or ""
+        cmd = f"workbench place {Path(path).name} -m {message.method} --step 5"
+        if best is None:
+            box.update(Text(f"placement: no position of the part gives a prediction ({message.method})", style="red"))
+        elif c0 is not None and best["c_combined"] <= c0 + 0.005:
+            box.update(Text(f"centre is the best position (m: map)", style="green"))
+        else:
+            t = Text()
+            t.append("better at ", style="bold yellow")
+            t.append(f"x {best['x_mm']:.0f}, y {best['y_mm']:.0f} mm: C {best['c_combined']:.3f} (m: map)")
+            box.update(t)
+        self._place_command = cmd
+        if self._map_on:
+            self._draw_map()
+
+    def _draw_map(self) -> None:
+        from .. import placement
+
+        pm, method, step = self._placement
+        rgb = placement.map_rgb(pm)
+        self.query_one("#picture", GridPicture).show(rgb)
+        self.query_one("#legend", Legend).show(_map_legend(pm, method, step))
+        best = pm.best()
+        where = f"best x {best['x_mm']:.0f}, y {best['y_mm']:.0f} mm · " if best else ""
+        self._detail(Text(f"placement map ({method}, step {step:g} mm): {where}CLI: {self._place_command}"))
+
+    # ------------------------------------------------------------------ the picture of one method's grid
     @staticmethod
     def _permeability(p, grid, g):
         """S_a_permeability at the gripper and porous diameters: the method's own figures when it gives them, else
@@ -530,25 +860,45 @@ class AssessScreen(WorkbenchScreen):
         if event.row_key is not None and event.row_key.value in self._predictions:
             self._show(event.row_key.value)
 
+    def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
+        """Enter on a row: that method's answer in full."""
+        from .method_details import MethodDetails, details_text
+
+        name = event.row_key.value if event.row_key is not None else None
+        p = self._predictions.get(name)
+        if p is None:
+            return
+        grid = self._grids.get(name)
+        layers = [label for _, label in BASE_LAYERS]
+        if grid is not None:
+            masks = method_masks(p.details, grid, self._gripper, display_grid(grid, self._gripper))
+            layers += [f"{k.replace('_', ' ')} cells" for k in masks]
+        recommended = bool(self._rec and self._rec["method"] == name)
+        self.app.push_screen(MethodDetails(details_text(p, self._gripper, layers, recommended)))
+
     @on(SelectionList.SelectedChanged, "#layers")
     def _layers_changed(self, event: SelectionList.SelectedChanged) -> None:
         chosen = set(event.selection_list.selected)
         for i in range(event.selection_list.option_count):
             key = event.selection_list.get_option_at_index(i).value
             self._layer_on[key] = key in chosen
-        if self._shown_method:
+        if self._shown_method and not self._map_on:
             self._draw(self._shown_method)
 
-    # ------------------------------------------------------------------ the picture of one method's grid
+    def _detail_for(self, name: str, suffix: str = "") -> None:
+        p = self._predictions.get(name)
+        if p is None:
+            return
+        if p.error:
+            self._detail(Text(f"{name}: {p.error}{suffix}", style="red"))
+        else:
+            self._detail(Text(f"{name}: " + note(p) + suffix))
+
     def _show(self, name: str) -> None:
         p = self._predictions.get(name)
         if p is None:
             return
-        detail = self.query_one("#detail", Static)
-        if p.error:
-            detail.update(Text(f"{name}: {p.error}", style="red"))
-        else:
-            detail.update(Text(f"{name}: " + note(p)))
+        self._detail_for(name, " · Enter: details")
         self._shown_method = name
         grid = self._grids.get(name)
         if grid is None:
@@ -562,6 +912,8 @@ class AssessScreen(WorkbenchScreen):
         if current != [k for k, _ in wanted]:
             layers.clear_options()
             layers.add_options([Selection(label, key, self._layer_on.setdefault(key, True)) for key, label in wanted])
+        if self._map_on:
+            return
         self._draw(name)
 
     def _draw(self, name: str) -> None:
@@ -571,3 +923,36 @@ class AssessScreen(WorkbenchScreen):
         rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)
+
+
+def _decision_cell(p) -> Text:
+    """grasp / test / reject; a classifier (no C) decides by its verdict alone."""
+    d = p.decision
+    if d is None and p.error is None and p.graspable is not None:
+        d = "grasp" if p.graspable else "reject"
+    return Text(d or "–", style=DECISION_STYLE.get(d, ""))
+
+
+def _map_legend(pm, method: str, step_mm: float) -> list[tuple[str, tuple]]:
+    """The placement map's legend: its force scale, the best position, and its axes in the part's coordinates."""
+    import numpy as np
+
+    from ..render import _VIRIDIS
+
+    hi = float(np.nanmax(pm.force_n)) if np.isfinite(pm.force_n).any() else 0.0
+    return [(f"map: {method}, F at each centre", None), ("0 N", tuple(_VIRIDIS[0].astype(int))),
+            (f"{hi:.0f} N", tuple(_VIRIDIS[-1].astype(int))), ("best position", (255, 255, 255)),
+            ("no prediction", (40, 40, 40)),
+            (f"x {pm.x_mm[0]:.0f}…{pm.x_mm[-1]:.0f} mm →", None),
+            (f"y {pm.y_mm[0]:.0f}…{pm.y_mm[-1]:.0f} mm ↑", None), (f"1 cell = {step_mm:g} mm", None)]
+
+
+def _guard(geom, gripper) -> None:
+    """The core's size guard (workbench.guards, where this core has it) before any method works on the part."""
+    try:
+        from .. import guards
+    except ImportError:
+        return
+    check = getattr(guards, "check_part", None) or getattr(guards, "check", None)
+    if check is not None:
+        check(geom, gripper)

@@ -96,6 +96,9 @@ class Legend(Static):
     def show(self, items: list[tuple[str, tuple]]) -> None:
         text = Text()
         for label, rgb in items:
+            if rgb is None:  # a line of text (an axis, a title) without a swatch
+                text.append(f"{label}\n", style="dim")
+                continue
             r, g, b = (int(c) for c in rgb[:3])
             text.append("██ ", style=f"rgb({r},{g},{b})")
             text.append(f"{label}\n")
