@@ -192,7 +192,7 @@ async def test_assess_every_method_gets_a_row_pending_then_filled(tmp_path, gate
         # a 100 mm square under a 150 mm gripper covers 101 × 101 cells of 1 mm (the edge cells are touched):
         # Eq. 2 leaves 1 - 101² / (pi 75²) of the disc open and none of the 95 mm porous area (its corners reach
         # 70 mm from the centre); the permeability filter lets it pass
-        s_d = float(cell_text(table, "permeability", "s_d").rstrip("%")) / 100
+        s_d = app.screen._predictions["permeability"].details["s_a_permeability"]  # shown on Enter
         assert s_d == pytest.approx(1 - 101**2 / (np.pi * 75**2), abs=0.002)
         assert cell_text(table, "permeability", "s_p") == "0.0%"
         assert cell_text(table, "permeability", "grasp") == "yes"
@@ -225,7 +225,7 @@ async def test_small_square_is_too_open_and_a_plate_fully_covered(shapes_dir, no
         table = app.screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
                          what="permeability")
-        s_d = float(cell_text(table, "permeability", "s_d").rstrip("%")) / 100
+        s_d = app.screen._predictions["permeability"].details["s_a_permeability"]  # shown on Enter
         s_p = float(cell_text(table, "permeability", "s_p").rstrip("%")) / 100
         assert s_d == pytest.approx(1 - 61**2 / (np.pi * 75**2), abs=0.002)
         assert s_p == pytest.approx(1 - 61**2 / (np.pi * 47.5**2), abs=0.002)
@@ -249,10 +249,14 @@ async def test_a_file_opened_in_other_units_is_read_in_them(shapes_dir, no_train
         assert cell_text(table, "permeability", "s_p") == "0.0%"
         await pilot.pause(0.2)
         assert not any("inches" in m for m in toasts(app))
-    # read as millimetres, the loader's warning reaches the operator, as the CLI's reaches stderr
+    # read as millimetres, the loader's warning stays on screen for this part and names the control to fix it
+    # (it was a 10 s toast naming the CLI's --units in, over the picture's legend)
     app = WorkbenchApp(file=str(path))
     async with app.run_test(size=SIZE) as pilot:
-        await wait_until(pilot, lambda: any("--units in" in m for m in toasts(app)), what="the units warning")
+        box = app.screen.query_one("#warnings")
+        await wait_until(pilot, lambda: "set the units box to in" in plain(box), what="the units warning")
+        assert box.display and "--units" not in plain(box)
+        assert not toasts(app)
 
 
 async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes_dir, no_training):
@@ -265,7 +269,7 @@ async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes
         table = screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
                          what="permeability")
-        assert cell_text(table, "permeability", "s_d") == "0.0%"
+        assert screen._predictions["permeability"].details["s_a_permeability"] == 0.0
         assert cell_text(table, "permeability", "grasp") == "yes"
         store = screen._store
         # a new Δp: the part and its grids are reused, not read again

@@ -133,4 +133,9 @@ async def test_every_column_of_the_object_list_is_readable_at_80_columns(two_dat
         assert cell_text(table, name, "split") == "train"
         assert cell_text(table, LONG[0][0], "split") == "valid"
         # a long name is shortened in the list (the caption under the picture gives it whole)
-        assert cell_text(table, name, "name").endswith("…") and name.startswith(cell_text(table, name, "name")[:-1])
+        # a long name is shortened in its middle, keeping the end that tells a series apart (the tester saw
+        # "Structured " four times)
+        shown = cell_text(table, name, "name")
+        head, _, tail = shown.partition("…")
+        assert tail and name.startswith(head) and name.endswith(tail)
+        assert len({cell_text(table, n, "name") for n, _, _ in LONG}) == len(LONG)

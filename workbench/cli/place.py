@@ -59,7 +59,9 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     if mass_kg is not None:
         out.update(mass_kg=mass_kg, safety=safety, min_dp_bar=placement.min_dp_for(best, g, mass_kg, safety))
     if png:
-        render.save_png(placement.map_rgb(pm), png, scale=6)
+        from .. import placement_png
+
+        placement_png.save(pm, png)  # with axes in the part's coordinates, a scale bar and a legend
         out["png"] = png
     if not no_record:
         from .. import history

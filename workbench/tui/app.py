@@ -45,7 +45,9 @@ def _no_wait_executor():
         def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
             super().shutdown(wait=False, cancel_futures=True)
 
-    return NoWait(thread_name_prefix="workbench-job")
+    # enough threads that a new part's methods never queue behind the abandoned ones of the last part (a thread
+    # cannot be stopped: a method given up on runs to its end in the background)
+    return NoWait(max_workers=32, thread_name_prefix="workbench-job")
 
 
 class WorkbenchApp(App):

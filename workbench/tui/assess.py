@@ -131,6 +131,8 @@ class AssessScreen(WorkbenchScreen):
     # short footer descriptions (80 columns hold them all); help shows the tooltip
     BINDINGS = [
         Binding("ctrl+o", "browse", "Open", tooltip="Open file", id="assess.open"),
+        Binding("ctrl+l", "part_field", "Part", show=False, tooltip="To the Part field, its path selected",
+                id="assess.part"),
         Binding("f5", "run", "Assess", id="assess.run"),
         Binding("ctrl+r", "run", "Assess", show=False, id="assess.run2"),
         Binding("z", "zoom", "Zoom", tooltip="Zoom picture", id="assess.zoom"),
@@ -163,8 +165,7 @@ class AssessScreen(WorkbenchScreen):
         self._placement = None  # (PlacementMap, method name, step) of the current part
         self._map_on = False
         self._last_part: str | None = None  # the path last assessed: a new one resets the units unless pinned
-        self._units_set_by_operator = False
-        self._setting_units = False
+        self._units_at_run = None  # the units the part on screen was read in
         self._store_noted: list[str] = []
         self._place_command = ""
         self._run_args = None
@@ -228,7 +229,6 @@ class AssessScreen(WorkbenchScreen):
         file = getattr(self.app, "file", None)
         if file:
             self.query_one("#path", Input).value = str(file)
-            self._units_set_by_operator = True  # `workbench part.stl --units in`: meant for this part
             self.action_run()
             self._park_focus()
 
@@ -258,10 +258,7 @@ class AssessScreen(WorkbenchScreen):
 
     @on(Select.Changed, "#units")
     def _units_changed(self, event: Select.Changed) -> None:
-        if self._setting_units:
-            return
-        self._units_set_by_operator = True
-        if self._order:  # the part on screen was read in other units: read it again
+        if self._order and event.value != self._units_at_run:  # the part on screen was read in other units
             self.action_run()
 
     @on(Select.Changed, "#approach")
@@ -353,12 +350,14 @@ class AssessScreen(WorkbenchScreen):
             self._problem(str(exc))
             return
         part = str(Path(path).expanduser())
-        if part != self._last_part and self._last_part is not None and not self._units_set_by_operator \
-                and not self.query_one("#pin-units", Tick).value:
-            self._set_units("mm")  # a new part is read in its own units, not the last part's
-        self._last_part, self._units_set_by_operator = part, False
-        path_field.mark_submitted()
         units = self.query_one("#units", Select).value
+        if part != self._last_part and self._last_part is not None and units == self._units_at_run \
+                and not self.query_one("#pin-units", Tick).value:
+            units = "mm"  # a new part is read in its own units, not the last part's (unless chosen for it)
+            self._units_at_run = units
+            self.query_one("#units", Select).value = units
+        self._last_part, self._units_at_run = part, units
+        path_field.mark_submitted()
         approach = self.query_one("#approach", Select).value
         self._run_id += 1
         self.workers.cancel_group(self, "assess")
@@ -371,13 +370,6 @@ class AssessScreen(WorkbenchScreen):
             self._park_focus()
         else:
             self._focus_parked = None
-
-    def _set_units(self, units: str) -> None:
-        select = self.query_one("#units", Select)
-        if select.value != units:
-            self._setting_units = True
-            select.value = units
-            self.call_after_refresh(setattr, self, "_setting_units", False)
 
     def _park_focus(self) -> None:
         """While a run goes on the focus waits on the results table (arrows browse the rows as they come)."""
@@ -394,6 +386,13 @@ class AssessScreen(WorkbenchScreen):
         widget, row = parked
         if self.focused is widget and widget.cursor_row == row:
             self.query_one("#path", Input).focus()
+
+    def action_part_field(self) -> None:
+        """One key to the Part field from anywhere on the screen (Tab needed up to 13), its path selected so
+        typing replaces it."""
+        field = self.query_one("#path", PathInput)
+        field.focus()
+        field.select_all()
 
     def action_leave_field(self) -> None:
         """Escape in a text field: to the results table, where 1-5 switch screens again."""
@@ -526,7 +525,7 @@ class AssessScreen(WorkbenchScreen):
             params = method.grid_params(g, state)
             grid = store.get(params)
             options = self._options or assess.Options()
-            pm = placement.place(grid, method, g, state, step_mm, dp_bar, None, worker_progress(self, "place"),
+            pm = placement.place(grid, method, g, state, step_mm, dp_bar, _InThread(), worker_progress(self, "place"),
                                  options, store.get(GridParams()) if options.gate else None)
         except Cancelled:
             return
@@ -782,12 +781,12 @@ class AssessScreen(WorkbenchScreen):
         return None
 
     def _start_placement(self, force: bool = False) -> None:
-        """Map where the gripper holds best when the part is larger than the gripper and the centre is not a
-        sure grasp (or on `p`)."""
+        """Map where the gripper holds best when the part is larger than the gripper (paper 2.2) and the centre is
+        not a sure grasp (or on `p`)."""
         store, g, dp = self._run_args
         ext = store.geom.extent_mm
         if not force and (self._rec is None or self._rec.get("decision") == "grasp"
-                          or max(ext[0], ext[1]) <= g.porous_diameter_mm):
+                          or max(ext[0], ext[1]) <= g.diameter_mm):
             return
         method = self._placement_method()
         if method is None:
@@ -945,6 +944,24 @@ def _map_legend(pm, method: str, step_mm: float) -> list[tuple[str, tuple]]:
             ("no prediction", (40, 40, 40)),
             (f"x {pm.x_mm[0]:.0f}…{pm.x_mm[-1]:.0f} mm →", None),
             (f"y {pm.y_mm[0]:.0f}…{pm.y_mm[-1]:.0f} mm ↑", None), (f"1 cell = {step_mm:g} mm", None)]
+
+
+class _InThread:
+    """An executor for `placement.place` that runs its chunks one after another in this worker thread, many small
+    ones, so a new part cancels a running map within a chunk (progress raises Cancelled between chunks)."""
+
+    workers = 16  # place() cuts the positions into 4 chunks per worker
+
+    def map_unordered(self, fn, jobs):
+        from textual.worker import get_current_worker
+
+        from ..progress import Cancelled
+
+        worker = get_current_worker()
+        for i, job in enumerate(jobs):
+            if worker.is_cancelled:
+                raise Cancelled("cancelled")
+            yield i, fn(job)
 
 
 def _guard(geom, gripper) -> None:

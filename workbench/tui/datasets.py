@@ -46,8 +46,13 @@ class ObjectGrid(Message):
 
 
 def clip(text: str, width: int) -> str:
+    """Shortened in the middle: names of one series differ at their end ("Structured beads 10 mm/ 0%", "… 25%"),
+    so the end is kept and the list tells them apart."""
     text = str(text)
-    return text if len(text) <= width else text[: width - 1] + "…"
+    if len(text) <= width:
+        return text
+    tail = (width - 1) // 2
+    return text[: width - 1 - tail] + "…" + text[len(text) - tail:]
 
 
 def form_fields() -> list[tuple[str, str]]:

@@ -33,8 +33,7 @@ class PathInput(Input):
 
     async def _on_key(self, event: events.Key) -> None:
         if event.character in SCREEN_KEYS and not self.typing:
-            return  # not typed: it bubbles on to the screen bindings
-        await super()._on_key(event)
+            event.prevent_default()  # not typed (Input's own handler is skipped); it bubbles on to the app's keys
 
 
 class Tick(Checkbox):
