@@ -694,9 +694,6 @@ class AssessScreen(WorkbenchScreen):
         self.action_run()
 
     # ------------------------------------------------------------------ the recommendation, mass and placement
-    def _result(self) -> dict:
-        return {"file": self._last_part, "predictions": dict(self._predictions)}
-
     def _recommend(self) -> None:
         from .. import recommendation as rec
 
