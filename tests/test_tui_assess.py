@@ -129,11 +129,11 @@ async def test_units_are_per_part_unless_pinned_and_a_change_reassesses(shapes_d
         screen = await assessed(pilot, app)
         units = screen.query_one("#units", Select)
         assert screen._store.geom.extent_mm[0] == pytest.approx(80)
-        # the next part is read in its own units (mm), not the last part's: a 300 mm plate read in the last part's
-        # inches was "5161 × 7742 mm: too large"
+        # the next part is read in its own units (the file's; mm for an STL), not the last part's: a 300 mm plate
+        # read in the last part's inches was "5161 × 7742 mm: too large"
         await pilot.press("ctrl+l", *str(small), "enter")
         await wait_until(pilot, lambda: done(screen) and screen._last_part.endswith("small.stl"), what="next part")
-        assert units.value == "mm" and screen._store.geom.extent_mm[0] == pytest.approx(10)
+        assert units.value == "file" and screen._store.geom.extent_mm[0] == pytest.approx(10)
         # changing the units re-reads the part on screen at once
         units.value = "cm"
         await wait_until(pilot, lambda: done(screen) and screen._store.geom.extent_mm[0] == pytest.approx(100),

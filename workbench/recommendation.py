@@ -1,9 +1,10 @@
 """One answer per part for the operator: the recommended method's decision, C, interval, force and the Δp a mass
 needs, with one sentence of reason; and the number formatting that never contradicts a verdict.
 
-The recommendation is `decisions.recommend(result, gripper)` where the core has it; until then the method with the
-narrowest validated interval (the gripper's split-conformal half-width q_c comes from every leave-one-out residual,
-so the narrowest is the best leave-one-out method) among those that answered.
+The recommendation is `decisions.recommend(result, gripper)` (the method validation marked); for a gripper without
+decision records, the method with the narrowest validated interval (the gripper's split-conformal half-width q_c
+comes from every leave-one-out residual, so the narrowest is the best leave-one-out method) among those that
+answered.
 """
 
 from __future__ import annotations
@@ -32,23 +33,20 @@ def best_loo_method(predictions: dict, gripper) -> str | None:
 
 
 def recommend(result: dict, gripper) -> dict | None:
-    """The recommendation for an `assess` result: keys method, decision, c_combined, interval, force_n, reason."""
+    """The recommendation for an `assess` result: keys method, decision, c_combined, interval, force_n, reason.
+    The validated choice (`decisions.recommend`: no false grasp in leave-one-out, most parts decided) where the
+    gripper has decision records; else the answered method with the narrowest validated interval."""
     from . import decisions
 
-    core = getattr(decisions, "recommend", None)
-    rec = None
-    if core is not None:
-        rec = core(result, gripper)
-    else:
+    rec = decisions.recommend(result, gripper)
+    if rec is None:
         preds = result.get("predictions") or {}
         name = best_loo_method(preds, gripper)
-        if name is not None:
-            p = preds[name]
-            rec = {"method": name, "decision": _get(p, "decision"), "c_combined": _get(p, "c_combined"),
-                   "interval": _get(p, "interval"), "force_n": _get(p, "force_n"),
-                   "reason": None}
-    if rec is None:
-        return None
+        if name is None:
+            return None
+        p = preds[name]
+        rec = {"method": name, "decision": _get(p, "decision"), "c_combined": _get(p, "c_combined"),
+               "interval": _get(p, "interval"), "force_n": _get(p, "force_n"), "reason": None}
     rec = dict(rec)
     rec["reason"] = reason(rec["method"], result, gripper, rec.get("reason"))
     return rec
@@ -107,12 +105,6 @@ def required_dp_bar(c_combined: float | None, mass_kg: float, safety: float, gri
     """Least Δp that holds mass × g × safety at this C: Δp = m g S / (C A_tmax); inf when C is 0, None without C."""
     if c_combined is None:
         return None
-    core = getattr(forces, "required_dp_bar", None)
-    if core is not None:
-        try:
-            return float(core(mass_kg=mass_kg, safety=safety, c_combined=c_combined, a_tmax_mm2=gripper.a_tmax_mm2))
-        except TypeError:
-            pass  # another signature: the formula below is the same Eq. 1 solved for Δp
     return float(forces.min_dp_bar(mass_kg, safety, c_combined, gripper.a_tmax_mm2, G_M_S2))
 
 

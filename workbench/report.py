@@ -61,15 +61,9 @@ def _pred_dict(p) -> dict:
 
 def required_dp_bar(mass_kg: float, safety: float, c_combined: float | None, gripper) -> float | None:
     """Least Δp that holds mass × g × safety with this C (F = m g S = C Δp A_tmax, Eq. 1); None without a C, inf
-    when C is 0. #13's `forces.required_dp_bar` is used once it exists."""
+    when C is 0."""
     if c_combined is None:
         return None
-    fn = getattr(forces, "required_dp_bar", None)
-    if fn is not None:
-        try:
-            return float(fn(mass_kg, safety, c_combined, gripper.a_tmax_mm2))
-        except TypeError:
-            pass
     return float(forces.min_dp_bar(mass_kg, safety, c_combined, gripper.a_tmax_mm2))
 
 
