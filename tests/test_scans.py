@@ -1,0 +1,157 @@
+"""Scanner point clouds: the top surface of an all-round cloud, stitched partial views, recentring, coverage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from workbench import assess, builders, clouds, stitch
+from workbench import gripper as gripper_mod
+from workbench.errors import GeometryError
+from workbench.geometry import Geometry
+from workbench.grid import GridParams
+
+
+def _box_cloud_all_round(size=(92.0, 92.0, 20.0), per_mm2=3.0, seed=0):
+    box = trimesh.creation.box(size)
+    box.apply_translation((0, 0, size[2] / 2))
+    pts, _ = trimesh.sample.sample_surface(box, int(box.area * per_mm2), seed=seed)
+    return box, np.asarray(pts)
+
+
+def test_an_all_round_cloud_is_detected_and_a_top_only_one_is_not():
+    _, pts = _box_cloud_all_round()
+    assert clouds.covers_more_than_top(pts)
+    top = pts[pts[:, 2] > 19.999]
+    assert not clouds.covers_more_than_top(top)
+
+
+def test_the_top_surface_of_an_all_round_cloud_grids_as_the_stl_and_gives_the_same_c():
+    box, pts = _box_cloud_all_round()
+    kept, report = clouds.prepare(pts)
+    assert report.surface == "top" and report.all_round and report.dropped_below_top > 0.5 * len(pts)
+    mesh = Geometry(np.asarray(box.vertices, float), np.asarray(box.faces), "box.stl", "box-mesh")
+    cloud_all = Geometry(pts, None, "box.xyz", "box-all")
+    cloud_top = Geometry(kept, None, "box.xyz", "box-top")
+    p = GridParams()
+    g_mesh, g_top = builders.build(mesh, p), builders.build(cloud_top, p)
+    # the same cells covered, the same heights (the box's top at 20 mm)
+    assert abs(int((g_mesh.count > 0).sum()) - int((g_top.count > 0).sum())) <= 0.02 * (g_mesh.count > 0).sum()
+    assert np.nanmedian(g_top.height_mm) == pytest.approx(20.0, abs=0.05)
+    g = gripper_mod.get("default")
+    (acs,) = assess.instantiate(["acs"])
+    c_mesh = assess.predict_one(acs, mesh, g).c_combined
+    c_top = assess.predict_one(acs, cloud_top, g).c_combined
+    c_all = assess.predict_one(acs, cloud_all, g).c_combined
+    assert c_top == pytest.approx(c_mesh, abs=0.02)
+    assert abs(c_all - c_mesh) > abs(c_top - c_mesh)  # why the top surface is kept
+
+
+def test_surface_all_grids_every_point():
+    _, pts = _box_cloud_all_round(per_mm2=1.0)
+    kept, report = clouds.prepare(pts, surface="all")
+    assert len(kept) == len(pts) and report.surface == "all" and report.all_round
+    assert any("gridded as it is" in n for n in report.notes())
+    with pytest.raises(ValueError):
+        clouds.prepare(pts, surface="bottom")
+
+
+def test_a_georeferenced_cloud_grids_the_same_as_its_recentred_copy():
+    rng = np.random.default_rng(3)
+    local = np.column_stack([rng.uniform(-60, 60, 40_000), rng.uniform(-40, 40, 40_000), rng.uniform(0, 2, 40_000)])
+    far = local + np.array([665_187_000.0, 5_648_349_000.0, 312_000.0])  # metres of UTM, in mm
+    moved, report = clouds.prepare(far)
+    assert any(report.offset_mm) and "georeferenced" in report.notes()[0]
+    again, _ = clouds.prepare(local)
+    p = GridParams()
+    g_far = builders.build(Geometry(moved, None, "far.xyz", "far"), p)
+    g_loc = builders.build(Geometry(again, None, "loc.xyz", "loc"), p)
+    assert g_far.count.shape == g_loc.count.shape
+    assert np.array_equal(g_far.count, g_loc.count)
+    np.testing.assert_allclose(g_far.height_mm - np.nanmin(g_far.height_mm),
+                               g_loc.height_mm - np.nanmin(g_loc.height_mm), atol=1e-6)
+
+
+def test_outlier_removal_drops_stray_points_and_says_how_many():
+    rng = np.random.default_rng(4)
+    surface = np.column_stack([rng.uniform(0, 100, 20_000), rng.uniform(0, 100, 20_000), np.zeros(20_000)])
+    strays = rng.uniform(0, 100, (25, 3)) + np.array([0, 0, 40.0])
+    kept, report = clouds.prepare(np.vstack([surface, strays]), outliers=True)
+    assert report.outliers_removed >= 25 and report.outliers_removed < 100
+    assert kept[:, 2].max() < 1.0
+    assert "removed" in " ".join(report.notes())
+
+
+def test_coverage_counts_under_sampled_cells_and_says_when_they_could_change_the_gate():
+    from workbench.grid import from_heights
+
+    h = np.zeros((151, 151))
+    yy, xx = np.mgrid[-75:76, -75:76]
+    h[(xx**2 + yy**2) <= 12**2] = np.nan  # an unseen patch of 24 mm in the centre: 6 % of the 95 mm area
+    grid = from_heights(h, 1.0, origin_mm=(-75.0, -75.0))
+    cov = clouds.coverage_summary(grid, 150.0, 95.0)
+    assert cov["porous"]["share"] == pytest.approx(np.pi * 12**2 / (np.pi * 47.5**2), rel=0.1)
+    assert cov["disc"]["share"] < cov["porous"]["share"]
+    assert clouds.unknown_could_change(0.12, 0.06, 0.10)  # open as read, under the limit were they surface
+    assert not clouds.unknown_could_change(0.30, 0.06, 0.10)  # open either way
+    assert clouds.scan_hint(grid, 95.0) == "scan more of the centre"
+
+
+def _asymmetric_part():
+    a = trimesh.creation.box((120, 80, 20))
+    a.apply_translation((0, 0, 10))
+    b = trimesh.creation.cylinder(radius=15, height=15)
+    b.apply_translation((30, 15, 27.5))
+    c = trimesh.creation.box((30, 20, 10))
+    c.apply_translation((-35, -20, 25))
+    w = trimesh.creation.box((40, 50, 12))
+    w.apply_translation((-80, 15, 6))
+    return trimesh.util.concatenate([a, b, c, w])
+
+
+def _view(mesh, direction, n, seed):
+    """What a camera looking along -direction sees: points on faces turned towards it."""
+    pts, fi = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    d = np.asarray(direction, float)
+    return np.asarray(pts)[mesh.face_normals[fi] @ (d / np.linalg.norm(d)) > 0.2]
+
+
+def test_three_partial_views_with_known_transforms_stitch_back_to_the_part():
+    rng = np.random.default_rng(1)
+    mesh = _asymmetric_part()
+    views, truth = [], []
+    for i, d in enumerate([(0.5, 0, 1), (-0.5, 0.3, 1), (0, -0.6, 1)]):
+        p = _view(mesh, d, 150_000, seed=10 + i)
+        t = np.eye(4)
+        if i:
+            t[:3, :3] = Rotation.from_euler("xyz", rng.uniform(-25, 25, 3), degrees=True).as_matrix()
+            t[:3, 3] = rng.uniform(-40, 40, 3)
+        views.append((f"scan{i}.ply", stitch.apply(t, p) + rng.normal(0, 0.1, p.shape)))
+        truth.append((p, t))
+    merged, regs = stitch.stitch(views)
+    assert [r.source for r in regs] == ["scan0.ply", "scan1.ply", "scan2.ply"]
+    for (p, t), r in zip(truth, regs):
+        back = stitch.apply(r.transform, stitch.apply(t, p))
+        assert np.sqrt(((back - p) ** 2).sum(axis=1).mean()) < 1.0
+        assert r.fitness >= stitch.MIN_FITNESS and r.rmse_mm <= stitch.MAX_RMSE_MM
+    # the merged cloud is the part: every merged point lies on its surface, and it covers all three views
+    from scipy.spatial import cKDTree
+
+    surface = np.asarray(trimesh.sample.sample_surface(mesh, 400_000, seed=99)[0])
+    dist, _ = cKDTree(surface).query(merged[::20])
+    assert np.median(dist) < 0.3
+    assert merged[:, 0].min() < -95 and merged[:, 0].max() > 55
+
+
+def test_a_scan_that_does_not_register_is_refused_with_its_numbers():
+    rng = np.random.default_rng(2)
+    mesh = _asymmetric_part()
+    good = _view(mesh, (0, 0, 1), 60_000, seed=1)
+    other = trimesh.creation.icosphere(subdivisions=3, radius=30)
+    unrelated = np.asarray(trimesh.sample.sample_surface(other, 30_000, seed=2)[0]) + rng.uniform(-200, 200, 3)
+    with pytest.raises(GeometryError, match=r"other\.ply.*does not register.*fitness"):
+        stitch.stitch([("good.ply", good), ("other.ply", unrelated)])
+    with pytest.raises(GeometryError, match="at least two"):
+        stitch.stitch([("good.ply", good)])
