@@ -155,3 +155,23 @@ def test_a_scan_that_does_not_register_is_refused_with_its_numbers():
         stitch.stitch([("good.ply", good), ("other.ply", unrelated)])
     with pytest.raises(GeometryError, match="at least two"):
         stitch.stitch([("good.ply", good)])
+
+
+def test_extra_columns_are_ignored_and_a_header_names_x_y_z(tmp_path):
+    from workbench import geometry
+
+    rng = np.random.default_rng(5)
+    xyz = np.column_stack([rng.uniform(0, 80, 5000), rng.uniform(0, 60, 5000), rng.uniform(0, 1, 5000)])
+    rgb = rng.integers(0, 255, (5000, 3))
+    plain = tmp_path / "plain.xyz"
+    np.savetxt(plain, xyz, fmt="%.4f")
+    with_colour = tmp_path / "colour.txt"  # x y z r g b, no header: the first three columns
+    np.savetxt(with_colour, np.column_stack([xyz, rgb]), fmt="%.4f")
+    colour_first = tmp_path / "colour_first.csv"  # a header says where x, y and z are
+    np.savetxt(colour_first, np.column_stack([rgb, xyz]), fmt="%.4f", delimiter=",", header="r,g,b,x,y,z",
+               comments="")
+    commented = tmp_path / "cc.txt"  # CloudCompare's "//X Y Z R G B" header
+    np.savetxt(commented, np.column_stack([rgb, xyz]), fmt="%.4f", header="//R G B X Y Z", comments="")
+    ref = geometry.load(plain).vertices
+    for f in (with_colour, colour_first, commented):
+        np.testing.assert_allclose(geometry.load(f).vertices, ref)

@@ -186,3 +186,28 @@ def scan_hint(grid, porous_diameter_mm: float) -> str:
         return ""
     inner = float(np.mean(r[under] <= porous_diameter_mm / 4))
     return "scan more of the centre" if inner >= 0.5 else "scan more of the porous area's rim"
+
+
+class CloudWarning(UserWarning):
+    """Something was done to a point cloud before gridding (top surface kept, recentred, outliers removed)."""
+
+
+def prepare_geometry(geom, surface: str = "auto", outliers: bool = False):
+    """`prepare` on a point cloud Geometry in place, after its pose is applied (the top is the side the gripper
+    comes from): what was done becomes warnings (the loader returns them), and the content hash says how the
+    cloud was prepared, so a grid of all its points is never served for its top surface. A mesh is unchanged."""
+    import hashlib
+    import warnings
+
+    if geom.faces is not None:
+        return geom
+    pts, rep = prepare(geom.vertices, surface, outliers)
+    geom.vertices = pts
+    geom.meta["cloud"] = {"surface": rep.surface, "all_round": rep.all_round,
+                          "dropped_below_top": rep.dropped_below_top, "outliers_removed": rep.outliers_removed,
+                          "offset_mm": list(rep.offset_mm)}
+    tag = f"surface={rep.surface}" + ("|outliers" if outliers else "")
+    geom.content_hash = hashlib.sha256(f"{geom.content_hash}|{tag}".encode()).hexdigest()
+    for note in rep.notes():
+        warnings.warn(f"{geom.source}: {note}", CloudWarning, stacklevel=2)
+    return geom

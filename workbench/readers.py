@@ -257,7 +257,22 @@ def read_pcd(path: Path) -> Geometry:
     return Geometry(vertices=pts)
 
 
+XYZ_NAMES = {"x": 0, "y": 1, "z": 2}
+
+
+def _xyz_columns(header: list[str]) -> list[int] | None:
+    """The columns of x, y and z named by a header line ("x,y,z,r,g,b", "//X Y Z Intensity", "r g b x y z"), or
+    None when the line names no x, y and z (a header of other words: the first three columns, as without one)."""
+    names = [h.strip().strip("/#").lower() for h in header]
+    try:
+        return [names.index(axis) for axis in XYZ_NAMES]
+    except ValueError:
+        return None
+
+
 def read_xyz(path: Path) -> Geometry:
+    """`x y z` per line (commas, semicolons or spaces), extra columns (colour, normals, intensity) ignored. A header
+    line naming the columns says which ones are x, y and z; without one they are the first three."""
     with open(path, "rb") as fh:
         raw = fh.read()
     if b"\x00" in raw:
@@ -267,23 +282,30 @@ def read_xyz(path: Path) -> Geometry:
     except UnicodeDecodeError:
         raise GeometryError(path, "not a text point list (not UTF-8)") from None
     rows = []
+    cols = [0, 1, 2]
     for lineno, line in enumerate(text.splitlines(), 1):
         line = line.strip()
-        if not line or line.startswith("#"):
+        if not line:
             continue
         parts = line.replace(",", " ").replace(";", " ").split()
+        if line.startswith(("#", "//")):
+            named = _xyz_columns(parts) if not rows else None
+            if named:
+                cols = named
+            continue
         try:
-            vals = [float(p) for p in parts[:3]]
+            vals = [float(parts[c]) for c in cols]
         except ValueError:
-            if not rows:  # a header line such as "x,y,z"
+            if not rows:  # a header line such as "x,y,z" or "X Y Z R G B"
+                cols = _xyz_columns(parts) or cols
                 continue
             raise GeometryError(path, f"line {lineno}: not numbers: {line[:60]!r}") from None
-        if len(vals) < 3:
-            raise GeometryError(path, f"line {lineno}: needs x y z, got {len(vals)} values")
+        except IndexError:
+            raise GeometryError(path, f"line {lineno}: needs x y z, got {len(parts)} values") from None
         rows.append(vals)
     if not rows:
         raise GeometryError(path, "no points")
-    return Geometry(vertices=np.array(rows, dtype=float))
+    return Geometry(vertices=np.array(rows, dtype=np.float64))
 
 
 # --- CAD: STEP / IGES (OpenCASCADE), 3MF, glTF, zip ---------------------------------------------------------
