@@ -94,9 +94,34 @@ def test_coverage_counts_under_sampled_cells_and_says_when_they_could_change_the
     cov = clouds.coverage_summary(grid, 150.0, 95.0)
     assert cov["porous"]["share"] == pytest.approx(np.pi * 12**2 / (np.pi * 47.5**2), rel=0.1)
     assert cov["disc"]["share"] < cov["porous"]["share"]
-    assert clouds.unknown_could_change(0.12, 0.06, 0.10)  # open as read, under the limit were they surface
-    assert not clouds.unknown_could_change(0.30, 0.06, 0.10)  # open either way
     assert clouds.scan_hint(grid, 95.0) == "scan more of the centre"
+
+
+def _lattice_plate(hole_radius_mm: float = 0.0, at=(0.0, 0.0)):
+    """A 200 mm plate's top seen on a regular 0.5 mm lattice (a camera's pixels), with a patch left unseen."""
+    x, y = np.meshgrid(np.arange(-100, 100.01, 0.5), np.arange(-100, 100.01, 0.5))
+    keep = (x - at[0]) ** 2 + (y - at[1]) ** 2 > hole_radius_mm**2
+    return np.column_stack([x[keep], y[keep], np.full(keep.sum(), 5.0)])
+
+
+def test_an_unseen_patch_of_a_scan_asks_for_a_rescan_instead_of_calling_the_part_leaky():
+    g = gripper_mod.get("default")
+    seen = assess.assess(Geometry(_lattice_plate(), None, "full.xyz", "lattice-full"), g, ["acs"])
+    assert seen["predictions"]["acs"].graspable and seen["predictions"]["acs"].details["gate"]["passed"]
+    assert seen["grid"]["coverage"]["porous"]["under_sampled"] == 0
+    res = assess.assess(Geometry(_lattice_plate(12.0), None, "gap.xyz", "lattice-gap"), g, ["acs"])
+    p = res["predictions"]["acs"]
+    gate = p.details["gate"]
+    assert res["openings"]["unseen"] and gate["unknown"] and not gate["passed"]
+    assert p.c_combined == 0.0 and p.decision == "test"  # closed (C 0) until a rescan or a pull says which
+    assert not p.graspable
+    assert "unseen" in gate["reason"] and "scan more of the centre" in gate["reason"]
+    assert res["grid"]["coverage"]["porous"]["share"] == pytest.approx(144 / 47.5**2, rel=0.15)
+    # a gap that the margin rule alone rejects stays a reject: the unknown cells cannot save it
+    gap = _lattice_plate(12.0)
+    far = gap[np.abs(gap[:, 1]) <= 30]  # a 60 mm strip: the porous area's margin is open whatever the gap is
+    res = assess.assess(Geometry(far, None, "half.xyz", "lattice-half"), g, ["acs"])
+    assert res["predictions"]["acs"].decision == "reject"
 
 
 def _asymmetric_part():
@@ -175,3 +200,57 @@ def test_extra_columns_are_ignored_and_a_header_names_x_y_z(tmp_path):
     ref = geometry.load(plain).vertices
     for f in (with_colour, colour_first, commented):
         np.testing.assert_allclose(geometry.load(f).vertices, ref)
+
+
+def _write_ply(path, points):
+    trimesh.PointCloud(points).export(path)
+    return path
+
+
+def test_predict_stitch_merges_scans_reports_each_registration_and_saves_the_merged_cloud(cli, tmp_path):
+    import json
+
+    rng = np.random.default_rng(7)
+    mesh = _asymmetric_part()
+    files = []
+    for i, d in enumerate([(0.5, 0, 1), (-0.5, 0.3, 1), (0, -0.6, 1)]):
+        p = _view(mesh, d, 80_000, seed=30 + i)
+        t = np.eye(4)
+        if i:
+            t[:3, :3] = Rotation.from_euler("z", rng.uniform(-40, 40), degrees=True).as_matrix()
+            t[:3, 3] = rng.uniform(-30, 30, 3)
+        files.append(_write_ply(tmp_path / f"scan{i}.ply", stitch.apply(t, p)))
+    merged = tmp_path / "merged.ply"
+    r = cli("predict", *files, "--stitch", "--save-merged", merged, "-m", "acs", "--json")
+    assert r.returncode == 0, r.stderr
+    (res,) = json.loads(r.stdout)
+    assert [s["source"] for s in res["stitch"]] == ["scan0.ply", "scan1.ply", "scan2.ply"]
+    assert all(s["fitness"] >= stitch.MIN_FITNESS for s in res["stitch"])
+    assert res["stitched_from"] == [str(f) for f in files] and res["file"] == str(merged)
+    assert merged.is_file() and res["predictions"]["acs"]["c_combined"] is not None
+    # the table names each registration's numbers
+    r = cli("predict", *files, "--stitch", "-m", "acs")
+    assert r.returncode == 0 and "registered scan1.ply onto scan0.ply: fitness" in r.stdout
+    # a scan of something else is refused, one line, exit 2
+    other = _write_ply(tmp_path / "other.ply", np.asarray(trimesh.sample.sample_surface(
+        trimesh.creation.icosphere(subdivisions=3, radius=30), 20_000, seed=3)[0]) + 300.0)
+    r = cli("predict", files[0], other, "--stitch", "-m", "acs")
+    assert r.returncode == 2 and "does not register" in r.stderr and "Traceback" not in r.stderr
+    # a mesh is not a scan
+    trimesh.creation.box((50, 50, 5)).export(tmp_path / "x.stl")
+    r = cli("predict", files[0], tmp_path / "x.stl", "--stitch")
+    assert r.returncode == 2 and "takes point clouds" in r.stderr
+
+
+def test_predict_surface_option_on_an_all_round_cloud(cli, tmp_path):
+    import json
+
+    _, pts = _box_cloud_all_round(per_mm2=3.0, seed=4)
+    f = _write_ply(tmp_path / "box_all_round.ply", pts)
+    auto = cli("predict", f, "-m", "acs", "--json")
+    every = cli("predict", f, "-m", "acs", "--json", "--surface", "all")
+    assert auto.returncode == 0 and every.returncode == 0
+    c_auto = json.loads(auto.stdout)[0]["predictions"]["acs"]["c_combined"]
+    c_all = json.loads(every.stdout)[0]["predictions"]["acs"]["c_combined"]
+    assert c_auto == pytest.approx(0.19, abs=0.02) and c_all < c_auto - 0.05
+    assert "covers more than the top surface" in auto.stderr

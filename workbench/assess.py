@@ -71,8 +71,11 @@ def finish(pred: Prediction, gripper, porous_permeability: float | None, options
             c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
             pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
     if pred.c_combined is not None:
-        gated = bool(pred.details.get("gate") and not pred.details["gate"]["passed"])
+        gate = pred.details.get("gate")
+        gated = bool(gate and not gate["passed"])
         pred.decision = decisions.decide(pred.c_combined, pred.interval, gripper.threshold_c, gated)
+        if gated and gate.get("unknown") and (gate.get("ungated_c_combined") or 0.0) >= gripper.threshold_c:
+            pred.decision = decisions.TEST  # unknown cells decide it: a rescan or one pull, not a confident no
     return pred
 
 
@@ -222,6 +225,10 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         "s_a_permeability": n_perm / n_total if n_total else 1.0,
         "s_a_permeability_porous": base.s_a_permeability(gripper.porous_diameter_mm),
     }
+    if not geom.is_mesh:  # which cells the scan saw by enough points (the paper's sample threshold, 3.1.2)
+        from . import clouds
+
+        summary["coverage"] = clouds.coverage_summary(base, gripper.diameter_mm, gripper.porous_diameter_mm)
     found = openings_mod.cached(get_grid(GridParams()), gripper, geom)  # the gate's grid: holes vs margin
     preds = {}
     for i, m in enumerate(methods):
@@ -248,7 +255,8 @@ def predict_path(job: dict) -> dict:
         return _predict_poses_job(job)
     try:
         geom, noted = geometry.load_noting(path, job.get("units"), approach=job.get("approach", "+z"),
-                                           body=job.get("body"), tolerance_mm=job.get("tolerance_mm"))
+                                           body=job.get("body"), tolerance_mm=job.get("tolerance_mm"),
+                                           surface=job.get("surface") or "auto", outliers=bool(job.get("outliers")))
         g = gripper_mod.get(job.get("gripper", "default"))
         res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
                      options=Options(job.get("gate", True), job.get("conservative", False)))

@@ -164,18 +164,11 @@ def coverage(count: np.ndarray, inside: np.ndarray, min_count: int) -> dict:
 
 
 def coverage_summary(grid, diameter_mm: float, porous_diameter_mm: float) -> dict:
-    """Coverage of the gripper disc and of the porous area, and whether the unknown cells could change the gate:
-    the porous area's open share read with every under-sampled cell open (as the gate reads it) and closed."""
+    """Coverage of the gripper disc and of the porous area (under-sampled cells; for a scan, unknown ones)."""
     r = grid.radius_mm()
     disc = coverage(grid.count, r <= diameter_mm / 2, grid.min_count)
     porous = coverage(grid.count, r <= porous_diameter_mm / 2, grid.min_count)
     return {"disc": disc, "porous": porous}
-
-
-def unknown_could_change(porous_open_share: float, unknown_share: float, gate_max: float) -> bool:
-    """True when the gate's answer depends on the unknown cells: open as read, under the limit if they were
-    surface (or the other way round is impossible: unknown cells only ever count as open)."""
-    return porous_open_share > gate_max and porous_open_share - unknown_share <= gate_max
 
 
 def scan_hint(grid, porous_diameter_mm: float) -> str:

@@ -150,12 +150,14 @@ def _warn_if_sparse(geom: Geometry, path) -> None:
 
 
 def load_noting(path: str | Path, units: str | None = None, approach: str | None = "+z", body: int | None = None,
-                tolerance_mm: float | None = None) -> tuple[Geometry, list[str]]:
+                tolerance_mm: float | None = None, surface: str = "auto",
+                outliers: bool = False) -> tuple[Geometry, list[str]]:
     """`load`, with the warnings it gave (e.g. "probably in metres", "the file's +z is probably wrong") returned as
     text instead of shown, for results that carry them (`predict --json`, a batch's lines, the TUI)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        geom = load(path, units, approach=approach, body=body, tolerance_mm=tolerance_mm)
+        geom = load(path, units, approach=approach, body=body, tolerance_mm=tolerance_mm, surface=surface,
+                    outliers=outliers)
     return geom, [str(w.message) for w in caught]
 
 
@@ -286,9 +288,11 @@ def resolve_units(geom: Geometry, units: str | None) -> tuple[float, dict, str |
 
 
 def load(path: str | Path, units: str | None = None, approach: str | None = "+z", body: int | None = None,
-         tolerance_mm: float | None = None, *, check_pose: bool = True) -> Geometry:
+         tolerance_mm: float | None = None, *, check_pose: bool = True, surface: str = "auto",
+         outliers: bool = False) -> Geometry:
     """Read a mesh or point cloud by its extension, in the unit the file declares (else `units`, else mm), pick
-    a body, turn it so that the gripper comes from `approach` (`workbench.poses`) and validate it."""
+    a body, turn it so that the gripper comes from `approach` (`workbench.poses`) and validate it. A point cloud
+    then keeps the surface the gripper meets (`surface`, `workbench.clouds`), without outliers if asked."""
     from . import poses
 
     path = Path(path)
@@ -330,4 +334,9 @@ def load(path: str | Path, units: str | None = None, approach: str | None = "+z"
             msg = poses.check_upward_face(geom)
             if msg:
                 warnings.warn(msg, PoseWarning, stacklevel=2)
-    return poses.apply(geom, pose)
+    geom = poses.apply(geom, pose)
+    if geom.faces is None:  # after the pose: the top is the side the gripper comes from
+        from . import clouds
+
+        clouds.prepare_geometry(geom, surface, outliers)
+    return geom

@@ -170,6 +170,12 @@ def gate(porous_permeability: float, openings: dict | None, gripper, set_dp_bar:
             out["dp_reached_bar"] = dp
             out["dp_factor"] = dp / set_dp_bar if set_dp_bar else 0.0
             out["leak"] = f"through {holes_mm2 / 100:.2g} cm² of holes your pump reaches {dp:.2g} bar"
+        elif openings.get("unseen"):
+            # a scan's enclosed gaps: holes or unseen; closed (C 0) until a rescan or a pull says which
+            passed = False
+            out["unknown"] = bool(margin <= limit)  # the margin alone would pass: only the unknown cells decide
+            reasons.append(f"unseen: {holes_mm2:.0f} mm² inside the part's outline under the porous area had no "
+                           f"scan points (a hole, or not seen): {openings.get('scan_hint', 'scan again')}")
         else:
             passed = False
             reasons.append(f"holes: {holes_mm2:.0f} mm² in {n} hole(s) under the porous area leak the vacuum "

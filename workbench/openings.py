@@ -115,6 +115,13 @@ def measure(grid, gripper, geom=None) -> dict:
             out.update(exact)
         else:
             out["outline_skipped"] = f"over {MAX_OUTLINE_FACES} upward faces under the gripper: grid areas"
+    elif geom is not None and n:
+        # a point cloud cannot tell a hole from a patch the scan did not see: its enclosed openings are unknown
+        # (the gate then asks for a rescan or a test pull instead of calling the part leaky, docs/scans.md)
+        from .clouds import scan_hint
+
+        out["unseen"] = True
+        out["scan_hint"] = scan_hint(cut, gripper.porous_diameter_mm) or "scan the part again"
     for key in ("porous", "rest"):
         out[key] = {k: float(v) for k, v in out[key].items()}
     return out
@@ -202,7 +209,8 @@ def cached(grid, gripper, geom=None) -> dict:
     if not src:
         return measure(grid, gripper, geom)
     key = (src, grid.d_grid_mm, grid.shape, tuple(np.round(grid.origin_mm, 9)), gripper.diameter_mm,
-           gripper.porous_diameter_mm, getattr(geom, "content_hash", None) if geom is not None and geom.is_mesh else None)
+           gripper.porous_diameter_mm, getattr(geom, "content_hash", None) if geom is not None and geom.is_mesh else None,
+           geom is not None and not geom.is_mesh)
     if key not in _memo:
         if len(_memo) >= _MEMO_SIZE:
             _memo.pop(next(iter(_memo)))

@@ -21,6 +21,7 @@ ICP_VOXEL_MM = 1.0  # refinement at the grid's cell size
 MERGE_VOXEL_MM = 0.5  # half a cell: even density, and still >= 2 points per 1 mm cell where a view saw it
 MIN_FITNESS = 0.3  # at least 30 % of a view must overlap what is already stitched
 MAX_RMSE_MM = 1.5  # inlier RMSE above this at a 1 mm refinement: a wrong or sliding match
+RANSAC_SEEDS = 4
 AMBIGUOUS_FITNESS = 0.02  # another alignment within this fitness of the best...
 AMBIGUOUS_MM = 5.0  # ...but this far away: the views alone cannot tell the two apart
 
@@ -60,8 +61,9 @@ def _features(pc, voxel: float):
 
 
 def _coarse(src_down, tgt_down, src_f, tgt_f, seed: int) -> list[np.ndarray]:
-    """Candidate global alignments: fast global registration (Zhou et al. 2016) and RANSAC from two seeds. A part
-    with large flat faces has many look-alike features, and one estimate alone can slide along a face."""
+    """Candidate global alignments: fast global registration (Zhou et al. 2016) and RANSAC from RANSAC_SEEDS seeds.
+    A part with large flat faces has many look-alike features, and one estimate alone can land in a wrong pose
+    (RANSAC runs in parallel threads, so even a seeded one varies from run to run: several make a miss rare)."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -69,7 +71,7 @@ def _coarse(src_down, tgt_down, src_f, tgt_f, seed: int) -> list[np.ndarray]:
     out = [reg.registration_fgr_based_on_feature_matching(
         src_down, tgt_down, src_f, tgt_f,
         reg.FastGlobalRegistrationOption(maximum_correspondence_distance=dist)).transformation]
-    for k in range(2):
+    for k in range(RANSAC_SEEDS):
         o3d.utility.random.seed(seed * 7 + k)
         out.append(reg.registration_ransac_based_on_feature_matching(
             src_down, tgt_down, src_f, tgt_f, True, dist, reg.TransformationEstimationPointToPoint(False), 3,
@@ -154,3 +156,39 @@ def save_ply(points: np.ndarray, path) -> None:
     from .atomic import write_bytes
 
     write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
+
+
+def load_stitched(paths, units=None, approach: str = "+z", surface: str = "auto", outliers: bool = False,
+                  progress=None):
+    """Read each scan (every point, in its own frame), stitch them, then turn the merged cloud to `approach` and
+    keep the surface the gripper meets: (Geometry, warnings, registrations)."""
+    import hashlib
+    import warnings
+    from pathlib import Path
+
+    from . import clouds, geometry, poses
+
+    if poses.parse(approach)[0] == "stable":
+        raise GeometryError(paths[0] if paths else "", "--approach stable needs a closed mesh; a stitched cloud "
+                                                        "takes +z, -z, ±x, ±y or a vector")
+    views, noted, first = [], [], None
+    for path in paths:
+        g, n = geometry.load_noting(path, units, surface="all", outliers=outliers)
+        if g.is_mesh:
+            raise GeometryError(path, "--stitch takes point clouds (scans); this file is a mesh")
+        views.append((Path(path).name, g.vertices))
+        noted += [w for w in n if "covers more than the top surface" not in w]  # judged on the merged cloud
+        first = first or g
+    merged, regs = stitch(views, progress)
+    h = hashlib.sha256(np.ascontiguousarray(merged).tobytes()).hexdigest()
+    geom = geometry.Geometry(merged, None, "+".join(str(p) for p in paths), h, units=dict(first.units))
+    geom.meta["stitch"] = [r.to_dict() for r in regs]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        geom = geometry.validate(geom, geom.source, None)
+        geom = poses.apply(geom, poses.resolve(geom, approach))
+        clouds.prepare_geometry(geom, surface, False)
+    noted += [str(w.message) for w in caught]
+    noted += [f"{r.source}: registered ambiguously (the part looks alike in another pose): check the merged "
+              f"cloud" for r in regs if r.ambiguous]
+    return geom, noted, regs

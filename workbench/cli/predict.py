@@ -6,6 +6,7 @@ import click
 
 from .common import echo_json, fmt, gripper_option, json_option, units_option
 from .partopts import part_options
+from .scans import scan_options
 
 
 @click.command()
@@ -40,9 +41,10 @@ from .partopts import part_options
 @click.option("--strict", is_flag=True, help="A units warning (the file is probably in other units) is an error.")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="Write one line per part (recommendation, decision, C, interval, required Δp) to this CSV.")
+@scan_options
 def predict(files, gripper_name, methods, dp_bar, units, approach, body, tolerance_mm, all_poses, as_json, jobs,
             executor, scheduler, gate, conservative, no_record, report_dir, mass_kg, accel_m_s2, safety, load_case,
-            friction, strict, csv_path):
+            friction, strict, csv_path, surface, remove_outliers, stitch_scans, save_merged):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
@@ -67,7 +69,15 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
     from ..history import Recorder
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
-    read = {"units": units, "approach": approach, "body": body, "tolerance_mm": tolerance_mm}
+    read = {"units": units, "approach": approach, "body": body, "tolerance_mm": tolerance_mm, "surface": surface,
+            "outliers": remove_outliers}
+    if stitch_scans:
+        from .scans import predict_stitched
+
+        predict_stitched(files, g, meths, dp_bar, read, save_merged, as_json, options, rec,
+                         lambda res: _print_table(res, g, mass_kg, safety))
+        _finish(rec)
+        return
     batch = any(Path(f).is_dir() for f in files) or jobs or executor or scheduler or csv_path
     if all_poses and not batch:
         from . import posetable
