@@ -313,7 +313,8 @@ class Recorder:
         name = report.report_name(str(res["file"]), self._taken)
         pm = None
         try:
-            geom = geometry.load(res["file"], self.units)
+            geom = geometry.load(res["file"], self.units, approach=(res.get("pose") or {}).get("name") or "+z",
+                                 check_pose=False)
             opts = res.get("options") or {}
             from .assess import Options
 

@@ -212,8 +212,9 @@ def _default_grid(result: dict):
     from .grid import GridParams
 
     unit = (result.get("units") or {}).get("unit") or (result.get("options") or {}).get("units") or "mm"
+    approach = (result.get("pose") or {}).get("name") or "+z"  # the face the assessment judged
     try:
-        geom = geometry.load(result["file"], unit)
+        geom = geometry.load(result["file"], unit, approach=approach, check_pose=False)
         return cache.grid_for(geom, GridParams())
     except (WorkbenchError, OSError):
         return None
@@ -345,7 +346,7 @@ def report_of_record(assessment_id: int, path=None, store=None) -> Path:
     src = copy if copy is not None and copy.is_file() else Path(a["file"])
     unit = (a.get("units") or {}).get("unit") or (a.get("options") or {}).get("units") or "mm"
     try:
-        geom = geometry.load(src, unit)
+        geom = geometry.load(src, unit, approach=(a.get("pose") or {}).get("name") or "+z", check_pose=False)
         grid = cache.grid_for(geom, GridParams())
     except (WorkbenchError, OSError):
         pass
