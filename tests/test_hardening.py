@@ -465,3 +465,11 @@ def tmp_lid(home):
     p = home / "lid.stl"
     trimesh.creation.box((70, 70, 5)).export(p)
     return p
+
+
+def test_place_refuses_a_part_too_large_before_any_work(tmp_path):
+    import trimesh
+
+    trimesh.creation.box((2700.0, 2900.0, 10.0)).export(tmp_path / "block.stl")  # metres read as mm
+    res = _invoke("place", str(tmp_path / "block.stl"), "-m", "acs")
+    assert res.exit_code == 2 and "too large to assess" in res.output and "Traceback" not in res.output

@@ -161,3 +161,21 @@ def test_reached_dp_survives_a_csv_export_and_import(fresh_home, holed_part, tmp
         st.delete_attempts([a["id"] for a in st.attempts("holed")])
         st.add_entries(rows)
         assert [a["dp_reached_bar"] for a in st.attempts("holed")] == [0.02, None]
+
+
+def test_the_vacuum_a_load_needs_is_held_against_what_the_pump_reaches_through_the_holes():
+    from workbench import forces, gripper as gripper_mod
+
+    g = gripper_mod.get("default")
+    need = forces.load_check(0.3, [0.25, 0.35], g, 40.0)  # 40 N at C 0.25 on 17671 mm²: 0.0905 bar
+    assert need["holds"] and need["dp_max_bar"] == g.dp_max_bar
+    # the same part through holes where the pump reaches only 0.05 bar: C was scaled by 0.05/0.42
+    f = 0.05 / 0.42
+    preds = {"m": {"c_combined": 0.3 * f, "interval": [0.25 * f, 0.35 * f],
+                   "details": {"gate": {"passed": True, "dp_reached_bar": 0.05, "dp_factor": f,
+                                        "ungated_c_combined": 0.3}}}}
+    forces.apply_load(preds, g, {"force_required_n": 40.0})
+    load = preds["m"]["load"]
+    assert not load["holds"] and load["dp_max_bar"] == pytest.approx(0.05)
+    assert load["dp_required_bar"] == pytest.approx(need["dp_required_bar"])  # the part's own C, not the scaled one
+    assert "the pump reaches through the holes" in load["reason"]

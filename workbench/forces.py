@@ -57,21 +57,24 @@ def required_dp_bar(force_required_n: float, c_combined: float | None, a_tmax_mm
     return force_required_n / (c_combined * N_PER_MM2_PER_BAR * a_tmax_mm2)
 
 
-def load_check(c_combined: float | None, interval, gripper, force_required_n: float) -> dict:
+def load_check(c_combined: float | None, interval, gripper, force_required_n: float,
+               dp_limit_bar: float | None = None) -> dict:
     """The Δp a part needs for a load: from the interval's lower end (what the gripper holds at the interval's
-    level) and from the point C; `holds` only when the lower end's Δp is within the gripper's Δp_max."""
+    level) and from the point C; `holds` only when the lower end's Δp is within what the gripper reaches:
+    Δp_max, or less where a leak under the porous area limits the pump (`dp_limit_bar`, workbench/leak.py)."""
     a = gripper.a_tmax_mm2
     dp_point = required_dp_bar(force_required_n, c_combined, a)
     low = interval[0] if interval else c_combined
     dp_low = required_dp_bar(force_required_n, low, a)
-    dp_max = gripper.dp_max_bar
+    dp_max = gripper.dp_max_bar if dp_limit_bar is None else min(gripper.dp_max_bar, dp_limit_bar)
+    limit = f"Δp_max {dp_max:g} bar" if dp_limit_bar is None else f"the {dp_max:.3g} bar the pump reaches through the holes"
     if dp_low <= dp_max:
-        reason = f"needs {dp_low:.3f} bar at the interval's lower end C {low:.3f} (Δp_max {dp_max:g} bar)"
+        reason = f"needs {dp_low:.3f} bar at the interval's lower end C {low:.3f} ({limit})"
     elif dp_point <= dp_max:
-        reason = (f"refused: the interval's lower end C {low:.3f} needs {_bar(dp_low)} > Δp_max {dp_max:g} bar "
+        reason = (f"refused: the interval's lower end C {low:.3f} needs {_bar(dp_low)} > {limit} "
                   f"(the point C {c_combined:.3f} would need {dp_point:.3f} bar: test it)")
     else:
-        reason = f"refused: needs {_bar(dp_point)} even at the point C, above Δp_max {dp_max:g} bar"
+        reason = f"refused: needs {_bar(dp_point)} even at the point C, above {limit}"
     return {"force_required_n": force_required_n, "dp_required_bar": _finite(dp_low),
             "dp_required_point_bar": _finite(dp_point), "dp_max_bar": dp_max, "holds": bool(dp_low <= dp_max),
             "reason": reason}
@@ -111,5 +114,14 @@ def apply_load(predictions: dict, gripper, load: dict) -> None:
     """Each answered prediction (JSON dicts) gains `load`: the Δp it needs for the load, refused above Δp_max."""
     for p in predictions.values():
         if p.get("error") or p.get("c_combined") is None:
+            continue
+        gate = (p.get("details") or {}).get("gate") or {}
+        reached, ungated = gate.get("dp_reached_bar"), gate.get("ungated_c_combined")
+        if reached is not None and ungated is not None and gate.get("passed", True) and gate.get("dp_factor"):
+            # a leak: C was scaled to the reached Δp; the load needs the part's own C at a Δp the pump can reach
+            f = gate["dp_factor"]
+            iv = p.get("interval")
+            p["load"] = load_check(ungated, [iv[0] / f, iv[1] / f] if iv and f > 0 else None, gripper,
+                                   load["force_required_n"], dp_limit_bar=reached)
             continue
         p["load"] = load_check(p["c_combined"], p.get("interval"), gripper, load["force_required_n"])

@@ -42,6 +42,9 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
     method = assess.instantiate([method_name])[0]
     options = assess.Options(gate=gate)
     geom = geometry.load(file, units, approach=approach, body=body, tolerance_mm=tolerance_mm)
+    from ..guards import check_part
+
+    check_part(geom, str(file))  # the size guard before any position is judged, as predict
     with rich_progress("placing", enabled=None if not as_json else False) as progress:
         state = assess.state_for(method, g)
         if method.grid_requests(g, state) is not None:  # a combiner asks for several grids; positions cut one
