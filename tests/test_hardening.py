@@ -473,3 +473,33 @@ def test_place_refuses_a_part_too_large_before_any_work(tmp_path):
     trimesh.creation.box((2700.0, 2900.0, 10.0)).export(tmp_path / "block.stl")  # metres read as mm
     res = _invoke("place", str(tmp_path / "block.stl"), "-m", "acs")
     assert res.exit_code == 2 and "too large to assess" in res.output and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_ctrl_c_of_a_batch_ends_its_workers_without_waiting_for_their_parts(fresh_home, start):
+    # SIGINT to the parent alone (a forked pool's workers ignore it): the batch's `with` ends them at once
+    code = textwrap.dedent(f"""
+        import time
+        from workbench.executor import LocalExecutor
+        with LocalExecutor(2, start={start!r}) as ex:
+            it = ex.map_unordered(time.sleep, [120, 120])
+            import threading
+            def report():
+                while ex._pool is None or len(ex._pool._processes) < 2:
+                    time.sleep(0.05)
+                print(*ex._pool._processes, flush=True)
+            threading.Thread(target=report, daemon=True).start()
+            list(it)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    pids = [int(x) for x in proc.stdout.readline().split()]
+    assert len(pids) == 2 and all(_alive(p) for p in pids)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    assert time.monotonic() - t0 < 30
+    deadline = time.monotonic() + 15
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids)

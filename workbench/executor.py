@@ -60,11 +60,18 @@ class Executor:
     def close(self) -> None:
         pass
 
+    def abort(self) -> None:
+        """Stop at once, dropping work under way (Ctrl-C, an error): by default the same as `close`."""
+        self.close()
+
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        if exc_type is not None:  # Ctrl-C or an error: nobody wants the parts still running
+            self.abort()
+        else:
+            self.close()
 
 
 class SerialExecutor(Executor):
@@ -125,6 +132,20 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+    def abort(self):
+        """End the workers now: a Ctrl-C of `predict DIR` must not wait for the parts they are working on (the
+        workers of a forked pool ignore SIGINT, so the parent's shutdown would wait for each to finish)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        terminate = getattr(pool, "terminate_workers", None)  # Python 3.14+
+        if terminate is not None:
+            terminate()
+            return
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):  # before 3.14: no public way
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 PARENT_POLL_S = 0.5
