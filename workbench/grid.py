@@ -250,6 +250,21 @@ def derived_meta(meta: dict, **change) -> dict:
     return out
 
 
+def place_mask(mask: np.ndarray, src: HeightGrid, dst: HeightGrid) -> np.ndarray:
+    """A per-cell mask of grid `src` placed onto grid `dst` of the same lattice (cells outside `src` False,
+    cells outside `dst` dropped): a cut, a display window and the full grid share cell centres."""
+    out = np.zeros(dst.shape, bool)
+    off = np.rint((np.asarray(src.origin_mm) - np.asarray(dst.origin_mm)) / dst.d_grid_mm).astype(int)
+    ox, oy = int(off[0]), int(off[1])  # src cell (0, 0) sits at dst index (oy, ox)
+    sy, sx = mask.shape
+    dy, dx = dst.shape
+    y0, y1 = max(0, oy), min(dy, oy + sy)
+    x0, x1 = max(0, ox), min(dx, ox + sx)
+    if y0 < y1 and x0 < x1:
+        out[y0:y1, x0:x1] = mask[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
+    return out
+
+
 def from_heights(height_mm: np.ndarray, d_grid_mm: float = 1.0, origin_mm=(0.0, 0.0), min_count: int = 1,
                  meta: dict | None = None) -> HeightGrid:
     """A grid straight from a height array (NaN = permeable), for tests and hand-made shapes."""

@@ -24,6 +24,8 @@ import math
 
 import numpy as np
 
+from .grid import place_mask
+
 NOISE_FLOOR_CELLS = 2
 # at most this many upward faces near the gripper for the exact outline; a bigger mesh uses the grid (the union
 # takes ~0.1 s per 1000 faces on one core)
@@ -44,20 +46,6 @@ def _padded_outside(open_: np.ndarray) -> np.ndarray:
     return (labels == labels[0, 0])[1:-1, 1:-1]
 
 
-def _shifted(mask: np.ndarray, src, dst) -> np.ndarray:
-    """A mask on grid `src` placed onto grid `dst` of the same lattice (cells outside `src` False)."""
-    out = np.zeros(dst.shape, bool)
-    off = np.rint((np.asarray(src.origin_mm) - np.asarray(dst.origin_mm)) / dst.d_grid_mm).astype(int)
-    ox, oy = int(off[0]), int(off[1])
-    sy, sx = mask.shape
-    dy, dx = dst.shape
-    y0, y1 = max(0, oy), min(dy, oy + sy)
-    x0, x1 = max(0, ox), min(dx, ox + sx)
-    if y0 < y1 and x0 < x1:
-        out[y0:y1, x0:x1] = mask[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
-    return out
-
-
 def masks(grid, gripper) -> tuple[object, np.ndarray, np.ndarray]:
     """(cut, holes, margin): the grid cut at the gripper diameter and its open cells inside the disc told apart.
 
@@ -66,7 +54,7 @@ def masks(grid, gripper) -> tuple[object, np.ndarray, np.ndarray]:
     open_full = grid.permeable
     enclosed_full = open_full & ~_padded_outside(open_full)
     cut = grid.cut(gripper.diameter_mm)
-    enclosed = _shifted(enclosed_full, grid, cut)
+    enclosed = place_mask(enclosed_full, grid, cut)
     inside = cut.inside_mask
     holes = enclosed & cut.permeable & inside
     margin = cut.permeable & inside & ~holes

@@ -14,6 +14,8 @@ from rich.text import Text
 from textual.widget import Widget
 from textual.widgets import Static
 
+from ..grid import place_mask
+
 MASK_PREFIX = "mask_"
 # colours for mask layers: the two the paper's figures use by their meaning, then a palette for any other
 # holes through the part and the uncovered margin (the permeability layer) apart: a hole is a leak, a margin is not
@@ -25,20 +27,6 @@ BASE_LAYERS = [("height", "Height"), ("permeable", "Permeable cells"), ("circles
 
 def mask_colour(name: str, index: int) -> tuple[int, int, int]:
     return MASK_COLOURS.get(name, PALETTE[index % len(PALETTE)])
-
-
-def _place(mask: np.ndarray, src, dst) -> np.ndarray:
-    """A mask on grid `src` moved onto grid `dst` of the same lattice (cells outside `dst` dropped)."""
-    out = np.zeros(dst.shape, bool)
-    off = np.rint((np.asarray(src.origin_mm) - np.asarray(dst.origin_mm)) / dst.d_grid_mm).astype(int)
-    ox, oy = int(off[0]), int(off[1])  # src cell (0, 0) sits at dst index (oy, ox)
-    sy, sx = mask.shape
-    dy, dx = dst.shape
-    y0, y1 = max(0, oy), min(dy, oy + sy)
-    x0, x1 = max(0, ox), min(dx, ox + sx)
-    if y0 < y1 and x0 < x1:
-        out[y0:y1, x0:x1] = mask[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
-    return out
 
 
 def display_grid(grid, gripper):
@@ -59,7 +47,7 @@ def method_masks(details: dict, grid, gripper, shown) -> dict[str, np.ndarray]:
         src = next((g for g in candidates if g.shape == value.shape), None)
         if src is None:
             continue  # a mask of some other grid: not ours to guess where it lies
-        masks[key[len(MASK_PREFIX):]] = _place(value, src, shown)
+        masks[key[len(MASK_PREFIX):]] = place_mask(value, src, shown)
     return masks
 
 
