@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 
+from .validation import is_number  # booleans are not numbers: TOML's `true` is no flow
+
 RHO_AIR_KG_M3 = 1.204  # dry air, 20 °C, 1013.25 mbar
 P_ATM_BAR = 1.01325
 CD_SHARP_EDGED = 0.61  # sharp-edged orifice, ISO 5167-2 / White 6.12
@@ -36,28 +38,24 @@ def has_pump(gripper) -> bool:
         and getattr(gripper, "pump_ultimate_vacuum_bar", None) is not None)
 
 
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)  # TOML's `true` is no flow
-
-
 def pump_problems(gripper) -> list[str]:
     """What is wrong with a gripper's pump fields (Gripper.validate adds them to validation.gripper_problems)."""
     problems = []
     q, u, curve = gripper.pump_flow_m3_h, gripper.pump_ultimate_vacuum_bar, gripper.pump_curve
     if (q is None) != (u is None):
         problems.append("give both pump_flow_m3_h and pump_ultimate_vacuum_bar, or neither")
-    if q is not None and (not _number(q) or not math.isfinite(q) or q <= 0):
+    if q is not None and (not is_number(q) or not math.isfinite(q) or q <= 0):
         problems.append("pump_flow_m3_h must be a positive number")
-    if u is not None and (not _number(u) or not 0 < u < P_ATM_BAR):
+    if u is not None and (not is_number(u) or not 0 < u < P_ATM_BAR):
         problems.append(f"pump_ultimate_vacuum_bar must be in (0, {P_ATM_BAR}) bar")
     if curve is not None:
         ok = isinstance(curve, (list, tuple)) and len(curve) >= 2 and all(
-            isinstance(p, (list, tuple)) and len(p) == 2 and all(_number(x) and math.isfinite(x) for x in p)
+            isinstance(p, (list, tuple)) and len(p) == 2 and all(is_number(x) and math.isfinite(x) for x in p)
             and p[0] >= 0 and p[1] >= 0 for p in curve)
         if not ok or any(b[0] <= a[0] for a, b in zip(curve, curve[1:])):
             problems.append("pump_curve must be [[Δp bar, m³/h], ...] with Δp rising, at least two points")
     cd = gripper.leak_cd
-    if not _number(cd) or not 0 < cd <= 1:
+    if not is_number(cd) or not 0 < cd <= 1:
         problems.append("leak_cd must be in (0, 1]")
     return problems
 

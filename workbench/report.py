@@ -17,7 +17,7 @@ import math
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import forces
+from . import recommendation
 
 TEMPLATES = Path(__file__).parent / "templates"
 
@@ -59,14 +59,6 @@ def _pred_dict(p) -> dict:
     return p if isinstance(p, dict) else p.to_dict()
 
 
-def required_dp_bar(mass_kg: float, safety: float, c_combined: float | None, gripper) -> float | None:
-    """Least Δp that holds mass × g × safety with this C (F = m g S = C Δp A_tmax, Eq. 1); None without a C, inf
-    when C is 0."""
-    if c_combined is None:
-        return None
-    return float(forces.min_dp_bar(mass_kg, safety, c_combined, gripper.a_tmax_mm2))
-
-
 def method_rows(result: dict, gripper, mass_kg: float | None, safety: float | None) -> list[dict]:
     rows = []
     for name, p in result["predictions"].items():
@@ -79,7 +71,7 @@ def method_rows(result: dict, gripper, mass_kg: float | None, safety: float | No
                              and not p["details"]["gate"].get("passed", True)),
                "required_dp_bar": None, "holds": None}
         if mass_kg is not None and c is not None:
-            dp = required_dp_bar(mass_kg, safety, c, gripper)
+            dp = recommendation.required_dp_bar(c, mass_kg, safety, gripper)  # as the Assess screen's
             row["holds"] = dp is not None and dp <= gripper.dp_max_bar
             row["required_dp_bar"] = dp if dp is not None and math.isfinite(dp) else None  # C = 0: no vacuum holds
         rows.append(row)

@@ -15,8 +15,8 @@ from textual.widget import Widget
 from textual.widgets import Static
 
 from ..grid import place_mask
+from ..methods import MASK_PREFIX
 
-MASK_PREFIX = "mask_"
 # colours for mask layers: the two the paper's figures use by their meaning, then a palette for any other
 # holes through the part and the uncovered margin (the permeability layer) apart: a hole is a leak, a margin is not
 MASK_COLOURS = {"ungraspable": (220, 50, 47), "contact": (38, 139, 210), "holes": (236, 0, 140),
