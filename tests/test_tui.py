@@ -18,20 +18,37 @@ from workbench.tui.app import WorkbenchApp
 SIZE = (80, 24)
 
 
+POLL_S = 0.02  # how often a wait looks at its condition again (the app runs in between)
+MODES = {"1": "assess", "2": "register", "3": "compare", "4": "calibrate", "5": "data"}
+
+
 async def wait_until(pilot, condition, timeout: float = 30.0, what: str = "condition"):
+    """Let the app run until `condition()` holds, looking every POLL_S; fail the test naming `what` if it does not
+    within `timeout` seconds (generous: a loaded machine is slow, a met condition returns at once)."""
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout
     while not condition():
         if loop.time() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        await pilot.pause(0.05)
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        if pilot.app.is_running:
+            await pilot.pause(POLL_S)
+        else:  # quitting: no screen left to wait on
+            await asyncio.sleep(POLL_S)
+
+
+async def settle(pilot):
+    """Let the app handle every message pending now, and what they post, until it is idle (Textual's own wait, no
+    fixed time): before checking that something did NOT happen."""
+    await pilot.pause()
 
 
 async def switch_to(pilot, app, key: str):
-    """Press a screen's number key as an operator does (from the table, outside any text field); the new screen."""
+    """Press a screen's number key as an operator does (from the table, outside any text field); the new screen,
+    once it is shown."""
     app.screen.query_one("#methods").focus()
     await pilot.press(key)
-    await pilot.pause(0.1)
+    await wait_until(pilot, lambda: app.current_mode == MODES[key] and app.screen.is_mounted,
+                     what=f"the {MODES[key]} screen")
     return app.screen
 
 
@@ -46,11 +63,32 @@ async def open_copy_gripper_form(pilot, app):
     from textual.widgets import DataTable, TabbedContent
 
     screen = await switch_to(pilot, app, "5")
-    screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
-    await pilot.pause(0.1)
+    await show_grippers_tab(pilot, screen)
     screen.query_one("#grippers", DataTable).focus()
     await pilot.press("c")
-    await pilot.pause(0.2)
+    return await wait_for_dialog(pilot, app, "FormDialog", "#f-name")
+
+
+async def show_grippers_tab(pilot, screen):
+    """The Data screen's Grippers tab, once its table is listed and laid out (a hidden table takes no focus)."""
+    from textual.widgets import DataTable, TabbedContent
+
+    screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
+    table = screen.query_one("#grippers", DataTable)
+    await wait_until(pilot, lambda: table.row_count > 0 and table.region.width > 0, what="the grippers tab")
+    return table
+
+
+async def wait_for_dialog(pilot, app, cls_name: str, last: str | None = None):
+    """The dialog of class `cls_name` on top, mounted and laid out (its widget `last`, when given, has a place on
+    the terminal): the screen returned."""
+    def shown() -> bool:
+        s = app.screen
+        if type(s).__name__ != cls_name or not s.is_mounted:
+            return False
+        return last is None or bool(s.query(last)) and s.query_one(last).region.width > 0
+
+    await wait_until(pilot, shown, what=f"the {cls_name}")
     return app.screen
 
 
@@ -97,11 +135,9 @@ async def footer_shows_every_binding(app, pilot) -> None:
             offered.setdefault((active.binding.action, active.binding.description), []).append(
                 f"{app.get_key_display(active.binding)} {active.binding.description}")
     assert offered
-    for _ in range(40):
-        text = screen_lines(app)[app.screen.query_one(Footer).region.y]
-        if text.strip():
-            break
-        await pilot.pause(0.05)
+    footer = app.screen.query_one(Footer)
+    await wait_until(pilot, lambda: screen_lines(app)[footer.region.y].strip(), what="the footer drawn")
+    text = screen_lines(app)[footer.region.y]
     for items in offered.values():
         assert any(item in text for item in items), f"none of {items} in footer {text!r}"
 
@@ -202,19 +238,22 @@ async def test_assess_every_method_gets_a_row_pending_then_filled(tmp_path, gate
             assert cell_text(table, n, "secs").endswith("s")
         # the gated method's contact mask becomes a layer; a mask of another shape is left out
         table.move_cursor(row=names.index(Gate.name))
-        await pilot.pause(0.2)
         layers = app.screen.query_one("#layers", SelectionList)
-        keys = [layers.get_option_at_index(i).value for i in range(layers.option_count)]
-        assert keys == ["height", "permeable", "circles", "contact"]
+
+        def keys():
+            return [layers.get_option_at_index(i).value for i in range(layers.option_count)]
+
+        await wait_until(pilot, lambda: "contact" in keys(), what="the contact layer")
+        assert keys() == ["height", "permeable", "circles", "contact"]
         assert "contact cells" in str(app.screen.query_one("#legend", Static).render())
         # toggling a layer off redraws without it
         before = app.screen.query_one("#picture").rgb.copy()
         layers.focus()
         layers.highlighted = 3
         await pilot.press("space")
-        await pilot.pause(0.1)
-        assert "contact" not in layers.selected
-        assert not np.array_equal(before, app.screen.query_one("#picture").rgb)
+        await wait_until(pilot, lambda: "contact" not in layers.selected
+                         and not np.array_equal(before, app.screen.query_one("#picture").rgb),
+                         what="the picture redrawn without the contact layer")
 
 
 async def test_small_square_is_too_open_and_a_plate_fully_covered(shapes_dir, no_training):
@@ -249,7 +288,7 @@ async def test_a_file_opened_in_other_units_is_read_in_them(shapes_dir, no_train
         await wait_until(pilot, lambda: table.row_count and cell_text(table, "permeability", "grasp") != "",
                          what="permeability")
         assert cell_text(table, "permeability", "s_p") == "0.0%"
-        await pilot.pause(0.2)
+        await settle(pilot)
         assert not any("inches" in m for m in toasts(app))
     # read as millimetres, the loader's warning stays on screen for this part and names the control to fix it
     # (it was a 10 s toast naming the CLI's --units in, over the picture's legend)
@@ -303,8 +342,7 @@ async def test_zoom_hides_the_table_and_keys_still_reach_the_screen(shapes_dir, 
         await pilot.press("z")  # back
         assert not screen.has_class("-zoom") and app.focused is table
         await pilot.press("z", "3")  # from the zoomed picture straight to another screen
-        await pilot.pause(0.2)
-        assert app.current_mode == "compare"
+        await wait_until(pilot, lambda: app.current_mode == "compare", what="the compare screen")
         assert screen.query_one("#path", Input).value == path  # nothing typed into the hidden path
 
 
@@ -332,8 +370,8 @@ async def test_dp_outside_the_gripper_range_is_refused(shapes_dir):
         screen.query_one("#path", Input).value = str(shapes_dir / "plate.stl")
         screen.query_one("#dp", Input).value = "0.9"
         await pilot.press("f5")
-        await pilot.pause(0.1)
-        assert "Δp must be ≤ 0.42" in str(screen.query_one("#detail", Static).render())
+        await wait_until(pilot, lambda: "Δp must be ≤ 0.42" in str(screen.query_one("#detail", Static).render()),
+                         what="the Δp refusal")
         assert screen.query_one("#methods", DataTable).row_count == 0
 
 
@@ -345,11 +383,10 @@ async def test_screens_switch_help_opens_and_only_ctrl_q_quits():
         app.screen.query_one("#methods").focus()
         for key, mode in [("2", "register"), ("3", "compare"), ("4", "calibrate"), ("5", "data"), ("1", "assess")]:
             await pilot.press(key)
-            await pilot.pause(0.05)
-            assert app.current_mode == mode
+            await wait_until(pilot, lambda: app.current_mode == mode, what=f"the {mode} screen")
             app.screen.set_focus(None)
         await pilot.press("question_mark")
-        await pilot.pause(0.1)
+        await wait_for_dialog(pilot, app, "HelpScreen", "#help-intro")
         assert isinstance(app.screen, HelpScreen)
         text = " ".join(plain(s) for s in app.screen.query(".help-table"))
         for description in ("Open file", "Save", "Export CSV", "Cancel", "Copy gripper", "Quit", "Delete attempt",
@@ -361,10 +398,10 @@ async def test_screens_switch_help_opens_and_only_ctrl_q_quits():
         # a plain `q` outside a text field is no hotkey (a path typed there must not quit); ctrl+q quits
         app.screen.query_one("#methods").focus()
         await pilot.press("q")
-        await pilot.pause(0.1)
+        await settle(pilot)
         assert app.is_running
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: not app.is_running, what="ctrl+q quitting")
     assert app.return_code == 0
     assert not app.is_running
 
@@ -372,10 +409,15 @@ async def test_screens_switch_help_opens_and_only_ctrl_q_quits():
 async def test_command_palette_switches_screen():
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
+        from textual.command import CommandPalette
+
         await pilot.press("ctrl+p")
-        await pilot.pause(0.2)
+        palette = await wait_for_dialog(pilot, app, "CommandPalette", "Input")
+        assert isinstance(palette, CommandPalette)
         await pilot.press(*"Go to Calibrate")
-        await pilot.pause(0.5)
+        commands = palette.query_one("CommandList")
+        await wait_until(pilot, lambda: commands.highlighted_option is not None
+                         and "Calibrate" in str(commands.highlighted_option.prompt), what="Go to Calibrate offered")
         await pilot.press("enter")
         await wait_until(pilot, lambda: app.current_mode == "calibrate", what="calibrate screen")
 
@@ -387,28 +429,23 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
 
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        app.screen.query_one("#methods").focus()
-        await pilot.press("5")
-        screen = app.screen
-        screen.query_one("#tabs", TabbedContent).active = "tab-grippers"
-        await pilot.pause(0.1)
-        table = screen.query_one("#grippers", DataTable)
+        screen = await switch_to(pilot, app, "5")
+        table = await show_grippers_tab(pilot, screen)
         table.focus()
         await pilot.press("c")
-        await pilot.pause(0.2)
-        form = app.screen
+        form = await wait_for_dialog(pilot, app, "FormDialog", "#f-name")
         labels_shown_whole(app)  # "A_tmax / mm² (blank: auto)" was cut at 80 columns
         form.query_one("#f-name", Input).value = "soft-membrane"
         form.query_one("#f-diameter_mm", Input).value = "120"
         form.query_one("#f-porous_diameter_mm", Input).value = "130"  # invalid: larger than the gripper
         await pilot.press("ctrl+s")
-        await pilot.pause(0.1)
-        assert "porous_diameter_mm cannot exceed diameter_mm" in str(form.query_one("#form-problem", Static).render())
+        await wait_until(pilot, lambda: "porous_diameter_mm cannot exceed diameter_mm" in str(
+            form.query_one("#form-problem", Static).render()), what="the form's refusal")
+        assert app.screen is form
         form.query_one("#f-porous_diameter_mm", Input).value = "80"
         await pilot.press("ctrl+s")
-        await pilot.pause(0.2)
-        assert app.screen is screen
         path = fresh_home / "grippers" / "soft-membrane.toml"
+        await wait_until(pilot, lambda: app.screen is screen and path.exists(), what="the gripper saved")
         data = tomllib.loads(path.read_text())
         assert data["diameter_mm"] == 120 and data["porous_diameter_mm"] == 80
         assert data["a_tmax_mm2"] == pytest.approx(np.pi * 60**2)  # recomputed from the new diameter
@@ -418,23 +455,22 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
         # Enter on the new row makes it the active gripper, shown in the top bar and on the assess screen
         assert table.get_row_at(table.cursor_row)[1] == "soft-membrane"
         await pilot.press("enter")
-        await pilot.pause(0.1)
-        assert app.gripper_name == "soft-membrane"
+        await wait_until(pilot, lambda: app.gripper_name == "soft-membrane", what="the gripper made active")
         await pilot.press("1")
-        await pilot.pause(0.1)
-        assert app.screen.query_one("#gripper").value == "soft-membrane"
+        await wait_until(pilot, lambda: app.current_mode == "assess"
+                         and app.screen.query_one("#gripper").value == "soft-membrane", what="assess with it")
         assert "soft-membrane" in str(app.screen.query_one("#topbar", Static).render())
     # the next session starts with the gripper made active last
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: app.screen.query("#gripper")
+                         and app.screen.query_one("#gripper").value == "soft-membrane", what="the gripper shown")
         assert app.gripper_name == "soft-membrane"
-        assert app.screen.query_one("#gripper").value == "soft-membrane"
     # ... unless it has gone since: then `default`, with a message
     path.unlink()
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: any("soft-membrane" in m for m in toasts(app)), what="the message")
         assert app.gripper_name == "default"
 
 
@@ -448,7 +484,7 @@ async def test_a_copy_differing_only_in_settings_keeps_the_calibrations(fresh_ho
         form.query_one("#f-name", Input).value = "strict"
         form.query_one("#f-threshold_c", Input).value = "0.25"
         await pilot.press("ctrl+s")
-        await pilot.pause(0.2)
+        await wait_until(pilot, lambda: (fresh_home / "grippers" / "strict.toml").exists(), what="the copy saved")
     data = tomllib.loads((fresh_home / "grippers" / "strict.toml").read_text())
     assert data["threshold_c"] == 0.25 and "acs" in data["methods"] and "acs" in data["intervals"]
 
@@ -467,15 +503,14 @@ async def test_file_browser_is_rooted_at_the_working_directory(shapes_dir, tmp_p
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("ctrl+o")
-        await pilot.pause(0.3)
+        await wait_for_dialog(pilot, app, "FileBrowser", "#tree")
         assert isinstance(app.screen, FileBrowser)
         tree = app.screen.query_one("#tree")
         await wait_until(pilot, lambda: len(tree.root.children) >= 2, what="directory listing")
         labels = [str(n.label) for n in tree.root.children]
         assert labels == ["plate.stl", "square60.stl"]  # only readable formats
         await pilot.press("down", "enter")  # the first file
-        await pilot.pause(0.2)
-        assert not isinstance(app.screen, FileBrowser)
+        await wait_until(pilot, lambda: not isinstance(app.screen, FileBrowser), what="the browser closed")
         assert app.screen.query_one("#path", Input).value == str(tmp_path / "plate.stl")
         table = app.screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count > 0, what="assessment started")
@@ -533,7 +568,7 @@ async def test_after_a_load_error_the_part_path_has_the_focus_again(tmp_path, no
         path.value = ""
         retyped = "/home/quality/parts/box.stl"
         await pilot.press(*retyped)
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: path.value == retyped or not app.is_running, what="the path typed")
         assert app.is_running and app.current_mode == "assess"
         assert path.value == retyped
 
@@ -554,8 +589,7 @@ async def test_after_an_assessment_the_part_path_has_the_focus_and_escape_leaves
         await pilot.press("escape")
         assert app.focused is table
         await pilot.press("2")
-        await pilot.pause(0.1)
-        assert app.current_mode == "register"
+        await wait_until(pilot, lambda: app.current_mode == "register", what="the register screen")
 
 
 async def test_the_focus_stays_where_the_operator_moved_it_during_a_run(shapes_dir, gate_method, no_training):
@@ -571,7 +605,7 @@ async def test_the_focus_stays_where_the_operator_moved_it_during_a_run(shapes_d
         await pilot.press("down")  # browsing the rows while the gated method still runs
         Gate.gate.set()
         await wait_until(pilot, lambda: len(screen._predictions) == len(screen._order), what="every method")
-        await pilot.pause(0.2)
+        await settle(pilot)  # the run's end has handed the focus on, if it does
         assert app.focused is table and table.cursor_row == 1
 
 
@@ -584,7 +618,7 @@ async def test_every_method_row_is_visible_without_scrolling(shapes_dir, no_trai
         table = app.screen.query_one("#methods", DataTable)
         names = list(get_manager().methods())
         await wait_until(pilot, lambda: table.row_count == len(names), what="a row per method")
-        await pilot.pause(0.2)
+        await settle(pilot)  # laid out
         hidden = [n for n in names if not row_fully_visible(table, n)]
         assert not hidden, f"rows needing a scroll at {size}: {hidden}"
         assert app.screen.query_one("#picture").region.height >= 4  # the picture keeps some room
@@ -598,9 +632,9 @@ async def test_the_footer_shows_every_binding_whole(shapes_dir, no_training):
         for mode, focus in [("assess", "#methods"), ("register", "#attempts"), ("compare", "#objects"),
                             ("calibrate", None), ("data", None)]:
             app.switch_mode(mode)
-            await pilot.pause(0.1)
+            await wait_until(pilot, lambda: app.current_mode == mode and app.screen.is_mounted, what=mode)
             if focus:
                 app.screen.query_one(focus, DataTable).focus()  # outside a text field every binding is offered
-            await pilot.pause(0.1)
+            await settle(pilot)
             await footer_shows_every_binding(app, pilot)
             assert any(b.binding.action == "quit" and b.binding.show for b in app.active_bindings.values())
