@@ -66,7 +66,7 @@ async def open_copy_gripper_form(pilot, app):
     await show_grippers_tab(pilot, screen)
     screen.query_one("#grippers", DataTable).focus()
     await pilot.press("c")
-    return await wait_for_dialog(pilot, app, "FormDialog", "#f-name")
+    return await wait_for_dialog(pilot, app, "FormDialog", ".form-label")
 
 
 async def show_grippers_tab(pilot, screen):
@@ -79,14 +79,14 @@ async def show_grippers_tab(pilot, screen):
     return table
 
 
-async def wait_for_dialog(pilot, app, cls_name: str, last: str | None = None):
-    """The dialog of class `cls_name` on top, mounted and laid out (its widget `last`, when given, has a place on
-    the terminal): the screen returned."""
+async def wait_for_dialog(pilot, app, cls_name: str, laid_out: str | None = None):
+    """The screen of class `cls_name` on top and mounted, and, when given, every widget matching `laid_out` has
+    its place on the terminal: the screen returned."""
     def shown() -> bool:
         s = app.screen
         if type(s).__name__ != cls_name or not s.is_mounted:
             return False
-        return last is None or bool(s.query(last)) and s.query_one(last).region.width > 0
+        return laid_out is None or bool(s.query(laid_out)) and all(w.region.width > 0 for w in s.query(laid_out))
 
     await wait_until(pilot, shown, what=f"the {cls_name}")
     return app.screen
@@ -433,7 +433,7 @@ async def test_copy_a_gripper_edit_it_and_make_it_active(fresh_home):
         table = await show_grippers_tab(pilot, screen)
         table.focus()
         await pilot.press("c")
-        form = await wait_for_dialog(pilot, app, "FormDialog", "#f-name")
+        form = await wait_for_dialog(pilot, app, "FormDialog", ".form-label")
         labels_shown_whole(app)  # "A_tmax / mm² (blank: auto)" was cut at 80 columns
         form.query_one("#f-name", Input).value = "soft-membrane"
         form.query_one("#f-diameter_mm", Input).value = "120"

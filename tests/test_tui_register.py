@@ -8,7 +8,8 @@ import math
 import pytest
 
 from test_tui import (
-    SIZE, footer_shows_every_binding, labels_shown_whole, line_at, plain, screen_lines, wait_until,
+    SIZE, footer_shows_every_binding, labels_shown_whole, line_at, plain, screen_lines, settle, switch_to, toasts,
+    wait_for_dialog, wait_until,
 )
 from workbench.store import Store
 from workbench.tui.app import WorkbenchApp
@@ -30,10 +31,35 @@ def lab_object(fresh_home, shapes_dir):
 
 
 async def open_register(pilot, app):
-    app.screen.query_one("#methods").focus()
-    await pilot.press("2")
-    await pilot.pause(0.1)
-    return app.screen
+    screen = await switch_to(pilot, app, "2")
+    await wait_until(pilot, lambda: settled(screen), what="the register screen filled")
+    return screen
+
+
+def settled(screen) -> bool:
+    """The Register screen shows the object and gripper its Selects show (or asks about unsaved attempts first),
+    and none of its reads or writes is under way."""
+    from workbench.tui.dialogs import UnsavedDialog
+
+    asking = isinstance(screen.app.screen, UnsavedDialog)
+    return (asking or screen._shown == screen._chosen()) and not busy(screen)
+
+
+def busy(screen) -> bool:
+    """A worker of this screen is still pending or running."""
+    return any(w.node is screen and not w.is_finished for w in screen.app.workers)
+
+
+async def choose_object(pilot, screen, value, which: str = "#object"):
+    """Set the object (or gripper) Select as the operator does, and wait until the screen followed it."""
+    from textual.widgets import Select
+
+    from workbench.tui.dialogs import UnsavedDialog
+
+    screen.query_one(which, Select).value = value
+    await wait_until(pilot, lambda: settled(screen), what=f"{which} {value} shown")
+    if isinstance(screen.app.screen, UnsavedDialog):  # asked first: the question laid out
+        await wait_for_dialog(pilot, screen.app, type(screen.app.screen).__name__, "Button")
 
 
 async def test_register_two_attempts_and_find_them_in_the_database(lab_object):
@@ -42,8 +68,7 @@ async def test_register_two_attempts_and_find_them_in_the_database(lab_object):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_register(pilot, app)
-        screen.query_one("#object", Select).value = lab_object
-        await pilot.pause(0.1)
+        await choose_object(pilot, screen, lab_object)
         await pilot.click("#dp")
         f1, f2 = force_n(0.2, 0.4), force_n(0.2, 0.2)
         await pilot.press(*"0.4", "enter", *f"{f1:.4f}", "enter")
@@ -74,8 +99,7 @@ async def test_a_bad_row_saves_nothing_and_delete_asks_first(lab_object):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_register(pilot, app)
-        screen.query_one("#object", Select).value = lab_object
-        await pilot.pause(0.1)
+        await choose_object(pilot, screen, lab_object)
         assert [a.saved_id is not None for a in screen.attempts] == [True]
         # the form refuses a Δp above the gripper's range ...
         await pilot.click("#dp")
@@ -84,8 +108,9 @@ async def test_a_bad_row_saves_nothing_and_delete_asks_first(lab_object):
         # ... and the store refuses a bad row as a whole (checked by the store, not only by the form)
         screen.attempts += [Attempt(0.2, 50.0), Attempt(0.2, -5.0)]
         screen._refresh()
+        shown = len(toasts(app))
         await pilot.press("ctrl+s")
-        await pilot.pause(0.5)
+        await wait_until(pilot, lambda: len(toasts(app)) > shown and settled(screen), what="the refusal")
         with Store() as s:
             assert len(s.attempts("square60", "default", dataset="lab")) == 1
         # delete the saved attempt: a confirmation first; "n" keeps it, "y" deletes it
@@ -95,16 +120,16 @@ async def test_a_bad_row_saves_nothing_and_delete_asks_first(lab_object):
         table.focus()
         table.move_cursor(row=0)
         await pilot.press("delete")
-        await pilot.pause(0.1)
-        assert isinstance(app.screen, ConfirmDialog)
+        assert isinstance(await wait_for_dialog(pilot, app, "ConfirmDialog", "Button"), ConfirmDialog)
         await pilot.press("n")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: app.screen is screen and settled(screen), what="the dialog closed")
         with Store() as s:
             assert len(s.attempts("square60", "default", dataset="lab")) == 1
         await pilot.press("delete")
-        await pilot.pause(0.1)
+        await wait_for_dialog(pilot, app, "ConfirmDialog", "Button")
         await pilot.press("y")
-        await pilot.pause(0.2)
+        await wait_until(pilot, lambda: app.screen is screen and settled(screen) and not screen.attempts,
+                         what="the attempt deleted")
         with Store() as s:
             assert s.attempts("square60", "default", dataset="lab") == []
         assert screen.attempts == []
@@ -118,14 +143,13 @@ async def test_add_the_assessed_part_as_an_object(fresh_home, shapes_dir):
         app.assessed_path = str(shapes_dir / "plate.stl")
         screen = await open_register(pilot, app)
         await pilot.press("ctrl+n")
-        await pilot.pause(0.2)
-        form = app.screen
+        form = await wait_for_dialog(pilot, app, "FormDialog", ".form-label")
         labels_shown_whole(app)  # "split (training/validation/unlabelled)" was cut at 24 cells
         assert form.query_one("#f-name", Input).value == "plate"
         form.query_one("#f-category", Input).value = "flat"
         await pilot.press("ctrl+s")
-        await pilot.pause(0.3)
-        assert screen.query_one("#object", Select).value == ("lab", "plate")
+        await wait_until(pilot, lambda: app.screen is screen and settled(screen)
+                         and screen.query_one("#object", Select).value == ("lab", "plate"), what="the new object")
     with Store() as s:
         obj = s.get_object("plate", "lab")
     assert obj["category"] == "flat" and obj["split"] == "validation"
@@ -148,10 +172,7 @@ def test_csv_of_attempts_with_or_without_a_header(tmp_path):
 
 
 async def type_attempt(pilot, screen, lab_object, dp="0.3", force="120"):
-    from textual.widgets import Select
-
-    screen.query_one("#object", Select).value = lab_object
-    await pilot.pause(0.1)
+    await choose_object(pilot, screen, lab_object)
     await pilot.click("#dp")
     await pilot.press(*dp, "tab", *force, "enter")
     assert [a.saved_id for a in screen.attempts] == [None]
@@ -164,35 +185,35 @@ async def test_quitting_with_unsaved_attempts_asks_first(lab_object):
         screen = await open_register(pilot, app)
         await type_attempt(pilot, screen, lab_object)
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
-        assert app.is_running  # not gone yet: it asks
 
         from workbench.tui.dialogs import QuitDialog
 
-        assert isinstance(app.screen, QuitDialog)
+        assert isinstance(await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text"), QuitDialog)
+        assert app.is_running  # not gone yet: it asks
         assert "1 unsaved attempt of lab/square60 with default" in plain(app.screen.query_one("#quit-text"))
         await pilot.press("enter")  # the focus starts on Stay: a stray Enter loses nothing
-        await pilot.pause(0.1)
-        assert app.screen is screen and app.is_running and len(screen.attempts) == 1
+        await wait_until(pilot, lambda: app.screen is screen, what="back on Register")
+        assert app.is_running and len(screen.attempts) == 1
         # from another screen too: the Register screen's attempts are still unsaved
         app.switch_mode("compare")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: app.current_mode == "compare" and app.screen.is_mounted, what="compare")
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
-        assert isinstance(app.screen, QuitDialog) and "1 unsaved attempt" in plain(app.screen.query_one("#quit-text"))
+        await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text")
+        assert "1 unsaved attempt" in plain(app.screen.query_one("#quit-text"))
         await pilot.press("escape")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: app.current_mode == "compare" and not isinstance(app.screen, QuitDialog),
+                         what="the dialog closed")
         app.switch_mode("register")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: app.screen is screen, what="register")
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
+        await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text")
         await pilot.press("escape")  # stay
-        await pilot.pause(0.1)
-        assert app.screen is screen and app.is_running
+        await wait_until(pilot, lambda: app.screen is screen, what="back on Register")
+        assert app.is_running
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
+        await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text")
         await pilot.press("d")  # quit without saving, as the operator said
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: not app.is_running, what="quitting")
     assert app.return_code == 0 and not app.is_running
     with Store() as s:
         assert s.attempts("square60", "default", dataset="lab") == []
@@ -202,9 +223,9 @@ async def test_quitting_with_unsaved_attempts_asks_first(lab_object):
         screen = await open_register(pilot, app)
         await type_attempt(pilot, screen, lab_object)
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
+        await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text")
         await pilot.press("s")
-        await pilot.pause(0.2)
+        await wait_until(pilot, lambda: not app.is_running, what="saving and quitting")
     assert app.return_code == 0 and not app.is_running
     with Store() as s:
         rows = s.attempts("square60", "default", dataset="lab")
@@ -223,17 +244,16 @@ async def test_unsaved_attempts_without_an_object_cannot_be_saved_on_quit(fresh_
         screen.attempts.append(Attempt(0.3, 120.0))
         screen._refresh()
         await pilot.press("ctrl+q")
-        await pilot.pause(0.1)
-        dialog = app.screen
+        dialog = await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text")
         assert isinstance(dialog, QuitDialog) and not dialog.query("#save")
         assert "cannot be saved" in plain(dialog.query_one("#quit-text"))
         await pilot.press("s")  # no saving offered: nothing happens
-        await pilot.pause(0.1)
+        await settle(pilot)
         assert app.screen is dialog and app.is_running
         assert "without saving" in str(dialog.query_one("#discard", Button).label)
         await pilot.press("n")
-        await pilot.pause(0.1)
-        assert app.screen is screen and app.is_running
+        await wait_until(pilot, lambda: app.screen is screen, what="back on Register")
+        assert app.is_running
 
 
 async def test_quitting_while_a_long_job_runs_asks_first(fresh_home):
@@ -249,17 +269,15 @@ async def test_quitting_while_a_long_job_runs_asks_first(fresh_home):
         try:
             await wait_until(pilot, lambda: worker.is_running, what="the job running")
             await pilot.press("ctrl+q")
-            await pilot.pause(0.1)
-            assert app.is_running  # not gone yet: it asks
 
             from workbench.tui.dialogs import QuitDialog
 
-            assert isinstance(app.screen, QuitDialog)
+            assert isinstance(await wait_for_dialog(pilot, app, "QuitDialog", "#quit-text"), QuitDialog)
+            assert app.is_running  # not gone yet: it asks
             assert "calibrate (Register screen)" in plain(app.screen.query_one("#quit-text"))
             assert not app.screen.query("#save")
             await pilot.press("escape")
-            await pilot.pause(0.1)
-            assert app.screen is screen
+            await wait_until(pilot, lambda: app.screen is screen, what="back on Register")
             release.set()
             await wait_until(pilot, lambda: worker.is_finished, what="the job done")
             # only an assessment is running now: ctrl+q quits at once
@@ -267,7 +285,7 @@ async def test_quitting_while_a_long_job_runs_asks_first(fresh_home):
             job = screen.run_worker(lambda: busy.wait(20), thread=True, group="assess")
             await wait_until(pilot, lambda: job.is_running, what="the assessment running")
             await pilot.press("ctrl+q")
-            await pilot.pause(0.1)
+            await wait_until(pilot, lambda: not app.is_running, what="quitting at once")
             busy.set()
         finally:
             release.set()
@@ -290,11 +308,10 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
         # each number field is followed by its unit once (no placeholder repeating it)
         row = line_at(app, screen.query_one("#dp").parent)
         assert row.count("bar") == 1 and row.split("Add")[0].count(" N ") == 1, row
-        select.value = lab_object
-        await pilot.pause(0.2)
+        await choose_object(pilot, screen, lab_object)
         table = screen.query_one("#attempts", DataTable)
         table.focus()
-        await pilot.pause(0.1)
+        await settle(pilot)  # laid out with its row
         assert table.row_count == 1 and screen.attempts[0].saved_id
         assert table.max_scroll_x == 0  # every column fits: none is cut
         saved_at = cell_text_of(table, 0, "state")
@@ -303,8 +320,8 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
     app = WorkbenchApp()
     async with app.run_test(size=(120, 30)) as pilot:  # wide: the operator ("by") column too, whole
         screen = await open_register(pilot, app)
-        screen.query_one("#object", Select).value = lab_object
-        await pilot.pause(0.2)
+        await choose_object(pilot, screen, lab_object)
+        await settle(pilot)  # laid out with its row
         table = screen.query_one("#attempts", DataTable)
         assert "who" in [c.value for c in table.columns] and table.max_scroll_x == 0
         assert any("a-long-operator-name" in line for line in screen_lines(app))
@@ -335,10 +352,7 @@ def stored(obj: str, grip: str = "default") -> list[tuple[float, float]]:
 
 
 async def change_select(pilot, screen, which: str, value):
-    from textual.widgets import Select
-
-    screen.query_one(which, Select).value = value
-    await pilot.pause(0.2)
+    await choose_object(pilot, screen, value, which)
 
 
 async def type_one_and_switch(pilot, app, typed_for, which: str, other):
@@ -377,7 +391,8 @@ async def test_changing_object_or_gripper_with_unsaved_attempts_asks_and_stay_ke
         assert ("lab/plate with default" if which == "#object" else "lab/square60 with small") in text
         assert all(any(str(b.label) in line for line in screen_lines(app)) for b in dialog.query("Button"))
         await pilot.press("enter")  # the focus starts on Stay: a stray Enter loses nothing
-        await pilot.pause(0.2)
+        await wait_until(pilot, lambda: app.screen is screen and settled(screen), what="back on Register")
+        await settle(pilot)  # the Selects put back post their changes: they must not ask again
         assert app.screen is screen  # asked once: putting the selection back asks nothing
         assert screen.query_one("#object", Select).value == square
         assert screen.query_one("#gripper", Select).value == "default"
@@ -402,12 +417,13 @@ async def test_changing_object_or_gripper_can_save_the_attempts_where_they_were_
     async with app.run_test(size=SIZE) as pilot:
         screen = await type_one_and_switch(pilot, app, square, which, other)
         await pilot.press("s")
-        await pilot.pause(0.3)
+        await wait_until(pilot, lambda: app.screen is screen and settled(screen), what="saved and switched")
         assert app.screen is screen
         assert screen.query_one(which, Select).value == other
         assert [(a.dp_bar, a.force_n, a.saved_id is not None) for a in screen.attempts] == [(0.2, 50.0, True)]
         await pilot.press("ctrl+s")  # nothing new to save for the other one
-        await pilot.pause(0.2)
+        await settle(pilot)
+        await wait_until(pilot, lambda: settled(screen), what="nothing under way")
     assert stored("square60") == [(0.35, 140.0)]
     assert stored("plate") == ([(0.2, 50.0)] if which == "#object" else [])
     assert stored("square60", "small") == ([] if which == "#object" else [(0.2, 50.0)])
@@ -423,7 +439,7 @@ async def test_changing_object_or_gripper_can_discard_the_attempts(two_objects, 
     async with app.run_test(size=SIZE) as pilot:
         screen = await type_one_and_switch(pilot, app, square, which, other)
         await pilot.press("d")
-        await pilot.pause(0.3)
+        await wait_until(pilot, lambda: app.screen is screen and settled(screen), what="discarded and switched")
         assert app.screen is screen
         assert screen.query_one(which, Select).value == other
         assert screen.attempts == []
@@ -462,8 +478,8 @@ async def test_add_part_form_takes_the_first_keys_typed(fresh_home, shapes_dir):
         app.assessed_path = str(shapes_dir / "plate.stl")
         await open_register(pilot, app)
         await pilot.press("ctrl+n")
-        await pilot.pause(0.2)
-        form = app.screen
+        form = await wait_for_dialog(pilot, app, "FormDialog", "Input")
+        await settle(pilot)
         assert isinstance(form, FormDialog)
         assert app.focused is form.query_one("#f-name", Input)
         await pilot.press(*"disc")  # the initial name is selected: typing replaces it
@@ -490,18 +506,17 @@ async def test_attempts_being_saved_are_not_saved_twice_and_one_typed_meanwhile_
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_register(pilot, app)
-        screen.query_one("#object", Select).value = lab_object
-        await pilot.pause(0.1)
+        await choose_object(pilot, screen, lab_object)
         screen.attempts.append(Attempt(0.3, force_n(0.2, 0.3)))
         screen._refresh()
         await pilot.press("ctrl+s")
-        await pilot.pause(0.2)
+        await wait_until(pilot, lambda: busy(screen), what="the save worker writing")
         assert screen.save_unsaved_work() == "a save is still being written: try again in a moment"
         screen.attempts.append(Attempt(0.4, force_n(0.2, 0.4)))  # typed while the first is written
         assert screen.unsaved_work()[0].startswith("1 unsaved attempt ")
         release.set()
         await wait_until(pilot, lambda: not screen._saving, what="save done")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: settled(screen), what="the saved attempts shown")
         assert [a.dp_bar for a in screen.attempts if a.saved_id is None] == [0.4]
     with Store() as s:
         assert [r["dp_bar"] for r in s.attempts("square60", "default", dataset="lab")] == [0.3]
