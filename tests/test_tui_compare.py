@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import math
+import threading
 import time
 import tomllib
 
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from test_tui import SIZE, cell_text, plain, switch_to, wait_until
+from test_tui import SIZE, cell_text, plain, settle, switch_to, wait_for_dialog, wait_until
 from workbench import plugins
 from workbench.hookspecs import hookimpl
 from workbench.methods import Method
@@ -128,8 +129,8 @@ async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
         assert cell_text(objects, "square60", "permeability") == "no FN"
         assert cell_text(objects, "plate", "permeability") == "ok"
         screen.query_one("#tabs", TabbedContent).active = "tab-rmse"
-        await pilot.pause(0.1)
         rmse = screen.query_one("#rmse", DataTable)
+        await wait_until(pilot, lambda: rmse.row_count and rmse.region.width > 0, what="the RMSE tab")
         assert cell_text(rmse, "mean", "LOO") == f"{loo_rmse_n(MEASURED):.1f}"
         assert cell_text(rmse, "mean", "flat") == f"{loo_rmse_n(['plate', 'square100']):.1f}"
         assert cell_text(rmse, "mean", "round") == f"{loo_rmse_n(['cyl80']):.1f}"
@@ -137,7 +138,8 @@ async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
         assert cell_text(rmse, "permeability", "LOO") == "–"  # classifies only: no force RMSE
         assert cell_text(rmse, "permeability", "FN") == "1"
         screen.query_one("#tabs", TabbedContent).active = "tab-scatter"
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: screen.query("#scatter") and screen.query_one("#scatter").region.width > 0,
+                         what="the scatter tab")
         assert screen.query_one("#scatter", PlotextPlot)
         # sort by the measured C column, then the other way round
         screen.query_one("#tabs", TabbedContent).active = "tab-objects"
@@ -150,10 +152,10 @@ async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
         # export through the dialog
         out = tmp_path / "cmp.csv"
         await pilot.press("ctrl+e")
-        await pilot.pause(0.1)
-        app.screen.query_one("#path-input", Input).value = str(out)
+        dialog = await wait_for_dialog(pilot, app, "PathDialog", "#path-input")
+        dialog.query_one("#path-input", Input).value = str(out)
         await pilot.press("enter")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: app.screen is screen and out.exists(), what="the CSV written")
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 2 * len(MEASURED)
     fp = [r for r in rows if r["outcome"] == "FP"]
@@ -217,7 +219,7 @@ async def test_calibration_accepted_is_written_to_the_gripper(lab):
         assert not screen.query_one("#accept", Button).disabled
         assert screen.query_one("#curve", PlotextPlot)
         await pilot.press("ctrl+s")
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: "accepted:" in plain(screen.query_one("#status")), what="accepted")
     data = tomllib.loads((lab / "grippers" / "default.toml").read_text())
     assert data["methods"]["slowfit"]["mean"] == pytest.approx(np.mean(list(MEASURED.values())))
     assert "report" not in data["methods"]["slowfit"]
@@ -253,9 +255,13 @@ async def test_building_the_paper_dataset_can_be_cancelled(fresh_home, monkeypat
     # building all 31 shapes can finish before Escape lands on a fast machine; slow each one down so the cancel
     # is always pressed mid-build
     real_generate = datasets.generate
+    pressed = threading.Event()  # Escape is pressed: the objects after the first are built only then
+    built = []
 
     def slow_generate(*args, **kwargs):
-        time.sleep(0.3)
+        if built:
+            assert pressed.wait(30)
+        built.append(1)
         return real_generate(*args, **kwargs)
 
     monkeypatch.setattr(datasets, "generate", slow_generate)
@@ -266,7 +272,10 @@ async def test_building_the_paper_dataset_can_be_cancelled(fresh_home, monkeypat
         bar = screen.query_one("#progress", ProgressBar)
         await wait_until(pilot, lambda: (bar.progress or 0) >= 1, what="first object built")
         total = bar.total
-        await pilot.press("escape")
+        try:
+            await pilot.press("escape")
+        finally:
+            pressed.set()
         status = screen.query_one("#status", Static)
         await wait_until(pilot, lambda: "cancelled" in plain(status), what="cancelled")
     with Store() as s:
@@ -301,7 +310,10 @@ async def calibrate_once(pilot, screen, method: str, expect_run: int | None = No
     screen.result = None
     await pilot.press("f5")
     await wait_until(pilot, lambda: screen.result is not None, what=f"calibration {method}")
-    await pilot.pause(0.1)
+    await settle(pilot)  # the result shown: its curve (or the note) mounted in place of the old one
+    await wait_until(pilot, lambda: plain(screen.query_one("#summary", Static)).startswith(f"{method} for default")
+                     and (expect_run is None or f"run = {expect_run}" in plain(screen.query_one("#summary"))),
+                     what=f"the summary of calibration {method}")
     summary = plain(screen.query_one("#summary", Static))
     assert summary.startswith(f"{method} for default")
     if expect_run is not None:
@@ -353,13 +365,14 @@ async def test_comparing_twice_replaces_the_scatter_and_its_legend_is_outside_th
         screen.result = None
         await pilot.press("f5")
         await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="second comparison")
-        await pilot.pause(0.1)
+        await settle(pilot)  # shown: the new scatter mounted in place of the old one
         assert app.is_running
         plots = list(screen.query_one("#tab-scatter").query(PlotextPlot))
         assert len(plots) == 1 and plots[0] is not first
         screen.query_one("#tabs", TabbedContent).active = "tab-scatter"
-        await pilot.pause(0.2)
         plot = plots[0]
+        await wait_until(pilot, lambda: plot.region.height > 0, what="the scatter tab")
+        await settle(pilot)  # drawn at its size
         drawn = plot.render().plain
         # plotext draws its legend in the data area's top-left corner: no method name, no "y = x" in the plot
         assert "mean" not in drawn and "y = x" not in drawn
@@ -401,6 +414,7 @@ class StubbornFit(SlowFit):
 
     name = "stubbornfit"
     in_long_step = False
+    release = threading.Event()  # the long step ends when the test has watched the status long enough
 
     def fit(self, training, gripper, progress=None):
         for i in range(5):
@@ -408,7 +422,7 @@ class StubbornFit(SlowFit):
             if progress:
                 progress(i, 10, "warming up")
         StubbornFit.in_long_step = True
-        time.sleep(2.5)
+        StubbornFit.release.wait(30)
         StubbornFit.in_long_step = False
         if progress:
             progress(5, 10, "warming up")  # raises Cancelled once cancelled
@@ -424,21 +438,25 @@ async def test_compare_keeps_saying_it_is_cancelling_until_the_run_ends(lab):
 
     install_methods(StubbornFit)
     StubbornFit.in_long_step = False
+    StubbornFit.release.clear()
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "3")
         screen.query_one("#dataset", Select).value = "lab"
         status = screen.query_one("#status", Static)
         await pilot.press("f5")
-        await wait_until(pilot, lambda: StubbornFit.in_long_step, what="the long step")
-        await pilot.press("escape")
-        await pilot.pause(0.05)
-        loop = asyncio.get_running_loop()
-        end = loop.time() + 1.6  # past the ticker's next two ticks, still within the long step
-        seen = []
-        while loop.time() < end and StubbornFit.in_long_step:
-            seen.append(plain(status))
-            await pilot.pause(0.05)
+        try:
+            await wait_until(pilot, lambda: StubbornFit.in_long_step, what="the long step")
+            await pilot.press("escape")
+            await wait_until(pilot, lambda: plain(status).startswith("cancelling"), what="cancelling")
+            loop = asyncio.get_running_loop()
+            end = loop.time() + 2.2  # past the 1 s ticker's next two ticks, within the long step
+            seen = []
+            while loop.time() < end:  # the status as the operator watches it (a sample every 50 ms)
+                seen.append(plain(status))
+                await pilot.pause(0.05)
+        finally:
+            StubbornFit.release.set()
         assert len(seen) > 10 and all(s.startswith("cancelling after the current step") for s in seen), seen
         assert seen[-1].endswith("elapsed")
         await wait_until(pilot, lambda: "cancelled after" in plain(status), what="cancelled")
