@@ -42,6 +42,11 @@ async def settle(pilot):
     await pilot.pause()
 
 
+def busy(screen, group: str | None = None) -> bool:
+    """A worker of this screen (of `group`, when given) is still pending or running (a read, a write, a run)."""
+    return any(w.node is screen and not w.is_finished and group in (None, w.group) for w in screen.app.workers)
+
+
 async def switch_to(pilot, app, key: str):
     """Press a screen's number key as an operator does (from the table, outside any text field); the new screen,
     once it is shown."""

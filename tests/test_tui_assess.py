@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from test_tui import SIZE, Gate, cell_text, line_at, gate_method, no_training, plain, switch_to, toasts, type_path, wait_until  # noqa: F401
+from test_tui import SIZE, Gate, busy, cell_text, line_at, gate_method, no_training, plain, settle, switch_to, toasts, type_path, wait_until  # noqa: F401
 from workbench.tui.app import WorkbenchApp
 
 
@@ -195,7 +195,8 @@ async def test_a_method_past_its_time_budget_is_given_up_and_the_others_finish(s
         assert "time budget" in screen._predictions[Gate.name].error
         assert cell_text(table, "permeability", "grasp") == "yes"
         Gate.gate.set()  # its late answer changes nothing
-        await pilot.pause(0.3)
+        await wait_until(pilot, lambda: not busy(screen, "assess"), what="the late answer")
+        await settle(pilot)  # and handled
         assert cell_text(table, Gate.name, "grasp") == "error"
 
 

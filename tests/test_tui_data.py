@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import trimesh
 
-from test_tui import SIZE, cell_text, plain, wait_until
+from test_tui import SIZE, busy, cell_text, plain, settle, switch_to, wait_until
 from workbench.store import Store
 from workbench.tui.app import WorkbenchApp
 
@@ -40,19 +40,22 @@ def options(select) -> list[str]:
 
 
 async def open_data(pilot, app):
-    app.screen.query_one("#methods").focus()
-    await pilot.press("5")
-    await pilot.pause(0.2)
-    return app.screen
+    screen = await switch_to(pilot, app, "5")
+    await wait_until(pilot, lambda: plain(screen.query_one("#status")) and not busy(screen), what="the data screen")
+    await settle(pilot)  # laid out
+    return screen
 
 
 async def choose(pilot, select, index: int):
-    """Open the dataset list and pick entry `index` with the keyboard, as an operator does."""
+    """Open the dataset list and pick entry `index` with the keyboard, as an operator does; back once the screen
+    has followed the choice."""
     select.focus()
     await pilot.press("enter")
-    await pilot.pause(0.1)
+    await wait_until(pilot, lambda: select.expanded, what="the dataset list open")
     await pilot.press("home", *["down"] * index, "enter")
-    await pilot.pause(0.2)
+    await wait_until(pilot, lambda: not select.expanded, what="the dataset list closed")
+    await settle(pilot)
+    await wait_until(pilot, lambda: not busy(select.screen), what="the screen following the choice")
 
 
 async def test_the_dataset_list_offers_none_only_without_datasets_and_every_choice_refreshes(two_datasets):
@@ -123,7 +126,6 @@ async def test_every_column_of_the_object_list_is_readable_at_80_columns(two_dat
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_data(pilot, app)
         table = screen.query_one("#objects", DataTable)
-        await pilot.pause(0.2)
         # the whole table is in view: nothing to scroll to the right (the tester saw category and split cut to
         # one letter)
         assert table.virtual_size.width <= table.scrollable_content_region.width

@@ -45,7 +45,7 @@ async def test_compare_shows_the_three_decisions_and_the_recommended_method(fres
         await wait_until(pilot, lambda: screen.result is not None, what="the result shown")
         assert "recommended: safe" in plain(screen.query_one("#status", Static))
         screen.query_one("#tabs", TabbedContent).active = "tab-decisions"
-        await pilot.pause(0.1)
+        await wait_until(pilot, lambda: screen.query_one("#decisions").region.width > 0, what="the decisions tab")
         banner = plain(screen.query_one("#recommended", Static))
         assert "recommended: safe" in banner and "no false grasp" in banner
         record = screen.query_one("#decisions", DataTable)
@@ -63,5 +63,5 @@ async def test_compare_shows_the_three_decisions_and_the_recommended_method(fres
         wrong = objects.get_cell("wavy", "risky")
         assert wrong.plain.endswith("✗") and wrong.style == FALSE_DECISION_STYLE
         await pilot.press("o")  # the other tabs are unchanged
-        await pilot.pause(0.1)
-        assert screen.query_one("#tabs", TabbedContent).active == "tab-objects"
+        await wait_until(pilot, lambda: screen.query_one("#tabs", TabbedContent).active == "tab-objects",
+                         what="the objects tab")

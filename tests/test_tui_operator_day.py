@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from test_tui import SIZE, no_training, plain, toasts, type_path, wait_until  # noqa: F401
+from test_tui import SIZE, no_training, plain, settle, toasts, type_path, wait_for_dialog, wait_until  # noqa: F401
 from test_tui_assess import acs_validated, assessed, pocket  # noqa: F401
 from workbench.tui.app import WorkbenchApp
 
@@ -35,7 +35,7 @@ async def test_the_operator_day(fresh_home, pocket, no_training, acs_validated):
         await wait_until(pilot, lambda: app.current_mode == "register", what="register")
         register = app.screen
         await pilot.press("ctrl+n")
-        await pilot.pause(0.2)
+        await wait_for_dialog(pilot, app, "FormDialog", "Input")
         await pilot.press("ctrl+s")
         await wait_until(pilot, lambda: (register.query_one("#object", Select).value or ("", ""))[1] == "pocket",
                          what="the part as an object")
@@ -85,6 +85,6 @@ def test_snapshot_assess_with_recommendation_mass_and_placement(fresh_home, pock
         for field in screen.query(Input):
             field.cursor_blink = False
         table.focus()
-        await pilot.pause(0.2)
+        await settle(pilot)
 
     assert snap_compare(app, terminal_size=SIZE, run_before=day)

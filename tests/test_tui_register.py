@@ -8,7 +8,7 @@ import math
 import pytest
 
 from test_tui import (
-    SIZE, footer_shows_every_binding, labels_shown_whole, line_at, plain, screen_lines, settle, switch_to, toasts,
+    SIZE, busy, footer_shows_every_binding, labels_shown_whole, line_at, plain, screen_lines, settle, switch_to, toasts,
     wait_for_dialog, wait_until,
 )
 from workbench.store import Store
@@ -43,11 +43,6 @@ def settled(screen) -> bool:
 
     asking = isinstance(screen.app.screen, UnsavedDialog)
     return (asking or screen._shown == screen._chosen()) and not busy(screen)
-
-
-def busy(screen) -> bool:
-    """A worker of this screen is still pending or running."""
-    return any(w.node is screen and not w.is_finished for w in screen.app.workers)
 
 
 async def choose_object(pilot, screen, value, which: str = "#object"):
