@@ -59,12 +59,26 @@ def test_tui_and_cli_writing_at_once_lose_nothing(workspace_with_part, tmp_path)
     assert sorted(r["force_n"] for r in rows if r["operator"] == "cli") == [150.0 + i for i in range(n_cli)]
 
 
+def _n_attempts(home) -> int:
+    """Attempts committed so far, read without the store's migrations (the writer holds its own connection)."""
+    try:
+        con = sqlite3.connect(f"file:{home / 'workbench.db'}?mode=ro", uri=True, timeout=5)
+        try:
+            return con.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
+
+
 def test_backup_while_writing_is_consistent(workspace_with_part, tmp_path):
     env = dict(os.environ, WORKBENCH_HOME=str(workspace_with_part))
     script = tmp_path / "writer.py"
     script.write_text(TUI_LIKE_WRITER)
     writer = subprocess.Popen([sys.executable, str(script), "60"], env=env)
-    time.sleep(1.0)
+    deadline = time.monotonic() + 120  # the backup is taken while the writer is under way: once it has written
+    while _n_attempts(workspace_with_part) < 1 and writer.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
     out = tmp_path / "backup"
     rep = doctor.backup(out)
     assert writer.wait(timeout=120) == 0
