@@ -73,7 +73,8 @@ async def test_one_recommendation_on_top_with_its_reason_and_enter_opens_a_metho
         table.focus()
         table.move_cursor(row=screen._order.index("acs"))
         await pilot.press("enter")
-        await wait_until(pilot, lambda: isinstance(app.screen, MethodDetails), what="the details")
+        await wait_until(pilot, lambda: isinstance(app.screen, MethodDetails) and app.screen.query("#details-text"),
+                         what="the details")
         text = plain(app.screen.query_one("#details-text"))
         assert "acs  ★ recommended" in text and "measured: contact over 100% of the disc" in text
         assert "picture layers: Height, Permeable cells, Gripper/porous circles" in text

@@ -46,7 +46,8 @@ async def test_the_operator_day(fresh_home, pocket, no_training, acs_validated):
                          what="attempts saved")
         # the history has the assessment; its report is written from Assess
         await pilot.press("f6")
-        await wait_until(pilot, lambda: isinstance(app.screen, HistoryScreen), what="history")
+        await wait_for_dialog(pilot, app, "HistoryScreen", "#assessments")
+        assert isinstance(app.screen, HistoryScreen)
         history = app.screen
         table = history.query_one("#assessments", DataTable)
         await wait_until(pilot, lambda: table.row_count >= 1, what="an assessment on record")
