@@ -155,20 +155,58 @@ def prepare(points: np.ndarray, surface: str = "auto", outliers: bool = False) -
     return p, CloudReport(surface, all_round, int(dropped), removed, tuple(float(v) for v in offset))
 
 
-def coverage(count: np.ndarray, inside: np.ndarray, min_count: int) -> dict:
+def coverage(count: np.ndarray, inside: np.ndarray, min_count: int, unknown: np.ndarray | None = None) -> dict:
     """Cells seen by fewer samples than the threshold (the paper's sample threshold, 3.1.2), as a share of the
-    cells of a disc (`inside`). For a cloud such a cell may be a hole or just unseen: "unknown"."""
+    cells of a disc (`inside`). For a cloud such a cell may be a hole or just unseen: "unknown"; given the
+    `unknown` mask (`coverage_cells`), how many of the disc's cells are unseen inside the part's outline."""
     n = int(inside.sum())
     under = int(((count < min_count) & inside).sum())
-    return {"cells": n, "under_sampled": under, "share": under / n if n else 0.0, "min_count": int(min_count)}
+    out = {"cells": n, "under_sampled": under, "share": under / n if n else 0.0, "min_count": int(min_count)}
+    if unknown is not None:
+        k = int((unknown & inside).sum())
+        out.update(unknown=k, unknown_share=k / n if n else 0.0)
+    return out
 
 
-def coverage_summary(grid, diameter_mm: float, porous_diameter_mm: float) -> dict:
-    """Coverage of the gripper disc and of the porous area (under-sampled cells; for a scan, unknown ones)."""
+def coverage_summary(grid, diameter_mm: float, porous_diameter_mm: float, unknown: bool = False) -> dict:
+    """Coverage of the gripper disc and of the porous area (under-sampled cells; for a scan, unknown ones);
+    `unknown`: also the cells unseen inside the part's outline, apart from the open ones beyond it."""
     r = grid.radius_mm()
-    disc = coverage(grid.count, r <= diameter_mm / 2, grid.min_count)
-    porous = coverage(grid.count, r <= porous_diameter_mm / 2, grid.min_count)
+    cells = coverage_cells(grid).unknown if unknown else None
+    disc = coverage(grid.count, r <= diameter_mm / 2, grid.min_count, cells)
+    porous = coverage(grid.count, r <= porous_diameter_mm / 2, grid.min_count, cells)
     return {"disc": disc, "porous": porous}
+
+
+@dataclass(frozen=True)
+class CoverageCells:
+    """Each cell of a grid by what the scan saw of it against the sample threshold `min_count` (boolean masks of
+    the grid's shape; exactly one is true per cell)."""
+
+    count: np.ndarray  # samples per cell
+    min_count: int
+    seen: np.ndarray  # at least min_count samples
+    thin: np.ndarray  # some samples, fewer than min_count: under-sampled
+    unknown: np.ndarray  # no sample, enclosed by the part: a hole or a patch the scan missed (a cloud only)
+    open: np.ndarray  # no sample, reaching beyond the part's outline (on a mesh: every empty cell)
+
+
+def coverage_cells(grid, shown=None, cloud: bool = True) -> CoverageCells:
+    """The coverage of `grid`'s cells, on the grid `shown` of the same lattice (a cut or a display window; default
+    `grid` itself). An empty cell is *unknown* when it is enclosed by the part (decided on the whole grid, as the
+    openings are, so a gap crossing the window's edge stays enclosed), *open* when it reaches the outside of the
+    footprint: a scan that saw the part all round its gap saw no part there but cannot say there is a hole."""
+    from .grid import place_mask
+    from .openings import _padded_outside
+
+    shown = grid if shown is None else shown
+    count, m = shown.count, int(grid.min_count)
+    under = grid.count < m
+    enclosed = under & ~_padded_outside(under) if cloud else np.zeros(grid.shape, bool)
+    enclosed = place_mask(enclosed, grid, shown) if shown is not grid else enclosed
+    empty = count == 0
+    unknown = empty & enclosed
+    return CoverageCells(count, m, count >= m, (count > 0) & (count < m), unknown, empty & ~unknown)
 
 
 def scan_hint(grid, porous_diameter_mm: float) -> str:

@@ -47,6 +47,46 @@ def grid_rgb(grid, layers: dict | None = None, masks: dict | None = None, circle
     return np.flipud(rgb).astype(np.uint8)
 
 
+# the coverage layer: seen cells green (light at the sample threshold, dark where seen many times over), the
+# under-sampled ones yellow, the unknown ones (unseen inside the part) violet, apart from the open ones beyond it
+SEEN_LOW_RGB, SEEN_HIGH_RGB = np.array([199, 233, 192], float), np.array([0, 109, 44], float)
+THIN_RGB = (240, 228, 66)
+UNKNOWN_RGB = (170, 110, 255)
+
+
+def _seen_scale(cells) -> tuple[int, int]:
+    """The counts the green ramp spans: the threshold to the 95th percentile of the seen cells (a few dense cells
+    where views overlap must not wash the rest out)."""
+    seen = cells.count[cells.seen]
+    lo = cells.min_count
+    return lo, max(lo + 1, int(np.percentile(seen, 95))) if seen.size else lo + 1
+
+
+def coverage_rgb(grid, cells, circles: list | None = None) -> np.ndarray:
+    """(ny, nx, 3) uint8 of `cells` (`clouds.coverage_cells` on `grid`): each cell's sample count against the
+    threshold instead of its height, row 0 at the top; `circles` as in `grid_rgb`."""
+    lo, hi = _seen_scale(cells)
+    t = np.clip(np.log(np.maximum(cells.count, 1) / lo) / np.log(hi / lo), 0, 1)[..., None]
+    rgb = SEEN_LOW_RGB * (1 - t) + SEEN_HIGH_RGB * t
+    rgb[cells.thin] = THIN_RGB
+    rgb[cells.unknown] = UNKNOWN_RGB
+    rgb[cells.open] = PERMEABLE_RGB
+    rgb[~grid.inside_mask] = OUTSIDE_RGB
+    for diameter, colour in circles or []:
+        rgb[np.abs(grid.radius_mm() - diameter / 2) <= grid.d_grid_mm * 0.75] = colour
+    return np.flipud(rgb).astype(np.uint8)
+
+
+def coverage_legend(cells) -> list[tuple[str, tuple]]:
+    lo, hi = _seen_scale(cells)
+    items = [(f"seen: {lo} sample{'s' if lo > 1 else ''} (min_count)", tuple(SEEN_LOW_RGB.astype(int))),
+             (f"seen: {hi}+ samples", tuple(SEEN_HIGH_RGB.astype(int)))]
+    if lo > 1:
+        items.append((f"under-sampled: 1-{lo - 1}", THIN_RGB))
+    return items + [("unknown: unseen inside the part", UNKNOWN_RGB), ("open: beyond the part", PERMEABLE_RGB),
+                    ("gripper circle", CIRCLE_RGB), ("porous area", POROUS_RGB)]
+
+
 def downsample(rgb: np.ndarray, max_w: int, max_h: int) -> np.ndarray:
     ny, nx = rgb.shape[:2]
     step = max(1, int(np.ceil(max(nx / max_w, ny / max_h))))

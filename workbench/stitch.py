@@ -158,19 +158,14 @@ def save_ply(points: np.ndarray, path) -> None:
     write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
 
 
-def load_stitched(paths, units=None, approach: str = "+z", surface: str = "auto", outliers: bool = False,
-                  progress=None):
-    """Read each scan (every point, in its own frame), stitch them, then turn the merged cloud to `approach` and
-    keep the surface the gripper meets: (Geometry, warnings, registrations)."""
-    import hashlib
-    import warnings
+def stitch_files(paths, units=None, outliers: bool = False, progress=None):
+    """Read each scan (every point, in its own frame) and stitch them: (merged points in the first scan's frame,
+    registrations, warnings, the first scan's Geometry). What `predict --stitch` and the TUI's "add scan" share;
+    the approach and the top surface are applied to the merged cloud afterwards (`load_stitched`)."""
     from pathlib import Path
 
-    from . import clouds, geometry, poses
+    from . import geometry
 
-    if poses.parse(approach)[0] == "stable":
-        raise GeometryError(paths[0] if paths else "", "--approach stable needs a closed mesh; a stitched cloud "
-                                                        "takes +z, -z, ±x, ±y or a vector")
     views, noted, first = [], [], None
     for path in paths:
         g, n = geometry.load_noting(path, units, surface="all", outliers=outliers)
@@ -180,6 +175,22 @@ def load_stitched(paths, units=None, approach: str = "+z", surface: str = "auto"
         noted += [w for w in n if "covers more than the top surface" not in w]  # judged on the merged cloud
         first = first or g
     merged, regs = stitch(views, progress)
+    return merged, regs, noted, first
+
+
+def load_stitched(paths, units=None, approach: str = "+z", surface: str = "auto", outliers: bool = False,
+                  progress=None):
+    """Read each scan (every point, in its own frame), stitch them, then turn the merged cloud to `approach` and
+    keep the surface the gripper meets: (Geometry, warnings, registrations)."""
+    import hashlib
+    import warnings
+
+    from . import clouds, geometry, poses
+
+    if poses.parse(approach)[0] == "stable":
+        raise GeometryError(paths[0] if paths else "", "--approach stable needs a closed mesh; a stitched cloud "
+                                                        "takes +z, -z, ±x, ±y or a vector")
+    merged, regs, noted, first = stitch_files(paths, units, outliers, progress)
     h = hashlib.sha256(np.ascontiguousarray(merged).tobytes()).hexdigest()
     geom = geometry.Geometry(merged, None, "+".join(str(p) for p in paths), h, units=dict(first.units))
     geom.meta["stitch"] = [r.to_dict() for r in regs]

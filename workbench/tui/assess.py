@@ -28,7 +28,10 @@ from .common import (
     thread_worker, worker_progress,
 )
 from .fields import PathInput, Tick, TickList
-from .picture import BASE_LAYERS, GridPicture, Legend, display_grid, method_masks, picture
+from .add_scan import scan_notes
+from .picture import (
+    BASE_LAYERS, COVERAGE_LAYER, GridPicture, Legend, coverage_for, display_grid, layer_choices, method_masks, picture,
+)
 
 COLUMNS = [("method", "method"), ("c", "C"), ("interval", "interval"), ("force", "F N"), ("grasp", "grasp"),
            ("decision", "decide"), ("dp_req", "Δp req"), ("s_p", "S_P"), ("secs", "time")]
@@ -147,6 +150,8 @@ class AssessScreen(WorkbenchScreen):
         Binding("f7", "report", "Report", tooltip="Write the HTML report of this assessment", show=False,
                 id="assess.report"),
         Binding("escape", "leave_field", "Leave field", show=False, id="assess.leave-field"),
+        Binding("a", "add_scan", "Add scan", show=False, id="assess.add-scan",
+                tooltip="Add another scan of the point cloud on screen: stitched onto it, the merged part assessed"),
     ]
 
     def __init__(self):
@@ -159,7 +164,8 @@ class AssessScreen(WorkbenchScreen):
         self._grids: dict = {}
         self._order: list[str] = []
         self._methods: dict = {}
-        self._layer_on = {key: True for key, _ in BASE_LAYERS}
+        self._layer_on = {key: True for key, _ in BASE_LAYERS} | {COVERAGE_LAYER[0]: False}
+        self._scans = None  # the scans the part on screen was stitched from (add_scan.ScanSet)
         self._shown_method: str | None = None
         self._shown = None  # (displayed grid, its masks) of the method whose picture is shown
         self._options = None
@@ -314,6 +320,14 @@ class AssessScreen(WorkbenchScreen):
 
     def action_register(self) -> None:
         self.app.switch_mode("register")
+
+    def action_add_scan(self) -> None:
+        from .add_scan import open_for
+
+        geom = self._store.geom if self._store is not None and self._order else None
+        problem = open_for(self, geom, self._scans, self._last_part, self._units_at_run, FILE_UNITS)
+        if problem:
+            self._problem(problem)
 
     def action_map(self) -> None:
         """The picture shows the placement map (force at each gripper centre) or the part under the gripper."""
@@ -561,7 +575,7 @@ class AssessScreen(WorkbenchScreen):
         table = self.query_one("#methods", DataTable)
         before = table.cursor_row
         self._clear()
-        self._warnings = message.warnings
+        self._warnings = message.warnings + scan_notes(self._scans, self._last_part)
         self._show_warnings()
         self._order = [m.name for m in message.methods]
         self._methods = {m.name: m for m in message.methods}
@@ -913,9 +927,10 @@ class AssessScreen(WorkbenchScreen):
             return
         shown = display_grid(grid, self._gripper)
         masks = method_masks(p.details, grid, self._gripper, shown)
-        self._shown = (shown, masks)
+        cover = coverage_for(grid, shown, self._store.geom if self._store is not None else None)
+        self._shown = (shown, masks, cover)
         layers = self.query_one("#layers", SelectionList)
-        wanted = BASE_LAYERS + [(k, f"{k.replace('_', ' ').capitalize()} cells") for k in masks]
+        wanted = layer_choices(masks, cover)
         current = [layers.get_option_at_index(i).value for i in range(layers.option_count)]
         if current != [k for k, _ in wanted]:
             layers.clear_options()
@@ -927,8 +942,8 @@ class AssessScreen(WorkbenchScreen):
     def _draw(self, name: str) -> None:
         if self._shown is None:
             return
-        shown, masks = self._shown
-        rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks)
+        shown, masks, cover = self._shown
+        rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks, cover)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)
 

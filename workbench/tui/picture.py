@@ -23,6 +23,9 @@ MASK_COLOURS = {"ungraspable": (220, 50, 47), "contact": (38, 139, 210), "holes"
                 "margin": (181, 137, 0)}
 PALETTE = [(211, 54, 130), (133, 153, 0), (42, 161, 152), (203, 75, 22), (108, 113, 196)]
 BASE_LAYERS = [("height", "Height"), ("permeable", "Permeable cells"), ("circles", "Gripper/porous circles")]
+# a point cloud's picture also offers its coverage (samples per cell against min_count), off until chosen: it
+# replaces the heights
+COVERAGE_LAYER = ("coverage", "Coverage (samples)")
 
 
 def mask_colour(name: str, index: int) -> tuple[int, int, int]:
@@ -94,16 +97,39 @@ class Legend(Static):
         self.update(text)
 
 
-def picture(grid, gripper, layers: dict, masks: dict[str, np.ndarray]):
-    """(rgb, legend items) for a displayed grid with its masks and the gripper and porous-area circles."""
+def coverage_for(grid, shown, geom):
+    """The coverage cells of a method's `grid` on the displayed grid `shown`; None for a mesh (every cell of a
+    mesh is known: the layer is not offered)."""
+    if grid is None or geom is None or geom.is_mesh:
+        return None
+    from ..clouds import coverage_cells
+
+    return coverage_cells(grid, shown, cloud=True)
+
+
+def layer_choices(masks: dict, coverage) -> list[tuple[str, str]]:
+    """(key, label) of the layers a picture offers: the base ones, the coverage of a cloud, the method's masks."""
+    return (BASE_LAYERS + ([COVERAGE_LAYER] if coverage is not None else [])
+            + [(k, f"{k.replace('_', ' ').capitalize()} cells") for k in masks])
+
+
+def picture(grid, gripper, layers: dict, masks: dict[str, np.ndarray], coverage=None):
+    """(rgb, legend items) for a displayed grid with its masks and the gripper and porous-area circles; with the
+    coverage layer on (and `coverage`, `coverage_for`'s cells), each cell's sample count instead."""
     from .. import render
 
-    coloured = {name: (mask, mask_colour(name, i)) for i, (name, mask) in enumerate(masks.items())}
     circles = [(gripper.diameter_mm, render.CIRCLE_RGB), (gripper.porous_diameter_mm, render.POROUS_RGB)]
+    if coverage is not None and layers.get(COVERAGE_LAYER[0], False):
+        rgb = render.coverage_rgb(grid, coverage, circles if layers.get("circles", True) else None)
+        return rgb, _sized(render.coverage_legend(coverage), gripper)
+    coloured = {name: (mask, mask_colour(name, i)) for i, (name, mask) in enumerate(masks.items())}
     rgb = render.grid_rgb(grid, layers=layers, masks=coloured, circles=circles)
     extra = [(f"{name} cells", colour) for name, (_, colour) in coloured.items() if layers.get(name, True)]
-    items = render.legend(grid, extra)
-    items = [(f"{label}" + (f" {gripper.diameter_mm:g} mm" if label == "gripper circle" else "")
-              + (f" {gripper.porous_diameter_mm:g} mm" if label == "porous area" else ""), rgb)
-             for label, rgb in items]
-    return rgb, items
+    return rgb, _sized(render.legend(grid, extra), gripper)
+
+
+def _sized(items, gripper):
+    """The legend's circles with their diameters."""
+    return [(f"{label}" + (f" {gripper.diameter_mm:g} mm" if label == "gripper circle" else "")
+             + (f" {gripper.porous_diameter_mm:g} mm" if label == "porous area" else ""), rgb)
+            for label, rgb in items]
