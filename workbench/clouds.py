@@ -169,13 +169,15 @@ def coverage(count: np.ndarray, inside: np.ndarray, min_count: int, unknown: np.
 
 
 def coverage_summary(grid, diameter_mm: float, porous_diameter_mm: float, unknown: bool = False) -> dict:
-    """Coverage of the gripper disc and of the porous area (under-sampled cells; for a scan, unknown ones);
-    `unknown`: also the cells unseen inside the part's outline, apart from the open ones beyond it."""
-    r = grid.radius_mm()
-    cells = coverage_cells(grid).unknown if unknown else None
-    disc = coverage(grid.count, r <= diameter_mm / 2, grid.min_count, cells)
-    porous = coverage(grid.count, r <= porous_diameter_mm / 2, grid.min_count, cells)
-    return {"disc": disc, "porous": porous}
+    """Coverage of the gripper disc and of the porous area (under-sampled cells; for a scan, unknown ones), each
+    over all of its cells as S_a_permeability counts them (the grid cut at its diameter: the disc beyond a small
+    part counts, open); `unknown`: also the cells unseen inside the part, apart from the open ones beyond it."""
+    out = {}
+    for key, diameter in (("disc", diameter_mm), ("porous", porous_diameter_mm)):
+        cut = grid.cut(diameter)
+        cells = coverage_cells(grid, cut).unknown if unknown else None
+        out[key] = coverage(cut.count, cut.inside_mask, grid.min_count, cells)
+    return out
 
 
 @dataclass(frozen=True)

@@ -75,9 +75,9 @@ class ScanSet:
         """What the Assess screen says about the part on screen when it is this set's merged cloud."""
         if not self.registrations or not _same_file(self.merged_path, part_path):
             return []
-        n = len(self.paths)
-        head = [f"stitched from {n} scans (a: add a scan or save the merged cloud; CLI: {self.command()})"]
-        return head + [r for r in self.lines()[1:]] + list(self.warnings)
+        regs = "; ".join(f"{r.source} fitness {r.fitness:.2f}, RMSE {r.rmse_mm:.2f} mm"
+                         + (" (ambiguous)" if r.ambiguous else "") for r in self.registrations[1:])
+        return [f"stitched from {len(self.paths)} scans: {regs} (a: add a scan, save merged)"] + list(self.warnings)
 
 
 def scan_notes(scans: ScanSet | None, part_path: str | None) -> list[str]:
@@ -149,7 +149,7 @@ class AddScanDialog(ModalScreen[ScanSet | None]):
             yield Static(self._list_text(), id="scan-list")
             with Horizontal(classes="form-row"):
                 yield Label("Scan")
-                yield Input(placeholder="another scan of the same part, overlapping it", id="scan-path",
+                yield Input(placeholder="another scan of this part", id="scan-path",
                             compact=True)
                 yield Button("Add", id="add", variant="primary", compact=True)
             yield ProgressBar(id="scan-progress", show_eta=False)

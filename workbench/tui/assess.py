@@ -575,7 +575,7 @@ class AssessScreen(WorkbenchScreen):
         table = self.query_one("#methods", DataTable)
         before = table.cursor_row
         self._clear()
-        self._warnings = message.warnings + scan_notes(self._scans, self._last_part)
+        self._warnings = scan_notes(self._scans, self._last_part) + message.warnings
         self._show_warnings()
         self._order = [m.name for m in message.methods]
         self._methods = {m.name: m for m in message.methods}
