@@ -46,8 +46,10 @@ def test_the_unseen_patch_inside_a_scan_is_unknown_and_the_cells_beyond_the_part
     beyond = cut.inside_mask & (np.maximum(np.abs(cx), np.abs(cy)) > 61)
     assert beyond.any() and on_cut.open[beyond].all() and not on_cut.unknown[beyond].any()
     assert int(on_cut.unknown.sum()) == GAP_CELLS
-    # a mesh's empty cells are known: open, never unknown
-    assert not clouds.coverage_cells(grid, cloud=False).unknown.any()
+    # a mesh's empty cells are known: open, never unknown, and its legend offers no unknown
+    as_mesh = clouds.coverage_cells(grid, cloud=False)
+    assert not as_mesh.unknown.any() and as_mesh.open.sum() == cells.open.sum() + GAP_CELLS
+    assert not any(label.startswith("unknown") for label, _ in render.coverage_legend(as_mesh))
 
 
 def test_cells_with_fewer_samples_than_min_count_are_under_sampled_not_unknown():

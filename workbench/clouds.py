@@ -191,6 +191,7 @@ class CoverageCells:
     thin: np.ndarray  # some samples, fewer than min_count: under-sampled
     unknown: np.ndarray  # no sample, enclosed by the part: a hole or a patch the scan missed (a cloud only)
     open: np.ndarray  # no sample, reaching beyond the part's outline (on a mesh: every empty cell)
+    cloud: bool = True  # a scan (a mesh's empty cells are all known: none is unknown)
 
 
 def coverage_cells(grid, shown=None, cloud: bool = True) -> CoverageCells:
@@ -208,7 +209,7 @@ def coverage_cells(grid, shown=None, cloud: bool = True) -> CoverageCells:
     enclosed = place_mask(enclosed, grid, shown) if shown is not grid else enclosed
     empty = count == 0
     unknown = empty & enclosed
-    return CoverageCells(count, m, count >= m, (count > 0) & (count < m), unknown, empty & ~unknown)
+    return CoverageCells(count, m, count >= m, (count > 0) & (count < m), unknown, empty & ~unknown, cloud)
 
 
 def scan_hint(grid, porous_diameter_mm: float) -> str:

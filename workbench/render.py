@@ -83,7 +83,9 @@ def coverage_legend(cells) -> list[tuple[str, tuple]]:
              (f"seen: {hi}+ samples", tuple(SEEN_HIGH_RGB.astype(int)))]
     if lo > 1:
         items.append((f"under-sampled: 1-{lo - 1}", THIN_RGB))
-    return items + [("unknown: unseen inside the part", UNKNOWN_RGB), ("open: beyond the part", PERMEABLE_RGB),
+    if cells.cloud:
+        items.append(("unknown: unseen inside the part", UNKNOWN_RGB))
+    return items + [("open: beyond the part" if cells.cloud else "open", PERMEABLE_RGB),
                     ("gripper circle", CIRCLE_RGB), ("porous area", POROUS_RGB)]
 
 
