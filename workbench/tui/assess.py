@@ -167,7 +167,7 @@ class AssessScreen(WorkbenchScreen):
         self._layer_on = {key: True for key, _ in BASE_LAYERS} | {COVERAGE_LAYER[0]: False}
         self._scans = None  # the scans the part on screen was stitched from (add_scan.ScanSet)
         self._shown_method: str | None = None
-        self._shown = None  # (displayed grid, its masks) of the method whose picture is shown
+        self._shown = None  # (displayed grid, its masks, its coverage or None) of the method whose picture is shown
         self._options = None
         self._training_ready = threading.Event()  # cleared while a first-use dataset build runs
         self._training_ready.set()
