@@ -12,6 +12,7 @@ import logging
 import re
 import threading
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -59,9 +60,17 @@ def _trimesh_load(path: Path, ext: str):
     return obj
 
 
-def _scene_meshes(scene) -> list[tuple[str, object]]:
-    """(name, mesh in scene coordinates) for each placed triangle mesh, in the file's order."""
+class _Placed(NamedTuple):
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def _scene_meshes(scene) -> list[tuple[str, _Placed]]:
+    """(name, vertices and faces in scene coordinates) for each placed triangle mesh, in the file's order: what
+    trimesh's apply_transform gives, without copying each mesh with its colours and caches first (a tenth of a
+    second for a STEP assembly of 36 plates)."""
     import trimesh
+    from trimesh import transformations
 
     order = {name: i for i, name in enumerate(scene.geometry)}
     out = []
@@ -70,7 +79,10 @@ def _scene_meshes(scene) -> list[tuple[str, object]]:
         transform, gname = scene.graph[node]
         g = scene.geometry.get(gname)
         if isinstance(g, trimesh.Trimesh) and len(g.faces):
-            out.append((str(node), g.copy().apply_transform(transform)))
+            faces = np.asarray(g.faces, dtype=np.int64)
+            if transformations.flips_winding(transform):  # a mirroring placement: faces reversed, as trimesh does
+                faces = np.ascontiguousarray(np.fliplr(faces))
+            out.append((str(node), _Placed(transformations.transform_points(g.vertices, transform), faces)))
     return out
 
 
@@ -311,9 +323,13 @@ def read_xyz(path: Path) -> Geometry:
 # --- CAD: STEP / IGES (OpenCASCADE), 3MF, glTF, zip ---------------------------------------------------------
 
 # chordal deviation of the tessellation: 0.05 mm is a twentieth of a grid cell, and a 500 mm part with fillets
-# stays under a million triangles; the angle bound keeps small holes and fillets round (0.3 rad ≈ 17°)
+# stays under a million triangles. The angle bound (0.5 rad, OpenCASCADE's usual) only adds segments where the
+# chordal bound allows fewer, on radii under 1.6 mm: at 0.3 rad every hole under 4.5 mm radius had more segments
+# than 0.05 mm needs, which cost a plate with 256 Ø6 holes 60 % more triangles and a third more kernel time for
+# grids identical cell for cell at 1 and 0.5 mm (benchmarks/bench_cad.py, docs/grid.md)
 STEP_TOLERANCE_MM = 0.05
-STEP_ANGLE_RAD = 0.3
+STEP_ANGLE_RAD = 0.5
+STEP_PARALLEL = True  # the kernel meshes faces on all cores: the same triangles, byte for byte, as one core's
 
 _STEP_UNIT_NAMES = {"INCH": "in", "FOOT": "ft", "MILLIMETRE": "mm", "METRE": "m", "CENTIMETRE": "cm"}
 _SI_PREFIX = {"$": "m", ".MILLI.": "mm", ".CENTI.": "cm", ".MICRO.": "um", ".KILO.": None, ".DECI.": None}
@@ -322,11 +338,17 @@ _SI_PREFIX = {"$": "m", ".MILLI.": "mm", ".CENTI.": "cm", ".MICRO.": "um", ".KIL
 def step_length_unit(text: str) -> str | None:
     """The length unit a STEP file's geometric context assigns (GLOBAL_UNIT_ASSIGNED_CONTEXT), as a key of
     UNITS_TO_MM; None if it names none or one we do not know."""
-    ents = {}
-    for m in re.finditer(r"#(\d+)\s*=\s*(.*?);\s*(?=#\d+\s*=|ENDSEC)", text, flags=re.S):
-        ents[m.group(1)] = m.group(2)
     ctx = re.search(r"GLOBAL_UNIT_ASSIGNED_CONTEXT\s*\(\s*\(([^)]*)\)", text)
-    refs = re.findall(r"#(\d+)", ctx.group(1)) if ctx else list(ents)
+    if ctx:  # only the few entities the context names (reading all of a 1 MB file's took 0.2 s)
+        refs = re.findall(r"#(\d+)", ctx.group(1))
+        ents = {}
+        for r in refs:
+            m = re.search(rf"#{r}\s*=\s*(.*?);\s*(?=#\d+\s*=|ENDSEC)", text, flags=re.S)
+            ents[r] = m.group(1) if m else ""
+    else:
+        ents = {m.group(1): m.group(2)
+                for m in re.finditer(r"#(\d+)\s*=\s*(.*?);\s*(?=#\d+\s*=|ENDSEC)", text, flags=re.S)}
+        refs = list(ents)
     for r in refs:
         body = ents.get(r, "")
         if "LENGTH_UNIT" not in body:
@@ -373,75 +395,22 @@ def iges_length_unit(text: str) -> str | None:
         return None
 
 
-def _kernel_quiet() -> None:
-    """In the kernel's process: its statistics and complaints on fds 1 and 2 go nowhere; import it once."""
-    import os
-
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.dup2(devnull, 2)
-    import cascadio  # noqa: F401  (loading OpenCASCADE takes about a CPU second: once per kernel process)
-
-
-def _kernel_glb(path: str, kind: str, tol_mm: float, angle_rad: float) -> bytes:
-    import cascadio
-
-    with open(path, "rb") as fh:
-        data = fh.read()
-    return cascadio.load(data, file_type=kind, tol_linear=tol_mm, tol_angular=angle_rad, merge_primitives=True,
-                         use_parallel=False)
-
-
-_kernel_pool = None
-_kernel_lock = __import__("threading").Lock()
-KERNEL_TIMEOUT_S = 600
-
-
-def _kernel():
-    global _kernel_pool
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    with _kernel_lock:
-        if _kernel_pool is None:
-            import atexit
-
-            _kernel_pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                               initializer=_kernel_quiet)
-            atexit.register(_close_kernel, _kernel_pool)  # before interpreter teardown, not in a GC callback
-        return _kernel_pool
-
-
-def _close_kernel(pool) -> None:
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _drop_kernel(kill: bool) -> None:
-    global _kernel_pool
-    with _kernel_lock:
-        pool, _kernel_pool = _kernel_pool, None
-    if pool is not None:
-        if kill:
-            for proc in list(getattr(pool, "_processes", {}).values()):
-                proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
-
-
 def _tessellate(path: Path, kind: str, tol_mm: float) -> bytes:
-    """The kernel's GLB of a STEP/IGES file, made in a process of its own that stays for the next file:
-    OpenCASCADE prints on file descriptors 1 and 2 (the TUI draws on them, a JSON pipe reads one) and may crash
-    on a malformed file, which must be that file's one-line error, not the end of the workbench."""
+    """The kernel's GLB of a STEP/IGES file, made in OpenCASCADE's own process (`workbench.cadkernel`): a
+    timeout or a crash there is this file's one-line error."""
     from concurrent.futures import TimeoutError as FutureTimeout
     from concurrent.futures.process import BrokenProcessPool
 
+    from . import cadkernel
+
     try:
-        glb = _kernel().submit(_kernel_glb, str(path), kind, float(tol_mm), STEP_ANGLE_RAD).result(KERNEL_TIMEOUT_S)
+        glb = cadkernel.tessellate(str(path), kind, float(tol_mm), STEP_ANGLE_RAD, STEP_PARALLEL)
     except FutureTimeout:
-        _drop_kernel(kill=True)
-        raise GeometryError(path, f"OpenCASCADE did not finish tessellating in {KERNEL_TIMEOUT_S} s "
+        cadkernel.drop(kill=True)
+        raise GeometryError(path, f"OpenCASCADE did not finish tessellating in {cadkernel.TIMEOUT_S} s "
                                   "(try a coarser --tolerance)") from None
     except BrokenProcessPool:
-        _drop_kernel(kill=False)
+        cadkernel.drop(kill=False)
         raise GeometryError(path, f"OpenCASCADE crashed reading this {kind.upper()} file") from None
     except Exception as exc:  # noqa: BLE001 - the kernel's own error is the file's problem
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
