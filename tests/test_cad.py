@@ -308,3 +308,52 @@ def test_a_real_cad_export_reads_in_its_declared_unit_with_its_named_bodies(cli)
     assert sorted(b["name"] for b in info["bodies"]) == ["blue_cylinder", "red_cube"]
     assert all(b["extent_mm"] == pytest.approx([10, 10, 10], abs=0.1) for b in info["bodies"])
     assert info["poses"][0]["probability"] > 0.2 and r.stdout.lstrip().startswith("{")  # no kernel chatter
+
+
+# --- a pose survey shares what no pose changes ------------------------------------------------------------------
+
+@pytest.mark.filterwarnings("ignore::workbench.geometry.PoseWarning")  # two touching boxes: not one closed solid
+def test_a_pose_survey_answers_each_pose_as_predicting_it_alone_and_reads_the_training_set_once(monkeypatch,
+                                                                                                 tmp_path):
+    """`predict --poses` on an L bracket (five resting poses of 2 % or more): each row is what `--approach
+    stable:N` answers for that pose on its own, while the training set (and the gripper's fit key) is read once
+    for the whole survey, not once per method and pose."""
+    from test_calibrate import synthetic_training
+    from workbench import training as training_mod
+    from workbench.methods import Method
+
+    class TopHeight(Method):  # needs training, answers from the pose's own grid
+        name = "top-height"
+        needs_training = True
+
+        def fit(self, training, gripper, progress=None):
+            return {"c": [o.c_combined for o in training]}
+
+        def predict(self, grid, gripper, state, dp_bar=None):
+            covered = grid.count_in_disc(gripper.diameter_mm)
+            return self.answer(min(1.0, (covered[0] - covered[1]) / max(covered[0], 1) * max(state["c"])),
+                               gripper, dp_bar, {"top_mm": float(np.nanmax(grid.height_mm))})
+
+    reads = []
+    synthetic = synthetic_training()
+    monkeypatch.setattr(training_mod, "training_set", lambda g, *a, **k: reads.append(1) or synthetic)
+    base = trimesh.creation.box((120, 80, 6))
+    rib = trimesh.creation.box((120, 6, 30))
+    rib.apply_translation((0, 37, 18))
+    part = tmp_path / "bracket.stl"
+    trimesh.util.concatenate([base, rib]).export(part)
+    g = gripper.get("default")
+    methods = [TopHeight(), assess.instantiate(["acs"])[0], assess.instantiate(["permeability"])[0]]
+
+    survey = assess.assess_poses(part, g, methods)
+    assert len(survey["poses"]) == 5 and len(reads) == 1
+
+    def without_seconds(preds):
+        return {k: {kk: vv for kk, vv in v.items() if kk != "seconds"} for k, v in preds.items()}
+
+    for n, row in enumerate(survey["poses"], 1):
+        alone = assess.assess(geometry.load(part, approach=f"stable:{n}", check_pose=False), g, methods)
+        assert row["pose"] == alone["pose"] and row["grid"] == alone["grid"]
+        assert without_seconds(row["predictions"]) == without_seconds(
+            {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"} for k, v in alone["predictions"].items()})
+    assert len(reads) == 1 + 5  # and each assessment on its own once

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import statistics
 import threading
 import time
@@ -89,10 +91,39 @@ def instantiate(names: list[str] | None = None) -> list:
     return [registered[n]() for n in names]
 
 
+# what does not depend on the part or its pose, worked out once per assessment or pose survey (`sharing`)
+_shared: contextvars.ContextVar[dict | None] = contextvars.ContextVar("workbench_assess_shared", default=None)
+
+
+@contextlib.contextmanager
+def sharing():
+    """Inside: the training set and the gripper's fit key are read once, however many methods (and a method's
+    bases) and poses ask. A training set read a second time in one survey is the same, and parsing its manifests
+    and checking its store took about a third of a small part's assessment per pose."""
+    if _shared.get() is not None:  # an outer survey already shares
+        yield
+        return
+    token = _shared.set({})
+    try:
+        yield
+    finally:
+        _shared.reset(token)
+
+
+def _once(kind: str, gripper, make: Callable):
+    memo = _shared.get()
+    if memo is None:
+        return make()
+    key = (kind, id(gripper))
+    if key not in memo:  # the gripper is kept with its value, so its id is not reused while the memo lives
+        memo[key] = (gripper, make())
+    return memo[key][1]
+
+
 def default_training(gripper) -> TrainingSet:
     from . import training
 
-    return training.training_set(gripper)
+    return _once("training", gripper, lambda: training.training_set(gripper))
 
 
 # fields that name or describe a gripper, or that a fit never reads (its conformal half-widths come after the fit)
@@ -106,8 +137,11 @@ def gripper_fit_key(gripper) -> str:
     import json
     from dataclasses import asdict
 
-    fields = {k: v for k, v in asdict(gripper).items() if k not in _NOT_FIT_INPUTS}
-    return json.dumps(fields, sort_keys=True, default=repr)
+    def make():
+        fields = {k: v for k, v in asdict(gripper).items() if k not in _NOT_FIT_INPUTS}
+        return json.dumps(fields, sort_keys=True, default=repr)
+
+    return _once("fit_key", gripper, make)
 
 
 def state_for(method, gripper, training_provider: Callable | None = None, progress=None) -> dict | None:
@@ -231,10 +265,11 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         summary["coverage"] = clouds.coverage_summary(base, gripper.diameter_mm, gripper.porous_diameter_mm)
     found = openings_mod.cached(get_grid(GridParams()), gripper, geom)  # the gate's grid: holes vs margin
     preds = {}
-    for i, m in enumerate(methods):
-        if progress:
-            progress(i, len(methods), f"method {m.name}")
-        preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
+    with sharing():
+        for i, m in enumerate(methods):
+            if progress:
+                progress(i, len(methods), f"method {m.name}")
+            preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
     if progress:
         progress(len(methods), len(methods), "done")
     out = {"file": geom.source, "gripper": gripper.name, "units": dict(geom.units), "pose": dict(geom.pose),
@@ -315,14 +350,16 @@ def assess_poses(path, gripper, methods, dp_bar=None, read: dict | None = None, 
     noted = [str(w.message) for w in caught] + notes
     rows = []
     options = options or Options()
-    for i, pose in enumerate(found):
-        if progress:
-            progress(i, len(found), f"pose {pose.name}")
-        posed = apply(geom, pose)
-        res = assess(posed, gripper, methods, dp_bar, options=options)
-        rows.append({"pose": pose.to_dict(), "face_up_mm": list(footprint_mm(geom, pose)), "grid": res["grid"],
-                     "predictions": {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
-                                     for k, v in res["predictions"].items()}})
+    methods = instantiate(methods) if methods is None or isinstance(methods[0], str) else methods
+    with sharing():  # the training set and fit keys once for every pose, not once per pose
+        for i, pose in enumerate(found):
+            if progress:
+                progress(i, len(found), f"pose {pose.name}")
+            posed = apply(geom, pose)
+            res = assess(posed, gripper, methods, dp_bar, options=options)
+            rows.append({"pose": pose.to_dict(), "face_up_mm": list(footprint_mm(geom, pose)), "grid": res["grid"],
+                         "predictions": {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
+                                         for k, v in res["predictions"].items()}})
     if progress:
         progress(len(found), len(found), "done")
     return {"file": str(path), "gripper": gripper.name, "units": dict(geom.units), "min_probability":
