@@ -175,3 +175,37 @@ def test_predict_one_asks_a_get_grid_callable_for_every_grid(shapes_dir):
     from workbench.grid import GridParams
 
     assert p.error is None and p.graspable is True and asked and set(asked) == {GridParams()}
+
+
+def test_a_method_that_combines_others_gets_their_answers_of_this_assessment_not_a_second_prediction(shapes_dir):
+    """`ensemble` asks its bases through `assess.raw_answer`: within one assessment a base that already answered on
+    the same grid with the same state is not asked again, and the combiner gets its raw answer (before the base's
+    own interval and gate), not the copy `finish` changed; outside an assessment the base predicts."""
+    from workbench import geometry
+    from workbench.methods import Method
+
+    calls = []
+
+    class Base(Method):
+        name = "counted-base"
+
+        def predict(self, grid, gripper, state, dp_bar=None):
+            calls.append(grid)
+            return self.answer(0.3, gripper, dp_bar, {})
+
+    class Combines(Method):
+        name = "combines"
+
+        def predict(self, grid, gripper, state, dp_bar=None):
+            base = assess.raw_answer(Base(), grid, gripper, None)
+            return self.answer(base.c_combined / 2, gripper, dp_bar, {"gate_in_base": "gate" in base.details})
+
+    g = gripper.get("default")
+    geom = geometry.load(shapes_dir / "plate.stl")
+    res = assess.assess(geom, g, [Base(), Combines()])
+    assert len(calls) == 1
+    assert res["predictions"]["counted-base"].details["gate"]["passed"]
+    assert res["predictions"]["combines"].c_combined == pytest.approx(0.15)
+    assert res["predictions"]["combines"].details["gate_in_base"] is False
+    assess.raw_answer(Base(), calls[0], g, None)
+    assert len(calls) == 2

@@ -120,6 +120,26 @@ def _once(kind: str, gripper, make: Callable):
     return memo[key][1]
 
 
+# one assessment's raw answers (`raw_answer`): the grids and states they were made from are held with them
+_answers: contextvars.ContextVar[dict | None] = contextvars.ContextVar("workbench_assess_answers", default=None)
+
+
+def raw_answer(method, grids, gripper, state, dp_bar=None) -> Prediction:
+    """`method.predict(grids, gripper, state, dp_bar)`, before intervals and the gate. Within one assessment a
+    method that combines others (`ensemble`) gets what those others answered on the very same grid objects with
+    the very same state, instead of predicting again (cpd's cloud and neighbours were made twice per part); each
+    caller gets its own copy, since `finish` changes the one it is given."""
+    import copy
+
+    memo = _answers.get()
+    if memo is None:
+        return method.predict(grids, gripper, state, dp_bar)
+    key = (method.name, repr(sorted(method.get_params().items())), id(grids), id(state), id(gripper), dp_bar)
+    if key not in memo:
+        memo[key] = ((grids, state, gripper), copy.deepcopy(method.predict(grids, gripper, state, dp_bar)))
+    return copy.deepcopy(memo[key][1])
+
+
 def default_training(gripper) -> TrainingSet:
     from . import training
 
@@ -203,7 +223,7 @@ def predict_one(method, geom: Geometry, gripper, dp_bar=None, training_provider=
     get_grid = get_grid or grid_getter(geom)
     try:
         state = state_for(method, gripper, training_provider)
-        pred = method.predict(grids_for(method, gripper, state, get_grid), gripper, state, dp_bar)
+        pred = raw_answer(method, grids_for(method, gripper, state, get_grid), gripper, state, dp_bar)
         op = porous = None
         if options.gate:
             base = get_grid(GridParams())
@@ -265,11 +285,15 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         summary["coverage"] = clouds.coverage_summary(base, gripper.diameter_mm, gripper.porous_diameter_mm)
     found = openings_mod.cached(get_grid(GridParams()), gripper, geom)  # the gate's grid: holes vs margin
     preds = {}
-    with sharing():
-        for i, m in enumerate(methods):
-            if progress:
-                progress(i, len(methods), f"method {m.name}")
-            preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
+    token = _answers.set({})  # this part's raw answers, for methods that combine others; gone with the part
+    try:
+        with sharing():
+            for i, m in enumerate(methods):
+                if progress:
+                    progress(i, len(methods), f"method {m.name}")
+                preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
+    finally:
+        _answers.reset(token)
     if progress:
         progress(len(methods), len(methods), "done")
     out = {"file": geom.source, "gripper": gripper.name, "units": dict(geom.units), "pose": dict(geom.pose),

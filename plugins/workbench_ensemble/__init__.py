@@ -60,7 +60,10 @@ class Ensemble(Method):
         return np.array([*c_by_base, s_porous, 1.0], float)
 
     def _raw(self, bases, states, grids, gripper) -> list:
-        return [bases[n].predict(grids[n], gripper, states[n]).c_combined or 0.0 for n in bases]
+        from workbench import assess
+
+        # inside an assessment the bases answered on these grids already (assess.raw_answer), else they predict
+        return [assess.raw_answer(bases[n], grids[n], gripper, states[n]).c_combined or 0.0 for n in bases]
 
     def storable(self, state: dict) -> dict:
         return {k: v for k, v in state.items() if k not in ("states", "report", "cv_objects")}
