@@ -142,7 +142,7 @@ def step_rows(files: list) -> list[dict]:
         if first:  # the first STEP of a session also starts the kernel's process
             c0, t0 = cpu_seconds(), time.perf_counter()
             geometry.load(path, check_pose=False)
-            rows.append({"what": f"first STEP of a session (+ kernel process start, core load, trimesh import), {kind}",
+            rows.append({"what": f"first STEP of a session (+ the kernel process: start, core load, first call), {kind}",
                          "size": size, "best s": time.perf_counter() - t0, "median s": float("nan"),
                          "cpu s": cpu_seconds() - c0, "target s": float("nan"), "ok": "-"})
         c0, k0 = cpu_seconds(), _kernel_cpu()

@@ -357,3 +357,24 @@ def test_a_pose_survey_answers_each_pose_as_predicting_it_alone_and_reads_the_tr
         assert without_seconds(row["predictions"]) == without_seconds(
             {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"} for k, v in alone["predictions"].items()})
     assert len(reads) == 1 + 5  # and each assessment on its own once
+
+
+def test_the_kernels_glb_read_with_numpy_is_trimeshs_reading_and_anything_else_goes_to_trimesh():
+    """STEP/IGES come back from OpenCASCADE as GLB; its plain layout (one triangle list per named, unplaced node)
+    is read without trimesh, body for body and bit for bit as trimesh reads it; a node with a placement is left to
+    trimesh."""
+    import io
+
+    from workbench import cadkernel, readers
+
+    for name, kind in (("two_bodies.step", "step"), ("red_cube_blue_cylinder.step", "step"), ("plate_in.igs", "iges")):
+        glb = cadkernel.tessellate(str(DATA / name), kind, readers.STEP_TOLERANCE_MM, readers.STEP_ANGLE_RAD, True)
+        fast = readers._kernel_glb_meshes(glb)
+        slow = readers._scene_meshes(trimesh.load(io.BytesIO(glb), file_type="glb", process=False, force="scene"))
+        assert fast is not None and [n for n, _ in fast] == [n for n, _ in slow]
+        for (_, a), (_, b) in zip(fast, slow):
+            assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    scene = trimesh.Scene()
+    scene.add_geometry(trimesh.creation.box((10, 10, 10)), node_name="placed",
+                       transform=trimesh.transformations.translation_matrix((5, 0, 0)))
+    assert readers._kernel_glb_meshes(scene.export(file_type="glb")) is None

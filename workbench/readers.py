@@ -423,8 +423,6 @@ def _tessellate(path: Path, kind: str, tol_mm: float) -> bytes:
 def _read_brep(path: Path, kind: str, tolerance_mm: float | None) -> Geometry:
     import importlib.util
 
-    import trimesh
-
     if importlib.util.find_spec("cascadio") is None:
         raise GeometryError(path, f"reading .{path.suffix.lstrip('.')} needs the OpenCASCADE binding: "
                                   "pip install cascadio")
@@ -433,16 +431,77 @@ def _read_brep(path: Path, kind: str, tolerance_mm: float | None) -> Geometry:
     if kind == "step" and "ISO-10303-21" not in head:
         raise GeometryError(path, "not a STEP file (no ISO-10303-21 header)")
     glb = _tessellate(path, kind, STEP_TOLERANCE_MM if tolerance_mm is None else float(tolerance_mm))
-    scene = trimesh.load(io.BytesIO(glb), file_type="glb", process=False, force="scene")
+    named = _kernel_glb_meshes(glb)
+    if named is None:  # placements, instances or anything else beyond the plain layout: trimesh's reader
+        import trimesh
+
+        named = _scene_meshes(trimesh.load(io.BytesIO(glb), file_type="glb", process=False, force="scene"))
     text = data.decode("latin-1", "replace")
     if kind == "step":
         # the kernel converts the file's unit and writes glTF in metres, so the unit is the file's, not assumed
         # (a file without a unit record the kernel reads as mm)
-        return _meshes_to_geometry(_scene_meshes(scene), path, file_units=step_length_unit(text), read_as="mm",
+        return _meshes_to_geometry(named, path, file_units=step_length_unit(text), read_as="mm",
                                    vertices_units="m")
     # for IGES the kernel's glTF holds millimetres (its IGES reader sets no length unit on the document)
-    return _meshes_to_geometry(_scene_meshes(scene), path, file_units=iges_length_unit(text), read_as="mm",
-                               vertices_units="mm")
+    return _meshes_to_geometry(named, path, file_units=iges_length_unit(text), read_as="mm", vertices_units="mm")
+
+
+_GLB_INDEX_TYPES = {5121: "<u1", 5123: "<u2", 5125: "<u4"}
+_NODE_TRANSFORM_KEYS = ("matrix", "translation", "rotation", "scale")
+
+
+def _kernel_glb_meshes(glb: bytes) -> list[tuple[str, _Placed]] | None:
+    """(node name, vertices and faces) from the GLB the kernel writes, read with numpy alone: what
+    `_scene_meshes(trimesh.load(...))` gives for it (importing trimesh was 0.6 of the first STEP's CPU seconds),
+    or None when the file is not the plain layout (a node placed or a mesh instanced twice, names repeated, a
+    primitive other than one list of triangles): trimesh then reads it."""
+    import json
+    import struct
+
+    try:
+        magic, _version, _length = struct.unpack_from("<4sII", glb, 0)
+        json_len, json_type = struct.unpack_from("<II", glb, 12)
+        if magic != b"glTF" or json_type != 0x4E4F534A:
+            return None
+        doc = json.loads(glb[20:20 + json_len])
+        at = 20 + json_len
+        bin_len, bin_type = struct.unpack_from("<II", glb, at)
+        if bin_type != 0x004E4942:
+            return None
+        binary = memoryview(glb)[at + 8:at + 8 + bin_len]
+        nodes, meshes = doc.get("nodes", []), doc.get("meshes", [])
+        if any(k in n for n in nodes for k in _NODE_TRANSFORM_KEYS) or len(doc.get("buffers", [])) != 1:
+            return None
+        placed = [(i, n) for i, n in enumerate(nodes) if "mesh" in n]
+        names = [n.get("name") for _, n in placed]
+        if None in names or len(set(names)) != len(names) or len({n["mesh"] for _, n in placed}) != len(placed):
+            return None
+
+        def accessor(k: int, dtype: str, width: int) -> np.ndarray:
+            a = doc["accessors"][k]
+            view = doc["bufferViews"][a["bufferView"]]
+            if "sparse" in a or view.get("byteStride", np.dtype(dtype).itemsize * width) != np.dtype(dtype).itemsize * width:
+                raise ValueError("not packed")
+            start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
+            return np.frombuffer(binary, dtype=dtype, count=a["count"] * width, offset=start).reshape(-1, width)
+
+        out = []
+        for _, node in sorted(placed, key=lambda p: p[1]["mesh"]):  # trimesh's order: the meshes'
+            prims = meshes[node["mesh"]]["primitives"]
+            if len(prims) != 1 or prims[0].get("mode", 4) != 4 or "indices" not in prims[0]:
+                return None
+            prim = prims[0]
+            pos = doc["accessors"][prim["attributes"]["POSITION"]]
+            idx = doc["accessors"][prim["indices"]]
+            if pos["componentType"] != 5126 or idx["componentType"] not in _GLB_INDEX_TYPES:
+                return None
+            v = accessor(prim["attributes"]["POSITION"], "<f4", 3).astype(np.float64)
+            f = accessor(prim["indices"], _GLB_INDEX_TYPES[idx["componentType"]], 1).reshape(-1, 3).astype(np.int64)
+            if len(f):
+                out.append((str(node["name"]), _Placed(v, f)))
+        return out
+    except (KeyError, IndexError, TypeError, ValueError, struct.error):
+        return None
 
 
 def read_step(path: Path, tolerance_mm: float | None = None) -> Geometry:
