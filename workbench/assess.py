@@ -127,17 +127,20 @@ _answers: contextvars.ContextVar[dict | None] = contextvars.ContextVar("workbenc
 def raw_answer(method, grids, gripper, state, dp_bar=None) -> Prediction:
     """`method.predict(grids, gripper, state, dp_bar)`, before intervals and the gate. Within one assessment a
     method that combines others (`ensemble`) gets what those others answered on the very same grid objects with
-    the very same state, instead of predicting again (cpd's cloud and neighbours were made twice per part); each
-    caller gets its own copy, since `finish` changes the one it is given."""
-    import copy
+    the very same state, instead of predicting again (cpd's cloud and neighbours were made twice per part). Each
+    caller gets a Prediction and details dict of its own: `finish` sets fields and adds keys on the one it is
+    given (a deep copy of every answer cost more than the sharing saved on a small part)."""
+    import dataclasses
 
     memo = _answers.get()
     if memo is None:
         return method.predict(grids, gripper, state, dp_bar)
     key = (method.name, repr(sorted(method.get_params().items())), id(grids), id(state), id(gripper), dp_bar)
     if key not in memo:
-        memo[key] = ((grids, state, gripper), copy.deepcopy(method.predict(grids, gripper, state, dp_bar)))
-    return copy.deepcopy(memo[key][1])
+        memo[key] = ((grids, state, gripper), method.predict(grids, gripper, state, dp_bar))
+    kept = memo[key][1]
+    return dataclasses.replace(kept, details=dict(kept.details),
+                               interval=None if kept.interval is None else list(kept.interval))
 
 
 def default_training(gripper) -> TrainingSet:
