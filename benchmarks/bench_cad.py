@@ -221,7 +221,7 @@ def predict_rows(tmp: Path) -> list[dict]:
             {"what": f"predict --poses ({n} poses of ≥ {poses.POSES_MIN_PROBABILITY:.0%}), in this process (warm)",
              "size": "-", "best s": b2, "median s": m2, "cpu s": c2, "target s": 3 * m1,
              "ok": f"{'yes' if m2 <= 3 * m1 else 'NO'} ({c2 / c1:.1f} × in CPU, {c2 / c1 / n:.2f} × per pose; floor: "
-                   f"the methods' own work per pose is {floor:.2f} × a predict)"}]
+                   f"the methods' own time per pose is {floor:.2f} × a predict's, wall)"}]
 
     def command(*extra):
         import resource
