@@ -84,12 +84,6 @@ def pool():
         return _pool
 
 
-def warm() -> None:
-    """Start the kernel's process now (it loads OpenCASCADE while the caller goes on): for a caller that knows
-    a STEP or IGES file is coming."""
-    pool().submit(_load_core)
-
-
 def _close(p) -> None:
     p.shutdown(wait=True, cancel_futures=True)
 
