@@ -199,13 +199,12 @@ def coverage_cells(grid, shown=None, cloud: bool = True) -> CoverageCells:
     `grid` itself). An empty cell is *unknown* when it is enclosed by the part (decided on the whole grid, as the
     openings are, so a gap crossing the window's edge stays enclosed), *open* when it reaches the outside of the
     footprint: a scan that saw the part all round its gap saw no part there but cannot say there is a hole."""
-    from .grid import place_mask
-    from .openings import _padded_outside
+    from .grid import place_mask, reaches_outside
 
     shown = grid if shown is None else shown
     count, m = shown.count, int(grid.min_count)
     under = grid.count < m
-    enclosed = under & ~_padded_outside(under) if cloud else np.zeros(grid.shape, bool)
+    enclosed = under & ~reaches_outside(under) if cloud else np.zeros(grid.shape, bool)
     enclosed = place_mask(enclosed, grid, shown) if shown is not grid else enclosed
     empty = count == 0
     unknown = empty & enclosed

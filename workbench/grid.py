@@ -250,6 +250,17 @@ def derived_meta(meta: dict, **change) -> dict:
     return out
 
 
+def reaches_outside(open_: np.ndarray) -> np.ndarray:
+    """Open cells connected (4-neighbours) to the outside of the array: the array padded with one ring of open
+    cells, labelled, and the component of that ring kept. What is open but not reaching outside is enclosed by the
+    part (a hole, or on a scan a patch nobody saw)."""
+    from scipy import ndimage
+
+    padded = np.pad(open_, 1, constant_values=True)
+    labels, _ = ndimage.label(padded)
+    return (labels == labels[0, 0])[1:-1, 1:-1]
+
+
 def place_mask(mask: np.ndarray, src: HeightGrid, dst: HeightGrid) -> np.ndarray:
     """A per-cell mask of grid `src` placed onto grid `dst` of the same lattice (cells outside `src` False,
     cells outside `dst` dropped): a cut, a display window and the full grid share cell centres."""

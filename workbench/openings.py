@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .grid import place_mask
+from .grid import place_mask, reaches_outside
 
 NOISE_FLOOR_CELLS = 2
 # at most this many upward faces near the gripper for the exact outline; a bigger mesh uses the grid (the union
@@ -36,23 +36,13 @@ def noise_floor_mm2(d_grid_mm: float) -> float:
     return NOISE_FLOOR_CELLS * d_grid_mm**2
 
 
-def _padded_outside(open_: np.ndarray) -> np.ndarray:
-    """Open cells connected (4-neighbours) to the outside of the array: the array padded with one ring of open
-    cells, labelled, and the component of that ring kept."""
-    from scipy import ndimage
-
-    padded = np.pad(open_, 1, constant_values=True)
-    labels, _ = ndimage.label(padded)
-    return (labels == labels[0, 0])[1:-1, 1:-1]
-
-
 def masks(grid, gripper) -> tuple[object, np.ndarray, np.ndarray]:
     """(cut, holes, margin): the grid cut at the gripper diameter and its open cells inside the disc told apart.
 
     Enclosure is decided on the whole grid (the part's footprint), not on the cut, so a hole crossing the gripper
     rim is still a hole; cells of the cut beyond the grid are outside the part."""
     open_full = grid.permeable
-    enclosed_full = open_full & ~_padded_outside(open_full)
+    enclosed_full = open_full & ~reaches_outside(open_full)
     cut = grid.cut(gripper.diameter_mm)
     enclosed = place_mask(enclosed_full, grid, cut)
     inside = cut.inside_mask
@@ -214,7 +204,7 @@ def holes_grid(grid):
     from .grid import HeightGrid
 
     open_ = grid.permeable
-    enclosed = open_ & ~_padded_outside(open_)
+    enclosed = open_ & ~reaches_outside(open_)
     labels, n = ndimage.label(enclosed)
     if n:
         sizes = ndimage.sum(enclosed, labels, np.arange(1, n + 1)) * grid.d_grid_mm**2
