@@ -22,7 +22,7 @@ run: venv
 	$(VENV)/bin/workbench
 
 test: venv
-	$(PY) -m pytest -n 2
+	$(PY) -m pytest -n 2 --dist worksteal
 
 bench: venv
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
