@@ -12,8 +12,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 UI = ("workbench.cli", "workbench.tui", "workbench.__main__")
-# known and owned: issue #14's history <-> report (merged as a first part while #14 goes on); remove when broken
-KNOWN_CYCLES = [{"workbench.history", "workbench.report"}]
+# known cycles, each to be broken by its owner: none now (history <-> report went with workbench/recorder.py)
+KNOWN_CYCLES: list[set] = []
 
 
 def _module(path: Path) -> str:

@@ -66,7 +66,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
         load, load_warnings = forces.load_spec(mass_kg, accel_m_s2, safety, load_case, friction)
         for w in load_warnings:
             click.echo(f"workbench: warning: {w}", err=True)
-    from ..history import Recorder
+    from ..recorder import Recorder
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
     read = {"units": units, "approach": approach, "body": body, "tolerance_mm": tolerance_mm, "surface": surface,
