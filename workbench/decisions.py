@@ -8,6 +8,8 @@ decides between `grasp` and `reject`.
 
 from __future__ import annotations
 
+from .methods import prediction_field as _get
+
 GRASP, TEST, REJECT = "grasp", "test", "reject"
 DECISIONS = (GRASP, TEST, REJECT)
 
@@ -41,9 +43,6 @@ def recommended_method(gripper, answered=None) -> str | None:
         return None
     return max(safe, key=lambda nq: (nq[1].get("decided", 0), -nq[1].get("mean_width_c", 1.0)))[0]
 
-
-def _get(p, key):
-    return p.get(key) if isinstance(p, dict) else getattr(p, key, None)
 
 
 def recommend(result: dict, gripper) -> dict | None:

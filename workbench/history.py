@@ -23,6 +23,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from .errors import WorkbenchError
+from .methods import prediction_field as _get
 
 SOURCES = ("predict", "batch", "place", "report", "tui")
 
@@ -96,9 +97,6 @@ def _part_hash(path: str, geometry_hash: str | None) -> str:
             return geometry_hash
         raise WorkbenchError(f"{path}: cannot read the part to record it") from None
 
-
-def _get(p, key, default=None):
-    return p.get(key, default) if isinstance(p, dict) else getattr(p, key, default)
 
 
 def _finite(x):

@@ -47,6 +47,12 @@ class Prediction:
         return _jsonable(d)
 
 
+def prediction_field(p, key: str, default=None):
+    """A field of a prediction, whether a `Prediction` or its dict (`to_dict`, JSON read back, a report's row):
+    the core's decision, recommendation and history code reads both."""
+    return p.get(key, default) if isinstance(p, dict) else getattr(p, key, default)
+
+
 def _jsonable(obj):
     import numpy as np
 

@@ -13,12 +13,10 @@ import math
 import re
 
 from . import forces
+from .methods import prediction_field as _get
 
 G_M_S2 = 9.81
 
-
-def _get(p, key, default=None):
-    return p.get(key, default) if isinstance(p, dict) else getattr(p, key, default)
 
 
 def _answered(p) -> bool:

@@ -237,8 +237,10 @@ def _finish(rec) -> None:
 
 def _no_answer(res: dict) -> bool:
     """Every method asked for this part failed: the part failed, whatever the rows say."""
+    from ..methods import prediction_field
+
     preds = list((res.get("predictions") or {}).values())
-    return bool(preds) and all((p.get("error") if isinstance(p, dict) else p.error) for p in preds)
+    return bool(preds) and all(prediction_field(p, "error") for p in preds)
 
 
 def _print_table(res, g, mass_kg=None, safety=2.0) -> None:
