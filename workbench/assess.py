@@ -15,7 +15,7 @@ from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
 from .geometry import Geometry
 from .grid import GridParams
-from .methods import Prediction, TrainingSet
+from .methods import GATE, VERDICT, Prediction, TrainingSet
 from .plugins import get_manager
 
 _fitted: dict[tuple, dict] = {}
@@ -53,10 +53,10 @@ def finish(pred: Prediction, gripper, porous_permeability: float | None, options
     if pred.c_combined is not None:
         c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
         pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
-        pred.details["verdict"] = "conservative" if (options.conservative and pred.interval) else "point"
+        pred.details[VERDICT] = "conservative" if (options.conservative and pred.interval) else "point"
     if options.gate and porous_permeability is not None and pred.c_combined is not None:
         gate = leak.gate(porous_permeability, openings, gripper, pred.dp_bar)
-        pred.details["gate"] = gate
+        pred.details[GATE] = gate
         if not gate["passed"]:
             gate["ungated_c_combined"] = pred.c_combined
             pred.c_combined = 0.0
@@ -73,7 +73,7 @@ def finish(pred: Prediction, gripper, porous_permeability: float | None, options
             c_for_verdict = pred.interval[0] if (options.conservative and pred.interval) else pred.c_combined
             pred.graspable = bool(c_for_verdict >= gripper.threshold_c)
     if pred.c_combined is not None:
-        gate = pred.details.get("gate")
+        gate = pred.details.get(GATE)
         gated = bool(gate and not gate["passed"])
         pred.decision = decisions.decide(pred.c_combined, pred.interval, gripper.threshold_c, gated)
         if gated and gate.get("unknown") and (gate.get("ungated_c_combined") or 0.0) >= gripper.threshold_c:
@@ -253,7 +253,7 @@ def _gated_instead(name: str, dp_bar: float, gripper, get_grid, options: Options
         return None
     if porous <= gripper.gate_max_porous_permeability:
         return None
-    pred = Prediction(name, 0.0, dp_bar, 0.0, False, details={"gate": {
+    pred = Prediction(name, 0.0, dp_bar, 0.0, False, details={GATE: {
         "passed": False, "s_a_permeability_porous": float(porous), "max": gripper.gate_max_porous_permeability,
         "ungated_c_combined": None, "ungated_error": error}})
     pred.interval = [0.0, 0.0] if name in gripper.intervals else None

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import forces
 from .grid import HeightGrid
+from .methods import GATE
 
 
 @dataclass
@@ -116,7 +117,7 @@ def _finished(preds, gripper, porous, options, found=None) -> list:
         if p.error is not None or p.c_combined is None:
             out.append(None)
             continue
-        gate = p.details.get("gate")
+        gate = p.details.get(GATE)
         out.append((float(p.c_combined), bool(p.graspable), bool(gate is not None and not gate["passed"])))
     return out
 

@@ -13,7 +13,7 @@ import math
 import re
 
 from . import forces
-from .methods import prediction_field as _get
+from .methods import GATE, SUMMARY, prediction_field as _get
 
 G_M_S2 = 9.81
 
@@ -53,7 +53,7 @@ def recommend(result: dict, gripper) -> dict | None:
 def _phrases(details: dict) -> list[str]:
     """What a method measured, from the generic keys of its details (no method is known by name here)."""
     out = []
-    gate = details.get("gate")
+    gate = details.get(GATE)
     if isinstance(gate, dict) and gate.get("passed") is False:
         return [f"gated: the porous area is {gate.get('s_a_permeability_porous', 0):.0%} open "
                 f"(more than {gate.get('max', 0):.0%})"]
@@ -74,8 +74,8 @@ def _phrases(details: dict) -> list[str]:
         near = next((n for n in details.get("neighbours") or [] if n.get("object") == top), None)
         c = f" (C {near['c_combined']:.2f})" if near and near.get("c_combined") is not None else ""
         out.append(f"most similar to {top}{c}")
-    if not out and isinstance(details.get("summary"), str):
-        out.append(details["summary"])
+    if not out and isinstance(details.get(SUMMARY), str):
+        out.append(details[SUMMARY])
     return out
 
 

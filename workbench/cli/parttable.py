@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .. import recommendation as rec_mod
+from ..methods import GATE, INTERVAL_LEVEL, SUMMARY
 from .common import fmt
 
 BATCH_FIELDS = ["file", "method", "decision", "c_combined", "interval_low", "interval_high", "force_n",
@@ -109,15 +110,15 @@ def print_part(res: dict, g, mass_kg: float | None = None, safety: float = 2.0) 
 
 def _note(p) -> str:
     """One short line per method: the gate if it closed, else the method's own `summary`, else a number."""
-    gate = p["details"].get("gate")
+    gate = p["details"].get(GATE)
     if gate and not gate["passed"]:
         return "gated: " + (gate.get("reason") or f"porous area {gate['s_a_permeability_porous']:.0%} open")
     if gate and gate.get("leak"):
         return str(gate["leak"])
-    if p["details"].get("summary"):
-        return str(p["details"]["summary"])
+    if p["details"].get(SUMMARY):
+        return str(p["details"][SUMMARY])
     for k, v in p["details"].items():
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and k != "interval_level":
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and k != INTERVAL_LEVEL:
             return f"{k}={fmt(v)}"
     return ""
 
