@@ -78,11 +78,11 @@ def test_build_registers_geometry_and_values(paper_built):
     info, objects = paper_built
     assert info["objects"] == 31 and info["gripper"] == "default"
     with Store() as st:
-        res = {r["object"]: r for r in st.results(gripper="default", dataset="paper-training")}
-    assert {k: v["c_combined"] for k, v in res.items()} == APPENDIX_A
-    assert all(r["source"] == "paper" for r in res.values())
+        res = {r.object: r for r in st.results(gripper="default", dataset="paper-training")}
+    assert {k: v.c_combined for k, v in res.items()} == APPENDIX_A
+    assert all(r.source == "paper" for r in res.values())
     for o in objects:
-        path = Path(o["geometry"])
+        path = Path(o.geometry)
         assert path.is_file() and path.suffix == ".stl"
         mesh = trimesh.load(path, force="mesh")
         assert mesh.is_watertight, o["name"]
@@ -90,10 +90,10 @@ def test_build_registers_geometry_and_values(paper_built):
 
 def test_build_is_idempotent(paper_built):
     with Store() as st:
-        before = [(o["name"], o["geometry_hash"]) for o in st.list_objects("paper-training")]
+        before = [(o.name, o.geometry_hash) for o in st.list_objects("paper-training")]
         again = datasets.build_dataset("paper-training", st)
         assert again["built"] == 0 and again["unchanged"] == 31
-        assert [(o["name"], o["geometry_hash"]) for o in st.list_objects("paper-training")] == before
+        assert [(o.name, o.geometry_hash) for o in st.list_objects("paper-training")] == before
 
 
 def test_training_set_from_the_store(paper_built):
@@ -135,7 +135,7 @@ def test_first_use_builds_the_shipped_dataset(fresh_home, monkeypatch, tmp_path)
     assert sorted(ts.names) == ["Flat surface", "Small flat surface 70 mm"]
     assert calls[-1] == (2, 2)
     with Store() as st:
-        assert [d["name"] for d in st.list_datasets()] == ["paper-training"]
+        assert [d.name for d in st.list_datasets()] == ["paper-training"]
 
 
 def test_recipe_change_rebuilds_only_that_object(fresh_home, monkeypatch, tmp_path):
@@ -178,7 +178,7 @@ def test_a_plugin_adds_a_shape_family(fresh_home):
             'name = "wedges"\n[[objects]]\nname = "w"\nshape = "wedge"\nparams = { width_mm = 30.0 }\n')
         datasets.build_dataset("wedges")
         with Store() as st:
-            assert st.get_object("w", "wedges")["recipe"] == {"shape": "wedge", "params": {"width_mm": 30.0}}
+            assert st.get_object("w", "wedges").recipe == {"shape": "wedge", "params": {"width_mm": 30.0}}
     finally:
         pm.unregister(plugin)
 
@@ -213,12 +213,12 @@ def test_import_dir(fresh_home, lab_dir, cli):
     skipped = {Path(s["file"]).name: s["error"] for s in out["skipped"]}
     assert set(skipped) == {"broken.stl", "readme.md"} and "unsupported" in skipped["readme.md"]
     with Store() as st:
-        splits = {o["name"]: o["split"] for o in st.list_objects("lab")}
+        splits = {o.name: o.split for o in st.list_objects("lab")}
         assert splits == {"plate": "training", "square60": "training", "cloud": "unlabelled"}
-        res = {r["object"]: r for r in st.results(dataset="lab")}
-        assert res["plate"]["n_attempts"] == 2 and res["square60"]["c_combined"] == 0.05
-        assert st.attempts("plate")[0]["operator"] == "erin"
-        assert st.get_object("cloud")["geometry"].endswith(".xyz")
+        res = {r.object: r for r in st.results(dataset="lab")}
+        assert res["plate"].n_attempts == 2 and res["square60"].c_combined == 0.05
+        assert st.attempts("plate")[0].operator == "erin"
+        assert st.get_object("cloud").geometry.endswith(".xyz")
 
 
 def test_import_with_a_bad_results_row_stores_no_result(fresh_home, lab_dir):
@@ -241,14 +241,14 @@ def test_export_and_import_round_trip(fresh_home, lab_dir, tmp_path):
     assert back["skipped"] == []
     with Store() as st:
         def view(ds):
-            objs = {o["name"]: (o["category"], o["split"], o["geometry_hash"]) for o in st.list_objects(ds)}
-            res = {(r["object"], r["gripper"]): (r["c_combined"], r["n_attempts"], r["source"])
+            objs = {o.name: (o.category, o.split, o.geometry_hash) for o in st.list_objects(ds)}
+            res = {(r.object, r.gripper): (r.c_combined, r.n_attempts, r.source)
                    for r in st.results(dataset=ds)}
             return objs, res
 
         assert view("lab2") == view("lab")
-        ops = [(a["dp_bar"], a["force_n"], a["operator"], a["timestamp"]) for a in st.attempts("plate", dataset="lab")]
-        assert [(a["dp_bar"], a["force_n"], a["operator"], a["timestamp"])
+        ops = [(a.dp_bar, a.force_n, a.operator, a.timestamp) for a in st.attempts("plate", dataset="lab")]
+        assert [(a.dp_bar, a.force_n, a.operator, a.timestamp)
                 for a in st.attempts("plate", dataset="lab2")] == ops
 
 

@@ -54,9 +54,9 @@ def test_tui_and_cli_writing_at_once_lose_nothing(workspace_with_part, tmp_path)
     assert all(rc == 0 for rc, _ in cli_rc), cli_rc
     with Store() as st:
         rows = st.attempts("part", "default")
-    assert sum(r["operator"] == "tui" for r in rows) == n_tui
-    assert sum(r["operator"] == "cli" for r in rows) == n_cli
-    assert sorted(r["force_n"] for r in rows if r["operator"] == "cli") == [150.0 + i for i in range(n_cli)]
+    assert sum(r.operator == "tui" for r in rows) == n_tui
+    assert sum(r.operator == "cli" for r in rows) == n_cli
+    assert sorted(r.force_n for r in rows if r.operator == "cli") == [150.0 + i for i in range(n_cli)]
 
 
 def _n_attempts(home) -> int:
@@ -137,7 +137,7 @@ def test_doctor_rebuilds_generated_geometry(fresh_home):
     datasets.build_dataset("mine")
     with Store() as st:
         obj = st.get_object("Edge 90° convex")
-    path = obj["geometry"]
+    path = obj.geometry
     os.unlink(path)
     rep = doctor.check(repair=True)
     assert rep["ok"] and os.path.exists(path)
@@ -163,6 +163,6 @@ def test_workspace_of_an_older_schema_migrates(fresh_home, tmp_path):
     con.close()
     with Store() as st:
         assert st.schema_version() == store.SCHEMA_VERSION >= 2
-        assert st.results(object="legacy")[0]["c_combined"] == 0.3
+        assert st.results(object="legacy")[0].c_combined == 0.3
         idx = {r[1] for r in st.conn.execute("PRAGMA index_list(results)").fetchall()}
         assert "results_gripper" in idx

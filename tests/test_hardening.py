@@ -329,14 +329,14 @@ def test_names_with_newlines_quotes_and_hash_survive_export_and_import(one_objec
     out = tmp_path / "res.csv"
     assert _invoke("results", "export", "--out", str(out)).exit_code == 0
     with Store() as st:
-        before = sorted((a["object"], a["dp_bar"], a["force_n"], a["operator"], a["timestamp"])
+        before = sorted((a.object, a.dp_bar, a.force_n, a.operator, a.timestamp)
                         for a in st.all_attempts())
         for name in ("#3 part", "plate"):
             st.delete_results(name, "default", "mine")
     res = _invoke("results", "import", str(out))
     assert res.exit_code == 0, res.output
     with Store() as st:
-        after = sorted((a["object"], a["dp_bar"], a["force_n"], a["operator"], a["timestamp"])
+        after = sorted((a.object, a.dp_bar, a.force_n, a.operator, a.timestamp)
                        for a in st.all_attempts())
     assert after == before and len(after) == 3
 

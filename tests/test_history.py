@@ -79,9 +79,9 @@ def test_batch_and_place_record_and_history_filters(parts, cli, fresh_home):
     assert rows[2]["summary"]["placement"]["min_dp_bar"] == pytest.approx(placed["min_dp_bar"])
     from workbench import history
 
-    assert [a["source"] for a in history.assessments("sq100.stl")] == ["batch", "place"]  # fresh_home's store
+    assert [a.source for a in history.assessments("sq100.stl")] == ["batch", "place"]  # fresh_home's store
     h = next(a["geometry_hash"] for a in rows if a["file_name"] == "sq60.stl")
-    assert [a["file_name"] for a in history.assessments(h[:10])] == ["sq60.stl"]  # a content-hash prefix
+    assert [a.file_name for a in history.assessments(h[:10])] == ["sq60.stl"]  # a content-hash prefix
     assert history.assessments(since="2999-01-01") == []
     assert len(history.assessments(since="1d")) == 3
     r = cli("history", "--since", "yesterday", env=env)
@@ -104,14 +104,14 @@ def test_round_trip_assess_history_reopen_even_after_the_part_moved(parts, fresh
     found = history.reopen(aid)
     assert not found["same_file"] and found["path"].startswith(str(fresh_home))
     again = assess.assess(geometry.load(found["path"]), g, ["acs"])
-    (m,) = history.assessments(ids=[aid])[0]["methods"]
-    assert again["predictions"]["acs"].c_combined == pytest.approx(m["c_combined"])
+    (m,) = history.assessments(ids=[aid])[0].methods
+    assert again["predictions"]["acs"].c_combined == pytest.approx(m.c_combined)
     # a backup keeps the copy: the restored history still reopens the part
     from workbench import doctor
 
     doctor.backup(parts.parent / "backup")
     (a,) = history.assessments(ids=[aid])
-    assert (parts.parent / "backup" / a["geometry_file"]).is_file()
+    assert (parts.parent / "backup" / a.geometry_file).is_file()
 
 
 async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monkeypatch):
@@ -136,7 +136,7 @@ async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monke
     async with app.run_test(size=(100, 30)) as pilot:
         await wait_until(pilot, lambda: len(history.assessments()) == 1, "the run recorded")
         (a,) = history.assessments()
-        assert a["source"] == "tui" and {m["method"] for m in a["methods"]} == {"acs", "permeability"}
+        assert a.source == "tui" and {m.method for m in a.methods} == {"acs", "permeability"}
         await pilot.press("f7")  # the report of the current assessment, in the workspace
         await wait_until(pilot, lambda: list((fresh_home / "reports").glob("*.html")) if
                          (fresh_home / "reports").exists() else False, "the report")
@@ -236,12 +236,12 @@ def test_a_workspace_of_the_release_before_migrates_and_keeps_its_data(tmp_path)
     with store.Store(path) as st:
         assert st.schema_version() == store.SCHEMA_VERSION >= 3
         (row,) = st.results()
-        assert row["object"] == "old part" and row["c_combined"] == 0.3
+        assert row.object == "old part" and row.c_combined == 0.3
         aid = st.add_assessment({"source": "predict", "file": "/x/p.stl", "file_name": "p.stl",
                                  "geometry_hash": "abc", "gripper": "default", "calibration": "f00",
                                  "versions": "{}"}, [{"method": "acs", "c_combined": 0.25, "decision": "grasp"}])
         a = st.get_assessment(aid)
-        assert a["methods"][0]["c_combined"] == 0.25 and a["operator"]
-        assert st.measured()[0]["geometry_hash"] == "abc"
+        assert a.methods[0].c_combined == 0.25 and a.operator
+        assert st.measured()[0].geometry_hash == "abc"
     with store.Store(path) as st:  # opening again does not migrate twice
         assert len(st.assessments()) == 1

@@ -126,7 +126,7 @@ def test_reached_dp_is_stored_reported_and_calibrates_the_leak(fresh_home, holed
     assert "far below the set one" in r.stderr
     with Store() as st:
         (a,) = st.attempts("holed", "pumped")
-    assert a["dp_reached_bar"] == pytest.approx(reached, abs=1e-6) and a["dp_bar"] == 0.42
+    assert a.dp_reached_bar == pytest.approx(reached, abs=1e-6) and a.dp_bar == 0.42
     result = calibrate.calibrate_leak("pumped")
     assert result.state["leak_cd"] == pytest.approx(0.45, rel=0.03) and result.objects == ["holed"]
     out = json.loads(cli("calibrate", "-m", "leak", "--gripper", "pumped", "--json").stdout)
@@ -158,9 +158,9 @@ def test_reached_dp_survives_a_csv_export_and_import(fresh_home, holed_part, tmp
         assert datasets.write_results_csv(path, st) == 2
         rows = read_results_csv(path)
         assert [r.get("dp_reached_bar") or None for r in rows] == ["0.02", None]
-        st.delete_attempts([a["id"] for a in st.attempts("holed")])
+        st.delete_attempts([a.id for a in st.attempts("holed")])
         st.add_entries(rows)
-        assert [a["dp_reached_bar"] for a in st.attempts("holed")] == [0.02, None]
+        assert [a.dp_reached_bar for a in st.attempts("holed")] == [0.02, None]
 
 
 def test_the_vacuum_a_load_needs_is_held_against_what_the_pump_reaches_through_the_holes():

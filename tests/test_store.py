@@ -37,7 +37,7 @@ def test_schema_pragmas_and_reopen(st, fresh_home):
     assert st.conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
     with Store() as again:  # migrations run once: reopening changes nothing
         assert again.schema_version() == SCHEMA_VERSION
-        assert [o["name"] for o in again.list_objects("lab")] == ["plate", "square"]
+        assert [o.name for o in again.list_objects("lab")] == ["plate", "square"]
 
 
 def test_newer_schema_is_refused(tmp_path):
@@ -56,12 +56,12 @@ def test_geometry_copied_under_its_hash(st, shapes_dir):
 
     obj = st.get_object("plate")
     h = file_hash(shapes_dir / "plate.stl")
-    assert obj["geometry_hash"] == h
+    assert obj.geometry_hash == h
     path = st.geometry_path("plate")
     assert path.name == f"{h}.stl" and path.parent.parent.name == "geometry"
     assert path.read_bytes() == (shapes_dir / "plate.stl").read_bytes()
     # the same content again is the same object; other content under the same name needs replace=True
-    assert st.add_object("lab", "plate", shapes_dir / "plate.stl", category="flat")["id"] == obj["id"]
+    assert st.add_object("lab", "plate", shapes_dir / "plate.stl", category="flat").id == obj.id
     with pytest.raises(WorkbenchError, match="another geometry"):
         st.add_object("lab", "plate", shapes_dir / "square60.stl")
 
@@ -71,7 +71,7 @@ def test_unreadable_geometry_is_rejected(st, tmp_path):
     bad.write_bytes(b"not a mesh at all")
     with pytest.raises(WorkbenchError, match="junk.stl"):
         st.add_object("lab", "junk", bad)
-    assert [o["name"] for o in st.list_objects("lab")] == ["plate", "square"]
+    assert [o.name for o in st.list_objects("lab")] == ["plate", "square"]
 
 
 def test_attempts_fit_and_fields(st):
@@ -79,31 +79,31 @@ def test_attempts_fit_and_fields(st):
     fit = st.add_attempts("plate", "default", [(d, forces.force_n(0.3, d, A_TMAX)) for d in dp], operator="alice")
     assert fit.c_combined == pytest.approx(0.3) and fit.n_attempts == 3
     (row,) = st.results(object="plate")
-    assert row["gripper"] == "default" and row["dataset"] == "lab" and row["category"] == "flat"
-    assert row["split"] == "training" and row["source"] == "attempts"
-    assert row["c_combined"] == pytest.approx(0.3) and row["r2"] == pytest.approx(1.0) and row["n_attempts"] == 3
+    assert row.gripper == "default" and row.dataset == "lab" and row.category == "flat"
+    assert row.split == "training" and row.source == "attempts"
+    assert row.c_combined == pytest.approx(0.3) and row.r2 == pytest.approx(1.0) and row.n_attempts == 3
     att = st.attempts("plate", "default")
-    assert [a["dp_bar"] for a in att] == dp
-    assert all(a["operator"] == "alice" and a["timestamp"].startswith("20") for a in att)
+    assert [a.dp_bar for a in att] == dp
+    assert all(a.operator == "alice" and a.timestamp.startswith("20") for a in att)
 
 
 def test_operator_defaults_to_login_name(st):
     from workbench.store import default_operator
 
     st.add_attempts("plate", "default", [(0.3, 100.0)])
-    assert st.attempts("plate")[0]["operator"] == default_operator() != ""
+    assert st.attempts("plate")[0].operator == default_operator() != ""
 
 
 def test_direct_value_and_precedence_of_attempts(st):
     st.set_c_combined("square", "default", 0.25, source="paper")
     (row,) = st.results(object="square")
-    assert row["c_combined"] == 0.25 and row["source"] == "paper" and row["n_attempts"] == 0 and row["r2"] is None
+    assert row.c_combined == 0.25 and row.source == "paper" and row.n_attempts == 0 and row.r2 is None
     st.add_attempts("square", "default", [(0.4, forces.force_n(0.1, 0.4, A_TMAX))])
     (row,) = st.results(object="square")
-    assert row["c_combined"] == pytest.approx(0.1) and row["source"] == "attempts"
-    st.delete_attempt(st.attempts("square")[0]["id"])
+    assert row.c_combined == pytest.approx(0.1) and row.source == "attempts"
+    st.delete_attempt(st.attempts("square")[0].id)
     (row,) = st.results(object="square")  # back to the direct value, nothing lost
-    assert row["c_combined"] == 0.25 and row["source"] == "paper"
+    assert row.c_combined == 0.25 and row.source == "paper"
     with pytest.raises(WorkbenchError, match=r"\[0, 1\]"):
         st.set_c_combined("square", "default", 1.5)
 
@@ -165,9 +165,9 @@ def test_same_name_in_two_datasets_needs_the_dataset(st, shapes_dir):
     st.add_object("other", "plate", shapes_dir / "square60.stl")
     with pytest.raises(WorkbenchError, match="several datasets"):
         st.get_object("plate")
-    assert st.get_object("plate", "other")["dataset"] == "other"
+    assert st.get_object("plate", "other").dataset == "other"
     st.add_attempts("plate", "default", [(0.3, 10.0)], dataset="other")
-    assert [r["dataset"] for r in st.results()] == ["other"]
+    assert [r.dataset for r in st.results()] == ["other"]
 
 
 def test_training_objects_split_and_gripper(st):
@@ -213,12 +213,12 @@ def test_killed_writer_leaves_consistent_db(st, fresh_home):
         assert len(att) >= acknowledged  # nothing committed is lost
         assert len(att) % 5 == 0  # no call half-stored
         (row,) = after.results(object="plate")
-        assert row["n_attempts"] == len(att)  # the fit matches the attempts it was made from
+        assert row.n_attempts == len(att)  # the fit matches the attempts it was made from
         from workbench.results import fit_c_combined
 
-        ref = fit_c_combined([a["dp_bar"] for a in att], [a["force_n"] for a in att], A_TMAX)
-        assert row["c_combined"] == pytest.approx(ref.c_combined)
-        assert [o["name"] for o in after.list_objects("lab")] == ["plate", "square"]
+        ref = fit_c_combined([a.dp_bar for a in att], [a.force_n for a in att], A_TMAX)
+        assert row.c_combined == pytest.approx(ref.c_combined)
+        assert [o.name for o in after.list_objects("lab")] == ["plate", "square"]
 
 
 def test_cli_result_visible_to_next_process(cli, fresh_home, shapes_dir, tmp_path):
@@ -248,8 +248,8 @@ def test_cli_result_visible_to_next_process(cli, fresh_home, shapes_dir, tmp_pat
     assert cli("results", "add", "plate", "--csv", csv, env=env).returncode == 0
     with Store() as st:
         (row,) = st.results(object="plate")
-        assert row["n_attempts"] == 3
-        assert [a["operator"] for a in st.attempts("plate")] == ["carol", "carol", "dave"]
+        assert row.n_attempts == 3
+        assert [a.operator for a in st.attempts("plate")] == ["carol", "carol", "dave"]
 
 
 def test_nested_transaction_is_one_and_removes_its_new_geometry(st, tmp_path):
@@ -260,10 +260,10 @@ def test_nested_transaction_is_one_and_removes_its_new_geometry(st, tmp_path):
     with pytest.raises(RuntimeError), st.transaction():
         st.add_dataset("other")
         obj = st.add_object("other", "cube", part)
-        assert (st.root / obj["geometry_file"]).is_file()
+        assert (st.root / obj.geometry_file).is_file()
         raise RuntimeError("a later step fails")
-    assert [d["name"] for d in st.list_datasets()] == ["lab"]
-    assert not (st.root / obj["geometry_file"]).exists()  # written inside the transaction: removed with it
+    assert [d.name for d in st.list_datasets()] == ["lab"]
+    assert not (st.root / obj.geometry_file).exists()  # written inside the transaction: removed with it
     assert st.geometry_path("plate").is_file()  # files of committed objects stay
 
 
@@ -289,15 +289,15 @@ def test_skip_stored_identity_rule(st):
 def test_delete_attempts_all_or_nothing(st):
     st.add_attempts("plate", "default", [(0.3, 100.0), (0.4, 130.0)])
     st.add_attempts("square", "default", [(0.3, 10.0)])
-    a, _ = (x["id"] for x in st.attempts("plate"))
-    (s,) = (x["id"] for x in st.attempts("square"))
+    a, _ = (x.id for x in st.attempts("plate"))
+    (s,) = (x.id for x in st.attempts("square"))
     with pytest.raises(WorkbenchError, match="no attempt with id 999"):
         st.delete_attempts([a, 999])
     with pytest.raises(WorkbenchError, match=f"attempt {s} belongs to lab/square, not lab/plate"):
-        st.delete_attempts([a, s], object_id=st.get_object("plate")["id"])
+        st.delete_attempts([a, s], object_id=st.get_object("plate").id)
     assert len(st.attempts("plate")) == 2 and len(st.attempts("square")) == 1
     assert st.delete_attempts([a, s]) == 2
-    assert st.results(object="plate")[0]["n_attempts"] == 1 and st.results(object="square") == []
+    assert st.results(object="plate")[0].n_attempts == 1 and st.results(object="square") == []
 
 
 def test_deleting_an_attempt_needs_no_gripper_file(st):
@@ -316,11 +316,11 @@ def test_deleting_an_attempt_needs_no_gripper_file(st):
     path.unlink()
     with pytest.raises(WorkbenchError):
         gripper_mod.get("small")
-    last = st.attempts("plate", "small")[-1]["id"]
+    last = st.attempts("plate", "small")[-1].id
     assert st.delete_attempts([last]) == 1
     (row,) = st.results(object="plate", gripper="small")
-    assert row["n_attempts"] == 3 and row["c_combined"] == pytest.approx(0.3)
-    st.delete_attempts([a["id"] for a in st.attempts("plate", "small")])
+    assert row.n_attempts == 3 and row.c_combined == pytest.approx(0.3)
+    st.delete_attempts([a.id for a in st.attempts("plate", "small")])
     assert st.results(object="plate", gripper="small") == []
 
 

@@ -99,18 +99,18 @@ def leak_samples(gripper, dataset: str | None = None, store=None) -> list[dict]:
     own = store is None
     st = Store() if own else store
     try:
-        rows = [a for a in st.all_attempts(dataset) if a["gripper"] == gripper.name
-                and a.get("dp_reached_bar") is not None and a["dp_reached_bar"] < 0.98 * a["dp_bar"]]
+        rows = [a for a in st.all_attempts(dataset) if a.gripper == gripper.name
+                and a.dp_reached_bar is not None and a.dp_reached_bar < 0.98 * a.dp_bar]
         holes: dict = {}
         out = []
         for a in rows:
-            key = (a["dataset"], a["object"])
+            key = (a.dataset, a.object)
             if key not in holes:
-                geom = geometry.load(st.geometry_path(a["object"], a["dataset"]))
+                geom = geometry.load(st.geometry_path(a.object, a.dataset))
                 found = openings.measure(cache.grid_for(geom, GridParams()), gripper, geom)
                 holes[key] = found["porous"]["holes_mm2"] if found["n_holes"] else 0.0
             if holes[key] > 0:
-                out.append({**a, "holes_mm2": holes[key]})
+                out.append({**a.to_dict(), "holes_mm2": holes[key]})
         return out
     finally:
         if own:

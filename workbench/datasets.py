@@ -141,7 +141,7 @@ def _build(name: str, store: Store, progress=None) -> dict:
     t0 = time.perf_counter()
     man = load_manifest(name)
     store.add_dataset(man["name"], man["description"])
-    existing = {o["name"]: o for o in store.list_objects(man["name"])}
+    existing = {o.name: o for o in store.list_objects(man["name"])}
     tmpdir = workspace.subdir("tmp")
     built = skipped = 0
     n = len(man["objects"])
@@ -153,9 +153,9 @@ def _build(name: str, store: Store, progress=None) -> dict:
         notes = o["assumptions"]
         # an object and its C_combined are written together: a kill between them cannot leave an unlabelled one
         with store.transaction():
-            if (old is not None and old["recipe"] == json.loads(json.dumps(recipe))
-                    and Path(old["geometry"]).is_file() and old["category"] == o["category"]
-                    and old["split"] == o["split"] and old["notes"] == notes):
+            if (old is not None and old.recipe == json.loads(json.dumps(recipe))
+                    and Path(old.geometry).is_file() and old.category == o["category"]
+                    and old.split == o["split"] and old.notes == notes):
                 skipped += 1
             else:
                 mesh = generate(o["shape"], o["params"])
@@ -170,7 +170,7 @@ def _build(name: str, store: Store, progress=None) -> dict:
                 built += 1
             if o["c_combined"] is not None:
                 cur = store.results(object=o["name"], gripper=man["gripper"], dataset=man["name"])
-                if not cur or cur[0]["c_direct"] != o["c_combined"] or cur[0]["direct_source"] != "paper":
+                if not cur or cur[0].c_direct != o["c_combined"] or cur[0].direct_source != "paper":
                     store.set_c_combined(o["name"], man["gripper"], o["c_combined"], source="paper",
                                          dataset=man["name"])
     if progress:
@@ -186,15 +186,14 @@ def build_state(store: Store, name: str) -> dict | None:
     if name not in available_manifests():
         return None
     objs = store.list_objects(name)
-    if objs and not any(o.get("recipe") for o in objs):
+    if objs and not any(o.recipe for o in objs):
         return None  # a folder imported under a manifest's name: not a build
     try:
         man = load_manifest(name)
     except WorkbenchError:
         return None
-    have = {o["name"] for o in objs}
-    labelled = {r["object"] for r in store.results(gripper=man["gripper"], dataset=name)
-                if r["c_combined"] is not None}
+    have = {o.name for o in objs}
+    labelled = {r.object for r in store.results(gripper=man["gripper"], dataset=name) if r.c_combined is not None}
     missing = [o["name"] for o in man["objects"]
                if o["name"] not in have or (o["c_combined"] is not None and o["name"] not in labelled)]
     expected = len(man["objects"])
@@ -206,7 +205,7 @@ def partial_builds(store: Store) -> list[dict]:
     """The build states of the stored datasets that a killed or failed build left incomplete."""
     out = []
     for d in store.list_datasets():
-        state = build_state(store, d["name"])
+        state = build_state(store, d.name)
         if state is not None and not state["complete"]:
             out.append(state)
     return out
@@ -247,7 +246,7 @@ def ensure_training_data(progress=None) -> dict | None:
 def _first_use_needed(st: Store) -> bool:
     if not st.list_datasets():
         return True
-    if PAPER_DATASET not in {d["name"] for d in st.list_datasets()}:
+    if PAPER_DATASET not in {d.name for d in st.list_datasets()}:
         return False
     state = build_state(st, PAPER_DATASET)
     return state is not None and not state["complete"]
@@ -351,12 +350,12 @@ def import_dir(directory, name: str | None = None, results_csv=None, store: Stor
     # the same geometry in another object (an exported dataset imported again): training sets keep one copy
     same = []
     for o in objects:
-        others = [x for x in store.same_geometry(o["geometry_hash"]) if x["id"] != o["id"]]
+        others = [x for x in store.same_geometry(o.geometry_hash) if x.id != o.id]
         if others:
-            same.append({"object": o["name"], "same_as": [f"{x['dataset']}/{x['name']}" for x in others]})
+            same.append({"object": o.name, "same_as": [f"{x.dataset}/{x.name}" for x in others]})
     if progress:
         progress(len(files), len(files), "done")
-    return {"dataset": dsname, "imported": [o["name"] for o in objects], "skipped": skipped,
+    return {"dataset": dsname, "imported": [o.name for o in objects], "skipped": skipped,
             "result_rows": len(rows), "results_added": stats["added"], "results_already_stored": stats["skipped"],
             "same_geometry": same}
 
@@ -376,16 +375,16 @@ def _read_objects_csv(path: Path) -> dict:
 
 def dataset_summary(name: str, store: Store, gripper: str = "default") -> dict:
     ds = store.get_dataset(name)
-    res = {r["object"]: r for r in store.results(gripper=gripper, dataset=name)}
+    res = {r.object: r for r in store.results(gripper=gripper, dataset=name)}
     objects = []
     for o in store.list_objects(name):
-        r = res.get(o["name"])
-        objects.append({"name": o["name"], "category": o["category"], "split": o["split"],
-                        "c_combined": None if r is None else r["c_combined"],
-                        "source": None if r is None else r["source"],
-                        "n_attempts": 0 if r is None else r["n_attempts"],
-                        "geometry": o["geometry"], "geometry_hash": o["geometry_hash"], "notes": o["notes"]})
-    return {"name": ds["name"], "description": ds["description"], "created": ds["created"], "gripper": gripper,
+        r = res.get(o.name)
+        objects.append({"name": o.name, "category": o.category, "split": o.split,
+                        "c_combined": None if r is None else r.c_combined,
+                        "source": None if r is None else r.source,
+                        "n_attempts": 0 if r is None else r.n_attempts,
+                        "geometry": o.geometry, "geometry_hash": o.geometry_hash, "notes": o.notes})
+    return {"name": ds.name, "description": ds.description, "created": ds.created, "gripper": gripper,
             "objects": objects}
 
 
@@ -480,16 +479,16 @@ def write_results_csv(path, store: Store, dataset: str | None = None, object: st
     """Every attempt and every direct C_combined, in the layout `read_results_csv` reads; returns the row count."""
     rows = []
     for a in store.all_attempts(dataset):
-        if (object and a["object"] != object) or (gripper and a["gripper"] != gripper):
+        if (object and a.object != object) or (gripper and a.gripper != gripper):
             continue
-        rows.append({"object": a["object"], "dataset": a["dataset"], "gripper": a["gripper"],
-                     "dp_bar": repr(a["dp_bar"]), "force_n": repr(a["force_n"]), "c_combined": "",
-                     "dp_reached_bar": "" if a.get("dp_reached_bar") is None else repr(a["dp_reached_bar"]),
-                     "operator": a["operator"], "timestamp": a["timestamp"], "source": ""})
+        rows.append({"object": a.object, "dataset": a.dataset, "gripper": a.gripper,
+                     "dp_bar": repr(a.dp_bar), "force_n": repr(a.force_n), "c_combined": "",
+                     "dp_reached_bar": "" if a.dp_reached_bar is None else repr(a.dp_reached_bar),
+                     "operator": a.operator, "timestamp": a.timestamp, "source": ""})
     for r in store.results(object=object, gripper=gripper, dataset=dataset):
-        if r["c_direct"] is not None:
-            rows.append({"object": r["object"], "dataset": r["dataset"], "gripper": r["gripper"], "dp_bar": "",
-                         "force_n": "", "c_combined": repr(r["c_direct"]), "operator": "",
-                         "timestamp": r["updated"], "source": r["direct_source"] or "direct"})
+        if r.c_direct is not None:
+            rows.append({"object": r.object, "dataset": r.dataset, "gripper": r.gripper, "dp_bar": "",
+                         "force_n": "", "c_combined": repr(r.c_direct), "operator": "",
+                         "timestamp": r.updated, "source": r.direct_source or "direct"})
     write_csv(path, CSV_COLUMNS, rows)
     return len(rows)

@@ -10,6 +10,7 @@ from pathlib import Path
 from . import workspace
 from .errors import WorkbenchError
 from .store import DB_NAME, DatabaseDamaged, damaged_message
+from .store.database import backup_file, geometry_files, inspect_file
 
 
 def check(repair: bool = False, progress=None) -> dict:
@@ -42,31 +43,31 @@ def _check_store(repair, progress, problem, report) -> None:
     from .store import Store
 
     with Store() as st:
-        integrity = st.conn.execute("PRAGMA integrity_check").fetchone()[0]
+        integrity = st.integrity_check()
         if integrity != "ok":
             problem(f"the workspace database is damaged (integrity check: {integrity}): restore it from a backup "
                     "with `workbench doctor --restore BACKUP_DIR`", repairable=False)
-        for row in st.conn.execute("PRAGMA foreign_key_check").fetchall():
-            problem(f"foreign key: row {row[1]} of table {row[0]} refers to a missing {row[2]}", repairable=False)
+        for table, rowid, parent in st.foreign_key_problems():
+            problem(f"foreign key: row {rowid} of table {table} refers to a missing {parent}", repairable=False)
         objects = st.list_objects()
         for i, obj in enumerate(objects):
             if progress:
-                progress(i + 1, len(objects), obj["name"])
-            path = Path(obj["geometry"])
+                progress(i + 1, len(objects), obj.name)
+            path = Path(obj.geometry)
             bad = None
             if not path.exists():
                 bad = "missing"
-            elif file_hash(path) != obj["geometry_hash"]:
+            elif file_hash(path) != obj.geometry_hash:
                 bad = "corrupt (content does not match its hash)"
             if bad is None:
                 continue
             fixed = None
-            if repair and obj.get("recipe"):
+            if repair and obj.recipe:
                 fixed = _rebuild(obj, path)
-            how = "" if obj.get("recipe") else (" (imported, not generated, so --repair cannot rebuild it: restore "
+            how = "" if obj.recipe else (" (imported, not generated, so --repair cannot rebuild it: restore "
                                                 "the file or import its dataset again)")
-            problem(f"object {obj['dataset']}/{obj['name']}: geometry file {bad}: {path}{how}", fixed,
-                    repairable=bool(obj.get("recipe")))
+            problem(f"object {obj.dataset}/{obj.name}: geometry file {bad}: {path}{how}", fixed,
+                    repairable=bool(obj.recipe))
         from . import datasets
 
         for state in datasets.partial_builds(st):
@@ -81,7 +82,7 @@ def _check_store(repair, progress, problem, report) -> None:
                     "objects, a build was stopped part-way): --repair finishes it", fixed)
         _unreferenced(st, repair, problem)
         if repair:
-            st.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            st.checkpoint()
 
 
 def _unreferenced(st, repair: bool, problem) -> None:
@@ -91,7 +92,7 @@ def _unreferenced(st, repair: bool, problem) -> None:
     if not gdir.is_dir():
         return
     with st.transaction() as c:
-        referenced = set(_geometry_files(c))
+        referenced = set(geometry_files(c))
         stray = [p for p in gdir.rglob("*") if p.is_file() and not p.name.startswith(".tmp-")
                  and p.relative_to(st.root).as_posix() not in referenced]
         if not stray:
@@ -134,12 +135,12 @@ def _unlink(p: Path) -> str:
     return f"removed {p}"
 
 
-def _rebuild(obj: dict, path: Path) -> str | None:
+def _rebuild(obj, path: Path) -> str | None:
     """Regenerate a generated object's geometry from its recipe; only if the result has the recorded hash."""
     from .geometry import file_hash
     from .plugins import get_manager
 
-    recipe = obj["recipe"]
+    recipe = obj.recipe
     gen = get_manager().shapes().get(recipe.get("generator") or recipe.get("shape", ""))
     if gen is None:
         return None
@@ -147,7 +148,7 @@ def _rebuild(obj: dict, path: Path) -> str | None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".rebuild")
     mesh.export(tmp, file_type=path.suffix.lstrip(".") or "stl")
-    if file_hash(tmp) != obj["geometry_hash"]:
+    if file_hash(tmp) != obj.geometry_hash:
         tmp.unlink()
         return None
     tmp.replace(path)
@@ -166,13 +167,7 @@ def restore(backup_dir: str | Path) -> dict:
     if not (src / "backup.json").is_file() or not db.is_file():
         raise WorkbenchError(f"{src}: not a folder written by `workbench backup` (no backup.json and {DB_NAME})")
     try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-        try:
-            ok = con.execute("PRAGMA integrity_check").fetchone()[0]
-            n_objects = con.execute("SELECT COUNT(*) FROM objects").fetchone()[0]
-            files = _geometry_files(con)
-        finally:
-            con.close()
+        ok, n_objects, files = inspect_file(db)
     except sqlite3.DatabaseError as exc:
         raise WorkbenchError(f"{db}: the backup's database is damaged too: {exc}") from None
     if ok != "ok":
@@ -197,16 +192,6 @@ def restore(backup_dir: str | Path) -> dict:
             "damaged_kept_as": str(kept) if kept else None}
 
 
-def _geometry_files(con) -> list[str]:
-    """Every geometry file (relative to the workspace) a database refers to: its objects' and, once the
-    assessments table exists, the copies of assessed parts."""
-    files = [r[0] for r in con.execute("SELECT geometry_file FROM objects").fetchall()]
-    if con.execute("SELECT 1 FROM sqlite_master WHERE name = 'assessments'").fetchone():
-        files += [r[0] for r in con.execute("SELECT DISTINCT geometry_file FROM assessments "
-                                            "WHERE geometry_file IS NOT NULL").fetchall()]
-    return files
-
-
 def _copy_missing(files, src: Path, dst: Path) -> int:
     """Copy the geometry files (paths relative to the workspace) that `dst` lacks; returns how many."""
     copied = 0
@@ -229,16 +214,8 @@ def backup(out: str | Path) -> dict:
     if out.exists() and any(out.iterdir()):
         raise WorkbenchError(f"{out}: exists and is not empty")
     out.mkdir(parents=True, exist_ok=True)
-    src = sqlite3.connect(home / DB_NAME, timeout=30)
-    dst = sqlite3.connect(out / DB_NAME)
-    try:
-        src.backup(dst)
-    finally:
-        src.close()
-    n_objects = dst.execute("SELECT COUNT(*) FROM objects").fetchone()[0]
-    files = _geometry_files(dst)  # the copies of assessed parts too, so a restored history still reopens them
-    n_attempts = dst.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
-    dst.close()
+    # the copies of assessed parts too, so a restored history still reopens them
+    n_objects, n_attempts, files = backup_file(home / DB_NAME, out / DB_NAME)
     copied = _copy_missing(files, home, out)
     if (home / "grippers").exists():
         shutil.copytree(home / "grippers", out / "grippers", dirs_exist_ok=True)

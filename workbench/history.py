@@ -47,11 +47,12 @@ def using(store=None):
         st.close()
 
 
-def get_record(assessment_id: int, store=None) -> tuple[dict, Path | None]:
-    """A stored assessment and the path of the workspace's copy of its part (None without one)."""
+def get_record(assessment_id: int, store=None):
+    """A stored assessment (`store.Assessment`) and the path of the workspace's copy of its part (None without
+    one)."""
     with using(store) as st:
         a = st.get_assessment(assessment_id)
-        return a, (st.root / a["geometry_file"] if a.get("geometry_file") else None)
+        return a, (st.root / a.geometry_file if a.geometry_file else None)
 
 
 def calibration_fingerprint(gripper) -> str:
@@ -163,18 +164,20 @@ def parse_since(text: str | None) -> str | None:
     return when.astimezone(timezone.utc).isoformat(timespec="seconds")
 
 
-def assessments(part: str | None = None, since: str | None = None, store=None, **kw) -> list[dict]:
+def assessments(part: str | None = None, since: str | None = None, store=None, **kw) -> list:
+    """`Store.assessments` (a list of `store.Assessment`), `since` also as an age (7d, 12h)."""
     with using(store) as st:
         return st.assessments(part=part, since=parse_since(since), **kw)
 
 
 def reopen(assessment_id: int, store=None) -> dict:
-    """A past assessment, with `path`: the file to assess again (the original while it holds the same content,
+    """A past assessment as a dict (`Assessment.to_dict()`), with `path`: the file to assess again (the original while it holds the same content,
     else the workspace's copy, so a part moved or changed since still opens as it was judged), `units_option` for
     reading it and `same_file` (whether the original path still holds the same content)."""
     from .geometry import file_hash
 
-    a, copy = get_record(assessment_id, store)
+    record_, copy = get_record(assessment_id, store)
+    a = record_.to_dict()
     try:
         same = Path(a["file"]).is_file() and file_hash(a["file"]) == a["geometry_hash"]
     except OSError:
@@ -196,18 +199,19 @@ def _measured_map(st, gripper: str | None = None) -> dict:
     """(geometry_hash, gripper) -> the measured row (the first registered object of that content)."""
     out: dict = {}
     for m in st.measured(gripper):
-        out.setdefault((m["geometry_hash"], m["gripper"]), m)
+        out.setdefault((m.geometry_hash, m.gripper), m)
     return out
 
 
 def earlier_predictions(geometry_hash: str, gripper: str, store) -> dict | None:
-    """The last assessment of this content with this gripper: {"id", "created", "methods": {name: row}}."""
+    """The last assessment of this content with this gripper: {"id", "created", "calibration", "methods": {name:
+    `store.MethodAnswer`}}."""
     rows = store.assessments(geometry_hash=geometry_hash, gripper=gripper)
     if not rows:
         return None
     last = rows[-1]
-    return {"id": last["id"], "created": last["created"], "calibration": last["calibration"],
-            "methods": {m["method"]: m for m in last["methods"]}}
+    return {"id": last.id, "created": last.created, "calibration": last.calibration,
+            "methods": {m.method: m for m in last.methods}}
 
 
 def scored(gripper: str | None = None, store=None, threshold_c: float | None = None) -> dict:
@@ -225,39 +229,39 @@ def scored(gripper: str | None = None, store=None, threshold_c: float | None = N
         rows = st.assessments(gripper=gripper)
     last: dict = {}
     for a in rows:  # oldest first: the last one per (hash, gripper) stays
-        last[(a["geometry_hash"], a["gripper"])] = a
+        last[(a.geometry_hash, a.gripper)] = a
     pairs = sorted(((m, last[k]) for k, m in measured.items() if k in last),
-                   key=lambda ma: (ma[0]["updated"], ma[1]["id"]))
+                   key=lambda ma: (ma[0].updated, ma[1].id))
     thresholds: dict = {}
     per: dict = {}
     parts = []
     for m, a in pairs:
-        g = m["gripper"]
+        g = m.gripper
         if g not in thresholds:
             try:
                 thresholds[g] = threshold_c if threshold_c is not None else gripper_mod.get(g).threshold_c
             except WorkbenchError:
                 thresholds[g] = 0.15 if threshold_c is None else threshold_c
         thr = thresholds[g]
-        measured_ok = m["c_combined"] >= thr
-        part = {"file_name": a["file_name"], "object": m["object"], "dataset": m["dataset"], "gripper": g,
-                "assessment": a["id"], "assessed": a["created"], "measured": m["updated"],
-                "c_measured": m["c_combined"], "methods": {}}
-        for mr in a["methods"]:
-            if mr["c_combined"] is None:
+        measured_ok = m.c_combined >= thr
+        part = {"file_name": a.file_name, "object": m.object, "dataset": m.dataset, "gripper": g,
+                "assessment": a.id, "assessed": a.created, "measured": m.updated,
+                "c_measured": m.c_combined, "methods": {}}
+        for mr in a.methods:
+            if mr.c_combined is None:
                 continue
-            s = per.setdefault(mr["method"], {"n": 0, "sse": 0.0, "false_grasps": 0, "missed_grasps": 0,
-                                              "running_rmse": []})
-            err = mr["c_combined"] - m["c_combined"]
-            said_grasp = mr["decision"] == "grasp" if mr["decision"] else bool(mr["graspable"])
-            said_reject = mr["decision"] == "reject" if mr["decision"] else mr["graspable"] is False
+            s = per.setdefault(mr.method, {"n": 0, "sse": 0.0, "false_grasps": 0, "missed_grasps": 0,
+                                           "running_rmse": []})
+            err = mr.c_combined - m.c_combined
+            said_grasp = mr.decision == "grasp" if mr.decision else bool(mr.graspable)
+            said_reject = mr.decision == "reject" if mr.decision else mr.graspable is False
             s["n"] += 1
             s["sse"] += err * err
             s["false_grasps"] += int(said_grasp and not measured_ok)
             s["missed_grasps"] += int(said_reject and measured_ok)
             s["running_rmse"].append(math.sqrt(s["sse"] / s["n"]))
-            part["methods"][mr["method"]] = {"c_predicted": mr["c_combined"], "error": err,
-                                             "decision": mr["decision"], "graspable": mr["graspable"]}
+            part["methods"][mr.method] = {"c_predicted": mr.c_combined, "error": err,
+                                          "decision": mr.decision, "graspable": mr.graspable}
         parts.append(part)
     methods = {}
     for name, s in sorted(per.items()):
@@ -307,23 +311,25 @@ def geometry_fields(geom) -> dict:
     return out
 
 
-def attach_predictions(rows: list[dict], store) -> list[dict]:
-    """Give each results row (`Store.results`) `predicted`: the last assessment of the same content with the
-    same gripper, per method {c_predicted, error (predicted − measured), decision}, or None if never assessed."""
+def predictions_for(rows: list, store) -> list[dict | None]:
+    """For each results row (`store.Result`), what the workbench had predicted for it: the last assessment of the
+    same content with the same gripper, per method {c_predicted, error (predicted − measured), decision}, or
+    None if never assessed."""
     cache: dict = {}
+    out = []
     for r in rows:
-        key = (r.get("geometry_hash"), r["gripper"])
+        key = (r.geometry_hash, r.gripper)
         if key not in cache:
             cache[key] = earlier_predictions(key[0], key[1], store) if key[0] else None
         last = cache[key]
-        if last is None or r.get("c_combined") is None:
-            r["predicted"] = None
+        if last is None or r.c_combined is None:
+            out.append(None)
             continue
-        r["predicted"] = {"assessment": last["id"], "assessed": last["created"], "methods": {
-            name: {"c_predicted": m["c_combined"], "decision": m["decision"],
-                   "error": None if m["c_combined"] is None else m["c_combined"] - r["c_combined"]}
-            for name, m in last["methods"].items() if m["error"] is None}}
-    return rows
+        out.append({"assessment": last["id"], "assessed": last["created"], "methods": {
+            name: {"c_predicted": m.c_combined, "decision": m.decision,
+                   "error": None if m.c_combined is None else m.c_combined - r.c_combined}
+            for name, m in last["methods"].items() if m.error is None}})
+    return out
 
 
 def predicted_text(predicted: dict | None) -> str:
@@ -342,10 +348,10 @@ CSV_COLUMNS = ("id", "created", "operator", "source", "file", "file_name", "geom
                "force_n", "graspable", "decision", "error")
 
 
-def csv_rows(assessments_: list[dict]) -> list[dict]:
+def csv_rows(assessments_: list) -> list[dict]:
     """One row per (assessment, method), the columns of CSV_COLUMNS: for a spreadsheet or a quality system."""
     out = []
-    for a in assessments_:
+    for a in (x.to_dict() for x in assessments_):
         base = {k: a[k] for k in ("id", "created", "operator", "source", "file", "file_name", "geometry_hash",
                                   "gripper", "calibration", "dp_bar")}
         base["unit"] = (a.get("units") or {}).get("unit") or (a.get("options") or {}).get("units") or ""

@@ -134,10 +134,10 @@ def calibrate_cd(samples: list[tuple[float, float]], gripper) -> dict:
 FAR_BELOW = 0.5  # a reached Δp under half the set one is a leak, not gauge noise
 
 
-def far_below(attempts: list[dict]) -> list[dict]:
-    """The attempts whose reached Δp is far below the set one (under FAR_BELOW of it)."""
-    return [a for a in attempts if a.get("dp_reached_bar") is not None and a.get("dp_bar")
-            and a["dp_reached_bar"] < FAR_BELOW * a["dp_bar"]]
+def far_below(attempts: list) -> list:
+    """The attempts (`store.Attempt`) whose reached Δp is far below the set one (under FAR_BELOW of it)."""
+    return [a for a in attempts if a.dp_reached_bar is not None and a.dp_bar
+            and a.dp_reached_bar < FAR_BELOW * a.dp_bar]
 
 
 def gate(porous_permeability: float, openings: dict | None, gripper, set_dp_bar: float) -> dict:

@@ -303,18 +303,18 @@ def default_path(file: str, assessment_id: int | None = None) -> Path:
     return workspace.subdir("reports") / name
 
 
-def result_of_record(a: dict) -> dict:
-    """A stored assessment (`Store.get_assessment`) in the shape of `assess.assess`'s result, predictions as
+def result_of_record(a) -> dict:
+    """A stored assessment (`store.Assessment`) in the shape of `assess.assess`'s result, predictions as
     dicts: what the report shows of it without running any method again (no method details are stored)."""
     preds = {}
-    for m in a["methods"]:
-        iv = [m["c_low"], m["c_high"]] if m["c_low"] is not None else None
-        preds[m["method"]] = {"c_combined": m["c_combined"], "dp_bar": a["dp_bar"], "force_n": m["force_n"],
-                              "graspable": m["graspable"], "decision": m["decision"], "error": m["error"],
-                              "interval": iv, "details": {}}
-    summary = a.get("summary") or {}
-    out = {"file": a["file"], "gripper": a["gripper"], "predictions": preds, "options": a.get("options") or {},
-           "units": a.get("units"), "pose": a.get("pose"), "grid": summary.get("grid"),
+    for m in a.methods:
+        iv = [m.c_low, m.c_high] if m.c_low is not None else None
+        preds[m.method] = {"c_combined": m.c_combined, "dp_bar": a.dp_bar, "force_n": m.force_n,
+                           "graspable": m.graspable, "decision": m.decision, "error": m.error,
+                           "interval": iv, "details": {}}
+    summary = a.summary or {}
+    out = {"file": a.file, "gripper": a.gripper, "predictions": preds, "options": a.options or {},
+           "units": a.units, "pose": a.pose, "grid": summary.get("grid"),
            "warnings": summary.get("warnings"), "recommendation": summary.get("recommendation")}
     return out
 
@@ -328,25 +328,26 @@ def report_of_record(assessment_id: int, path=None, store=None) -> Path:
     from .grid import GridParams
 
     a, copy = history.get_record(assessment_id, store)
-    g = gripper_mod.get(a["gripper"])
+    g = gripper_mod.get(a.gripper)
     res = result_of_record(a)
-    if history.calibration_fingerprint(g) != a["calibration"]:
+    if history.calibration_fingerprint(g) != a.calibration:
         res["warnings"] = list(res.get("warnings") or []) + [
-            f"gripper {g.name!r} has been recalibrated since this assessment (calibration {a['calibration']} then, "
+            f"gripper {g.name!r} has been recalibrated since this assessment (calibration {a.calibration} then, "
             f"{history.calibration_fingerprint(g)} now): the gripper table shows it as it is now"]
     grid = None
-    src = copy if copy is not None and copy.is_file() else Path(a["file"])
-    unit = (a.get("units") or {}).get("unit") or (a.get("options") or {}).get("units") or "mm"
+    src = copy if copy is not None and copy.is_file() else Path(a.file)
+    options = a.options or {}
+    unit = (a.units or {}).get("unit") or options.get("units") or "mm"
     try:
-        geom = geometry.load(src, unit, approach=(a.get("pose") or {}).get("name") or "+z", check_pose=False)
+        geom = geometry.load(src, unit, approach=(a.pose or {}).get("name") or "+z", check_pose=False)
         grid = cache.grid_for(geom, GridParams())
     except (WorkbenchError, OSError):
         pass
-    when = datetime.fromisoformat(a["created"])
-    html = render_html(context(res, g, (a.get("options") or {}).get("mass_kg"), (a.get("options") or {}).get("safety"),
-                               grid, None, assessment_id, a["operator"], when))
+    when = datetime.fromisoformat(a.created)
+    html = render_html(context(res, g, options.get("mass_kg"), options.get("safety"), grid, None, assessment_id,
+                               a.operator, when))
     from .atomic import write_bytes
 
-    path = Path(path) if path else default_path(a["file"], assessment_id)
+    path = Path(path) if path else default_path(a.file, assessment_id)
     write_bytes(path, html.encode("utf-8"))
     return path

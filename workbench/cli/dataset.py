@@ -27,8 +27,8 @@ def list_(as_json):
     from .. import datasets
 
     with _store() as st:
-        rows = [{"name": d["name"], "description": d["description"], "n_objects": d["n_objects"], "built": True,
-                 "created": d["created"]} for d in st.list_datasets()]
+        rows = [{"name": d.name, "description": d.description, "n_objects": d.n_objects, "built": True,
+                 "created": d.created} for d in st.list_datasets()]
         partial = {s["dataset"]: s for s in datasets.partial_builds(st)}
     for r in rows:
         s = partial.get(r["name"])

@@ -42,7 +42,7 @@ def history(part, since, gripper_name, show_id, scored, as_csv, as_json):
 
             raise WorkbenchError(f"no assessment with id {show_id}")
         if as_json:
-            echo_json(a[0])
+            echo_json(a[0].to_dict())
         else:
             _print_one(a[0])
         return
@@ -56,7 +56,7 @@ def history(part, since, gripper_name, show_id, scored, as_csv, as_json):
         w.writerows(hist.csv_rows(rows))
         return
     if as_json:
-        echo_json(rows)
+        echo_json([a.to_dict() for a in rows])
         return
     if not rows:
         click.echo("no assessments on record" + (" match these filters" if part or since or gripper_name else ""))
@@ -64,14 +64,14 @@ def history(part, since, gripper_name, show_id, scored, as_csv, as_json):
     _print_list(rows)
 
 
-def _decisions(a: dict) -> str:
+def _decisions(a) -> str:
     out = []
-    for m in a["methods"]:
-        if m["error"]:
-            out.append(f"{m['method']} error")
+    for m in a.methods:
+        if m.error:
+            out.append(f"{m.method} error")
         else:
-            said = m["decision"] or {True: "yes", False: "no", None: "-"}[m["graspable"]]
-            out.append(f"{m['method']} {fmt(m['c_combined'], '.2f')} {said}")
+            said = m.decision or {True: "yes", False: "no", None: "-"}[m.graspable]
+            out.append(f"{m.method} {fmt(m.c_combined, '.2f')} {said}")
     return ", ".join(out)
 
 
@@ -85,8 +85,8 @@ def _print_list(rows) -> None:
         t.add_column(col, overflow="fold" if col.startswith("C") else "ellipsis",
                      justify="right" if col == "id" else "left")
     for a in rows:
-        t.add_row(str(a["id"]), a["created"].replace("+00:00", "").replace("T", " "), _plain(a["file_name"]),
-                  a["gripper"], a["source"], _plain(a["operator"]), _plain(_decisions(a)))
+        t.add_row(str(a.id), a.created.replace("+00:00", "").replace("T", " "), _plain(a.file_name),
+                  a.gripper, a.source, _plain(a.operator), _plain(_decisions(a)))
     console().print(t)
 
 
@@ -96,30 +96,31 @@ def _plain(text: str):
     return Text(str(text))  # a file name like "[red]x.stl" is a name, not markup
 
 
-def _print_one(a: dict) -> None:
+def _print_one(a) -> None:
     from rich.table import Table
 
     from .common import console
 
     con = console()
-    units = (a.get("units") or {})
-    pose = (a.get("pose") or {})
-    lines = [f"assessment {a['id']} · {a['created']} · {a['source']} · operator {a['operator']}",
-             f"part {a['file']} (sha256 {a['geometry_hash'][:16]}…)"
+    units = a.units or {}
+    pose = a.pose or {}
+    versions = a.versions or {}
+    lines = [f"assessment {a.id} · {a.created} · {a.source} · operator {a.operator}",
+             f"part {a.file} (sha256 {a.geometry_hash[:16]}…)"
              + (f", units {units.get('unit')} ({units.get('source')})" if units else "")
              + (f", pose {pose.get('name')} approach {pose.get('approach')}" if pose else ""),
-             f"gripper {a['gripper']} (calibration {a['calibration']}) · Δp {fmt(a['dp_bar'], 'g')} bar",
-             "versions: workbench " + str((a.get("versions") or {}).get("workbench")) + "; " + ", ".join(
-                 f"{k} {v}" for k, v in ((a.get("versions") or {}).get("plugins") or {}).items())]
+             f"gripper {a.gripper} (calibration {a.calibration}) · Δp {fmt(a.dp_bar, 'g')} bar",
+             "versions: workbench " + str(versions.get("workbench")) + "; " + ", ".join(
+                 f"{k} {v}" for k, v in (versions.get("plugins") or {}).items())]
     for line in lines:
         con.print(_plain(line))
     t = Table(title_justify="left")
     for col in ("method", "C", "interval", "force N", "graspable", "decision", "error"):
         t.add_column(col, justify="left" if col in ("method", "error", "decision") else "right")
-    for m in a["methods"]:
-        iv = f"{m['c_low']:.2f}–{m['c_high']:.2f}" if m["c_low"] is not None else "-"
-        t.add_row(m["method"], fmt(m["c_combined"]), iv, fmt(m["force_n"], ".1f"), fmt(m["graspable"]),
-                  m["decision"] or "-", _plain(m["error"] or ""))
+    for m in a.methods:
+        iv = f"{m.c_low:.2f}–{m.c_high:.2f}" if m.c_low is not None else "-"
+        t.add_row(m.method, fmt(m.c_combined), iv, fmt(m.force_n, ".1f"), fmt(m.graspable),
+                  m.decision or "-", _plain(m.error or ""))
     con.print(t)
 
 

@@ -61,25 +61,25 @@ def add(object_name, gripper_name, dp_bar, force_n, dp_reached, csv_file, c_comb
     with _store() as st:
         obj = st.get_object(object_name, dataset)
         if c_combined is not None:
-            row = st.set_c_combined(obj["name"], gripper_name, c_combined, source=source, dataset=obj["dataset"])
-            if row["source"] == "attempts":
-                click.echo(f"workbench: warning: {obj['name']!r} has {row['n_attempts']} attempts for "
+            row = st.set_c_combined(obj.name, gripper_name, c_combined, source=source, dataset=obj.dataset)
+            if row.source == "attempts":
+                click.echo(f"workbench: warning: {obj.name!r} has {row.n_attempts} attempts for "
                            f"{gripper_name!r}; their fit stays its C_combined until they are deleted", err=True)
         elif csv_file:
             rows = read_results_csv(csv_file)
             if not rows:
                 raise WorkbenchError(f"{csv_file}: no data rows")
             for r in rows:
-                if r.get("object") and r["object"] != obj["name"]:
-                    raise WorkbenchError(f"{csv_file}: row {r['line']}: object {r['object']!r} is not {obj['name']!r}"
+                if r.get("object") and r["object"] != obj.name:
+                    raise WorkbenchError(f"{csv_file}: row {r['line']}: object {r['object']!r} is not {obj.name!r}"
                                          " (use `workbench results import` for a file of several objects)")
-                if r.get("dataset") and r["dataset"] != obj["dataset"]:
+                if r.get("dataset") and r["dataset"] != obj.dataset:
                     raise WorkbenchError(f"{csv_file}: row {r['line']}: dataset {r['dataset']!r} is not "
-                                         f"{obj['dataset']!r} (give --dataset)")
-                r["object"] = obj["name"]
+                                         f"{obj.dataset!r} (give --dataset)")
+                r["object"] = obj.name
                 r["gripper"] = r.get("gripper") or gripper_name
             stats: dict = {}
-            st.add_entries(rows, dataset=obj["dataset"], gripper_default=gripper_name, operator=operator,
+            st.add_entries(rows, dataset=obj.dataset, gripper_default=gripper_name, operator=operator,
                            skip_stored=True, stats=stats)
             if stats["skipped"]:
                 click.echo(f"workbench: skipped {stats['skipped']} row(s) already stored", err=True)
@@ -89,13 +89,13 @@ def add(object_name, gripper_name, dp_bar, force_n, dp_reached, csv_file, c_comb
             if dp_reached and len(dp_reached) != len(dp_bar):
                 raise WorkbenchError(f"{len(dp_bar)} --dp but {len(dp_reached)} --reached: give one per attempt")
             rows = [(d, f, *([dp_reached[i]] if dp_reached else [])) for i, (d, f) in enumerate(zip(dp_bar, force_n))]
-            st.add_attempts(obj["name"], gripper_name, rows, operator=operator, dataset=obj["dataset"])
-        _warn_leaks(st.attempts(obj["name"], gripper_name, obj["dataset"]))
-        out = st.results(object=obj["name"], gripper=gripper_name, dataset=obj["dataset"])
+            st.add_attempts(obj.name, gripper_name, rows, operator=operator, dataset=obj.dataset)
+        _warn_leaks(st.attempts(obj.name, gripper_name, obj.dataset))
+        out = st.results(object=obj.name, gripper=gripper_name, dataset=obj.dataset)
     if as_json:
-        echo_json(out[0] if out else None)
+        echo_json(out[0].to_dict() if out else None)
         return
-    _print_results(out)
+    _print_results([_public(r) for r in out])
 
 
 def _warn_leaks(attempts) -> None:
@@ -104,9 +104,9 @@ def _warn_leaks(attempts) -> None:
 
     low = far_below(attempts)
     if low:
-        worst = min(low, key=lambda a: a["dp_reached_bar"] / a["dp_bar"])
+        worst = min(low, key=lambda a: a.dp_reached_bar / a.dp_bar)
         click.echo(f"workbench: warning: {len(low)} attempt(s) reached a vacuum far below the set one (worst: "
-                   f"{worst['dp_reached_bar']:g} of {worst['dp_bar']:g} bar): a leak; `workbench calibrate -m leak` "
+                   f"{worst.dp_reached_bar:g} of {worst.dp_bar:g} bar): a leak; `workbench calibrate -m leak` "
                    "fits the leak model to such attempts", err=True)
 
 
@@ -120,10 +120,10 @@ def list_(object_name, gripper_name, dataset, as_json):
     with _store() as st:
         _check_filters(st, object_name, gripper_name, dataset)
         rows = st.results(object=object_name, gripper=gripper_name, dataset=dataset)
-        from ..history import attach_predictions
+        from ..history import predictions_for
 
-        attach_predictions(rows, st)  # what the workbench had predicted for the same part, and its error
-    rows = [{**_public(r), "predicted": r["predicted"]} for r in rows]
+        predicted = predictions_for(rows, st)  # what the workbench had predicted for the same part, and its error
+    rows = [{**_public(r), "predicted": p} for r, p in zip(rows, predicted)]
     if as_json:
         echo_json(rows)
         return
@@ -143,7 +143,9 @@ def _check_filters(st, object_name, gripper_name, dataset) -> None:
         get(gripper_name)  # raises for an unknown gripper
 
 
-def _public(r: dict) -> dict:
+def _public(r) -> dict:
+    """The fields of a result (`store.Result`) that `results list`, `import` and the JSON export show."""
+    r = r.to_dict()
     return {k: r[k] for k in ("object", "gripper", "dataset", "category", "split", "c_combined", "r2", "se",
                               "n_attempts", "source", "c_direct", "updated")}
 
@@ -178,7 +180,7 @@ def attempts_cmd(object_name, gripper_name, dataset, as_json):
     with _store() as st:
         rows = st.attempts(object_name, gripper_name, dataset)
     if as_json:
-        echo_json(rows)
+        echo_json([a.to_dict() for a in rows])
         return
     if not rows:
         click.echo("no attempts")
@@ -189,7 +191,7 @@ def attempts_cmd(object_name, gripper_name, dataset, as_json):
 
     t = Table("id", "gripper", "Δp bar", "force N", "timestamp", "operator")
     for r in rows:
-        t.add_row(str(r["id"]), r["gripper"], f"{r['dp_bar']:g}", f"{r['force_n']:g}", r["timestamp"], r["operator"])
+        t.add_row(str(r.id), r.gripper, f"{r.dp_bar:g}", f"{r.force_n:g}", r.timestamp, r.operator)
     console().print(t)
 
 
@@ -217,7 +219,8 @@ def export(out_file, fmt_, object_name, gripper_name, dataset):
         if fmt_ == "json":
             rows = [_public(r) for r in st.results(object=object_name, gripper=gripper_name, dataset=dataset)]
             for r in rows:
-                r["attempts"] = [{k: a[k] for k in ("id", "dp_bar", "force_n", "dp_reached_bar", "timestamp", "operator")}
+                r["attempts"] = [{k: getattr(a, k) for k in ("id", "dp_bar", "force_n", "dp_reached_bar", "timestamp",
+                                                             "operator")}
                                  for a in st.attempts(r["object"], r["gripper"], r["dataset"])]
             text = json.dumps(_jsonable(rows), indent=2, ensure_ascii=False) + "\n"
         else:
@@ -266,7 +269,7 @@ def import_(csv_file, gripper_name, dataset, operator, as_json):
         return
     click.echo(f"registered {stats['added']} rows for {len(pairs)} (object, gripper) pairs"
                + _skipped_note(stats))
-    _print_results(out)
+    _print_results([_public(r) for r in out])
 
 
 def _skipped_note(stats: dict) -> str:
@@ -294,22 +297,22 @@ def delete(object_name, gripper_name, attempt_ids, dataset, yes):
         if attempt_ids:
             rows = st.get_attempts(attempt_ids)  # every id exists, or nothing happens
             for r in rows:
-                if obj is not None and r["object_id"] != obj["id"]:
-                    raise WorkbenchError(f"attempt {r['id']} belongs to {r['dataset']}/{r['object']}, not "
-                                         f"{obj['dataset']}/{obj['name']}: nothing deleted")
-                if gripper_name is not None and r["gripper"] != gripper_name:
-                    raise WorkbenchError(f"attempt {r['id']} is for gripper {r['gripper']!r}, not "
+                if obj is not None and r.object_id != obj.id:
+                    raise WorkbenchError(f"attempt {r.id} belongs to {r.dataset}/{r.object}, not "
+                                         f"{obj.dataset}/{obj.name}: nothing deleted")
+                if gripper_name is not None and r.gripper != gripper_name:
+                    raise WorkbenchError(f"attempt {r.id} is for gripper {r.gripper!r}, not "
                                          f"{gripper_name!r}: nothing deleted")
-            owners = sorted({f"{r['dataset']}/{r['object']} ({r['gripper']})" for r in rows})
+            owners = sorted({f"{r.dataset}/{r.object} ({r.gripper})" for r in rows})
             _confirm(yes, f"delete {len(rows)} attempt(s) of {', '.join(owners)}?")
-            n = st.delete_attempts([r["id"] for r in rows], obj["id"] if obj is not None else None)
+            n = st.delete_attempts([r.id for r in rows], obj.id if obj is not None else None)
             click.echo(f"deleted {n} attempt(s) of {', '.join(owners)}")
             return
         if obj is None or not gripper_name:
             raise WorkbenchError("give OBJECT and --gripper G, or --attempt ID")
-        _confirm(yes, f"delete every result of {obj['name']!r} for gripper {gripper_name!r}?")
-        n = st.delete_results(obj["name"], gripper_name, obj["dataset"])
-        click.echo(f"deleted the results of {obj['name']!r} for {gripper_name!r} ({n} attempts)")
+        _confirm(yes, f"delete every result of {obj.name!r} for gripper {gripper_name!r}?")
+        n = st.delete_results(obj.name, gripper_name, obj.dataset)
+        click.echo(f"deleted the results of {obj.name!r} for {gripper_name!r} ({n} attempts)")
 
 
 def _confirm(yes: bool, question: str) -> None:

@@ -78,7 +78,7 @@ def _history_paths(g) -> list[str]:
         raise WorkbenchError("--history needs the assessment history (not in this build): use --from DIR") from None
     seen, out = set(), []
     for row in history.assessments(gripper=g.name):
-        f, h = row.get("file"), row.get("geometry_hash")
+        f, h = row.file, row.geometry_hash
         if f and Path(f).exists() and (h or f) not in seen:
             seen.add(h or f)
             out.append(f)
