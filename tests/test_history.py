@@ -156,7 +156,7 @@ async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monke
         await wait_until(pilot, lambda: app.screen.query_one("#path", Input).value == str((parts / "sq100.stl")
                                                                                           .resolve()), "the path")
         await wait_until(pilot, lambda: len(history.assessments()) == 3, "the reopened run recorded")
-        assert history.assessments()[-1]["file_name"] == "sq100.stl"
+        assert history.assessments()[-1].file_name == "sq100.stl"
 
 
 def test_scored_history_on_a_synthetic_set(tmp_path, fresh_home, cli):

@@ -78,9 +78,9 @@ async def test_register_two_attempts_and_find_them_in_the_database(lab_object):
     with Store() as s:
         rows = s.attempts("square60", "default", dataset="lab")
         res = s.results(object="square60", gripper="default", dataset="lab")
-    assert [(r["dp_bar"], round(r["force_n"], 4)) for r in rows] == [(0.4, round(f1, 4)), (0.2, round(f2, 4))]
-    assert rows[0]["operator"]
-    assert res[0]["c_combined"] == pytest.approx(0.2, abs=1e-6) and res[0]["n_attempts"] == 2
+    assert [(r.dp_bar, round(r.force_n, 4)) for r in rows] == [(0.4, round(f1, 4)), (0.2, round(f2, 4))]
+    assert rows[0].operator
+    assert res[0].c_combined == pytest.approx(0.2, abs=1e-6) and res[0].n_attempts == 2
 
 
 async def test_a_bad_row_saves_nothing_and_delete_asks_first(lab_object):
@@ -147,7 +147,7 @@ async def test_add_the_assessed_part_as_an_object(fresh_home, shapes_dir):
                          and screen.query_one("#object", Select).value == ("lab", "plate"), what="the new object")
     with Store() as s:
         obj = s.get_object("plate", "lab")
-    assert obj["category"] == "flat" and obj["split"] == "validation"
+    assert obj.category == "flat" and obj.split == "validation"
 
 
 def test_csv_of_attempts_with_or_without_a_header(tmp_path):
@@ -224,7 +224,7 @@ async def test_quitting_with_unsaved_attempts_asks_first(lab_object):
     assert app.return_code == 0 and not app.is_running
     with Store() as s:
         rows = s.attempts("square60", "default", dataset="lab")
-    assert [(r["dp_bar"], r["force_n"]) for r in rows] == [(0.3, 120.0)]
+    assert [(r.dp_bar, r.force_n) for r in rows] == [(0.3, 120.0)]
 
 
 async def test_unsaved_attempts_without_an_object_cannot_be_saved_on_quit(fresh_home):
@@ -343,7 +343,7 @@ def two_objects(lab_object, shapes_dir):
 
 def stored(obj: str, grip: str = "default") -> list[tuple[float, float]]:
     with Store() as s:
-        return [(r["dp_bar"], r["force_n"]) for r in s.attempts(obj, grip, dataset="lab")]
+        return [(r.dp_bar, r.force_n) for r in s.attempts(obj, grip, dataset="lab")]
 
 
 async def change_select(pilot, screen, which: str, value):
@@ -514,4 +514,4 @@ async def test_attempts_being_saved_are_not_saved_twice_and_one_typed_meanwhile_
         await wait_until(pilot, lambda: settled(screen), what="the saved attempts shown")
         assert [a.dp_bar for a in screen.attempts if a.saved_id is None] == [0.4]
     with Store() as s:
-        assert [r["dp_bar"] for r in s.attempts("square60", "default", dataset="lab")] == [0.3]
+        assert [r.dp_bar for r in s.attempts("square60", "default", dataset="lab")] == [0.3]

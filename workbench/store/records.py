@@ -13,22 +13,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 
-class _ReadsLikeADict:
-    """Transitional, until the TUI's screens read attributes (their last commit removes it): `r["name"]` and
-    `r.get("name")` still read a field of a record."""
-
-    def __getitem__(self, key: str):
-        try:
-            return getattr(self, key)
-        except AttributeError:
-            raise KeyError(key) from None
-
-    def get(self, key: str, default=None):
-        return getattr(self, key, default)
-
-
 @dataclass(frozen=True)
-class Dataset(_ReadsLikeADict):
+class Dataset:
     id: int
     name: str
     description: str
@@ -43,7 +29,7 @@ class Dataset(_ReadsLikeADict):
 
 
 @dataclass(frozen=True)
-class Object(_ReadsLikeADict):
+class Object:
     """An object of a dataset and where its geometry file is (`geometry`: absolute; `geometry_file`: relative
     to the store's directory)."""
 
@@ -73,7 +59,7 @@ class Object(_ReadsLikeADict):
 
 
 @dataclass(frozen=True)
-class Attempt(_ReadsLikeADict):
+class Attempt:
     """One raw pull-off attempt: the set Δp, the force, and the Δp the gauge read (None when not noted)."""
 
     id: int
@@ -94,7 +80,7 @@ class Attempt(_ReadsLikeADict):
 
 
 @dataclass(frozen=True)
-class Result(_ReadsLikeADict):
+class Result:
     """C_combined of one (object, gripper): the Eq. 1 fit of its attempts (`source` "attempts", with R², SE and
     the A_tmax the fit was made with), else the directly registered value (`source` its origin, e.g. "paper")."""
 
@@ -136,7 +122,7 @@ class Result(_ReadsLikeADict):
 
 
 @dataclass(frozen=True)
-class MethodAnswer(_ReadsLikeADict):
+class MethodAnswer:
     """One method's answer in a stored assessment."""
 
     method: str
@@ -160,7 +146,7 @@ class MethodAnswer(_ReadsLikeADict):
 
 
 @dataclass(frozen=True)
-class Assessment(_ReadsLikeADict):
+class Assessment:
     """One assessment on record (workbench.history): the part, how it was judged, and every method's answer."""
 
     id: int

@@ -50,16 +50,18 @@ def note(p) -> str:
     else its scalar details."""
     import numpy as np
 
+    from ..methods import GATE, SUMMARY
+
     d = p.details or {}
     parts = [f"C∈[{p.interval[0]:.3f}, {p.interval[1]:.3f}]"] if p.interval else []
-    gate = d.get("gate")
+    gate = d.get(GATE)
     if isinstance(gate, dict) and gate.get("passed") is False:
         ungated = gate.get("ungated_c_combined")
         why = gate.get("reason") or (f"porous area {gate.get('s_a_permeability_porous', 0):.0%} open "
                                      f"(> {gate.get('max', 0):.0%})")
         parts.append(f"gated: {why}" + (f", ungated C {ungated:.3f}" if ungated is not None else ""))
-    elif isinstance(d.get("summary"), str):
-        parts.append(d["summary"])
+    elif isinstance(d.get(SUMMARY), str):
+        parts.append(d[SUMMARY])
     else:
         parts += [f"{k}={fmt(v, '.3g')}" for k, v in d.items()
                   if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)]

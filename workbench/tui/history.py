@@ -26,18 +26,19 @@ class HistoryLoaded(Message):
         self.rows, self.measured, self.scored, self.problem = rows, measured, scored, problem
 
 
-def answers_text(a: dict) -> Text:
+def answers_text(a) -> Text:
+    """Every method's answer of an assessment (`store.Assessment`) on one line."""
     text = Text()
-    for i, m in enumerate(a["methods"]):
+    for i, m in enumerate(a.methods):
         if i:
             text.append(" · ", style="dim")
-        text.append(f"{m['method']} ")
-        if m["error"]:
+        text.append(f"{m.method} ")
+        if m.error:
             text.append("error", style="red")
             continue
-        text.append(fmt(m["c_combined"], ".2f"))
-        if m["decision"]:
-            text.append(f" {m['decision']}", style=DECISION_STYLE.get(m["decision"], ""))
+        text.append(fmt(m.c_combined, ".2f"))
+        if m.decision:
+            text.append(f" {m.decision}", style=DECISION_STYLE.get(m.decision, ""))
     return text
 
 
@@ -102,10 +103,10 @@ class HistoryScreen(Screen):
         table = self.query_one("#assessments", DataTable)
         table.clear()
         for a in self._rows:
-            m = self._measured.get((a["geometry_hash"], a["gripper"]))
-            table.add_row(str(a["id"]), a["created"].replace("+00:00", "").replace("T", " "), Text(a["file_name"]),
-                          a["gripper"], a["source"], answers_text(a),
-                          fmt(m["c_combined"]) if m else "–", key=str(a["id"]))
+            m = self._measured.get((a.geometry_hash, a.gripper))
+            table.add_row(str(a.id), a.created.replace("+00:00", "").replace("T", " "), Text(a.file_name),
+                          a.gripper, a.source, answers_text(a),
+                          fmt(m.c_combined) if m else "–", key=str(a.id))
         if not self._rows:
             detail.update("No assessments yet: assess a part (Assess screen, or `workbench predict`).")
             return
@@ -121,7 +122,7 @@ class HistoryScreen(Screen):
                               "(Enter reopens, w writes its report)"))
         self.on_data_table_row_highlighted(None)
 
-    def _current(self) -> dict | None:
+    def _current(self):
         table = self.query_one("#assessments", DataTable)
         if not self._rows or table.cursor_row is None or table.cursor_row >= len(self._rows):
             return None
@@ -131,13 +132,13 @@ class HistoryScreen(Screen):
         a = self._current()
         if a is None:
             return
-        m = self._measured.get((a["geometry_hash"], a["gripper"]))
-        lines = Text(f"#{a['id']} {a['file']} · {a['operator']} · calibration {a['calibration']} · "
-                     f"Δp {fmt(a['dp_bar'], 'g')} bar")
+        m = self._measured.get((a.geometry_hash, a.gripper))
+        lines = Text(f"#{a.id} {a.file} · {a.operator} · calibration {a.calibration} · "
+                     f"Δp {fmt(a.dp_bar, 'g')} bar")
         if m:
-            lines.append(f"\nmeasured C {m['c_combined']:.3f} ({m['dataset']}/{m['object']}): ")
-            errs = [f"{r['method']} {r['c_combined'] - m['c_combined']:+.3f}" for r in a["methods"]
-                    if r["c_combined"] is not None]
+            lines.append(f"\nmeasured C {m.c_combined:.3f} ({m.dataset}/{m.object}): ")
+            errs = [f"{r.method} {r.c_combined - m.c_combined:+.3f}" for r in a.methods
+                    if r.c_combined is not None]
             lines.append("error " + ", ".join(errs) if errs else "no method gave a C")
         self.query_one("#history-detail", Static).update(lines)
 
@@ -156,7 +157,7 @@ class HistoryScreen(Screen):
         from ..errors import WorkbenchError
 
         try:
-            found = history.reopen(a["id"])
+            found = history.reopen(a.id)
         except WorkbenchError as exc:
             self.notify(str(exc), severity="error", timeout=8)
             return
@@ -167,7 +168,7 @@ class HistoryScreen(Screen):
     def action_report(self) -> None:
         a = self._current()
         if a is not None:
-            self._report(a["id"])
+            self._report(a.id)
 
     @thread_worker("history-report", ask_before_quit=False)
     def _report(self, assessment_id: int) -> None:

@@ -18,6 +18,7 @@ def details_text(p, gripper, layers: list[str], recommended: bool) -> Text:
     import numpy as np
 
     from .. import recommendation as rec
+    from ..methods import GATE
 
     t = Text()
     t.append(f"{p.method}" + ("  ★ recommended" if recommended else "") + "\n", style="bold")
@@ -32,7 +33,7 @@ def details_text(p, gripper, layers: list[str], recommended: bool) -> Text:
     said = rec._phrases(d)
     if said:
         t.append("measured: " + "; ".join(said) + "\n")
-    gate = d.get("gate")
+    gate = d.get(GATE)
     if isinstance(gate, dict):
         t.append(f"gate: porous area {gate.get('s_a_permeability_porous', 0):.1%} open (max "
                  f"{gate.get('max', 0):.0%}) → {'passed' if gate.get('passed') else 'closed'}", style=None)
