@@ -11,6 +11,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from .. import validation
 from ..errors import WorkbenchError
@@ -35,10 +36,10 @@ def _gripper_name(g) -> str:
     return g if isinstance(g, str) else g.name
 
 
-@dataclass(frozen=True)
-class _NewAttempt:
+class _NewAttempt(NamedTuple):
     """A checked row of `add_entries`, before it is written: `operator` is the one stored, `given_operator` (and
-    `timestamp`) what the row itself said, for matching it against attempts already stored."""
+    `timestamp`) what the row itself said, for matching it against attempts already stored. A named tuple, not a
+    dataclass: a CSV import makes one per row (20k rows: a tenth of a second less)."""
 
     object_id: int
     gripper: object  # the Gripper: its Δp range checked the row, its A_tmax refits the pair
@@ -279,8 +280,8 @@ class Store(Database):
             new = self._unstored(c, attempts) if skip_stored else attempts
             c.executemany("""INSERT INTO attempts (object_id, gripper, dp_bar, force_n, timestamp, operator,
                              dp_reached_bar) VALUES (?, ?, ?, ?, ?, ?, ?)""",
-                          [(a.object_id, a.gripper.name, a.dp_bar, a.force_n, a.timestamp or now, a.operator,
-                            a.dp_reached_bar) for a in new])
+                          [(oid, g.name, dp, f, ts or now, op, reached)
+                           for oid, g, dp, f, op, ts, _, reached in new])  # _NewAttempt's fields, in order
             n_same = 0
             for d in directs:
                 oid, gname, cval, source = d.object_id, d.gripper, d.c_combined, d.source
@@ -323,11 +324,9 @@ class Store(Database):
         start: dict = defaultdict(int)  # per value: the candidates before it are all used
         keep = [True] * len(attempts)
         # rows that name their timestamp and operator are matched first, so a vaguer row cannot take their match
-        order = sorted(range(len(attempts)),
-                       key=lambda i: (attempts[i].timestamp is None) + (attempts[i].given_operator is None))
-        for i in order:
-            a = attempts[i]
-            oid, g, dp, f, ts, op = a.object_id, a.gripper, a.dp_bar, a.force_n, a.timestamp, a.given_operator
+        vague = [(a.timestamp is None) + (a.given_operator is None) for a in attempts]
+        for i in sorted(range(len(attempts)), key=vague.__getitem__):
+            oid, g, dp, f, _, ts, op, _ = attempts[i]  # _NewAttempt's fields, in order
             match = None
             if ts is not None and op is not None:
                 q = exact.get((oid, g.name, dp, f, ts, op))
@@ -405,25 +404,28 @@ class Store(Database):
             sql += " WHERE " + " AND ".join(cond)
         return [Result.from_row(r) for r in self._q(sql + " ORDER BY d.name, o.id, r.gripper", args)]
 
+    # the columns in `Attempt`'s field order: a row is the record's positional arguments
     _ATTEMPTS = """SELECT a.id, a.gripper, a.dp_bar, a.force_n, a.timestamp, a.operator, a.dp_reached_bar,
                           o.name AS object, d.name AS dataset, a.object_id
                    FROM attempts a JOIN objects o ON o.id = a.object_id JOIN datasets d ON d.id = o.dataset_id"""
 
     def attempts(self, object_name: str, gripper_name=None, dataset: str | None = None) -> list[Attempt]:
         obj = self.get_object(object_name, dataset)
-        sql = self._ATTEMPTS + " WHERE a.object_id = ?"
+        # one object's: no join, its name and dataset are known (a CSV import reads back every attempt of it)
+        sql = ("SELECT id, gripper, dp_bar, force_n, timestamp, operator, dp_reached_bar FROM attempts "
+               "WHERE object_id = ?")
         args: list = [obj.id]
         if gripper_name is not None:
-            sql += " AND a.gripper = ?"
+            sql += " AND gripper = ?"
             args.append(_gripper_name(gripper_name))
-        return [Attempt(**dict(r)) for r in self._q(sql + " ORDER BY a.id", args)]
+        return [Attempt(*r, obj.name, obj.dataset, obj.id) for r in self._q(sql + " ORDER BY id", args)]
 
     def all_attempts(self, dataset: str | None = None) -> list[Attempt]:
         sql, args = self._ATTEMPTS, []
         if dataset is not None:
             sql += " WHERE d.name = ?"
             args.append(dataset)
-        return [Attempt(**dict(r)) for r in self._q(sql + " ORDER BY a.id", args)]
+        return [Attempt(*r) for r in self._q(sql + " ORDER BY a.id", args)]
 
     def delete_attempt(self, attempt_id: int) -> None:
         self.delete_attempts([attempt_id])
@@ -431,7 +433,7 @@ class Store(Database):
     def get_attempts(self, attempt_ids) -> list[Attempt]:
         """The attempts with these ids, in the order given; an unknown id is an error."""
         ids = list(dict.fromkeys(validation.record_id(a) for a in attempt_ids))
-        rows = {r["id"]: Attempt(**dict(r)) for r in self._q(
+        rows = {r["id"]: Attempt(*r) for r in self._q(
             self._ATTEMPTS + f" WHERE a.id IN ({','.join('?' * len(ids))})", ids)}
         missing = [str(a) for a in ids if a not in rows]
         if missing:

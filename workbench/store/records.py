@@ -9,7 +9,7 @@ of `to_dict`.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 
@@ -106,14 +106,14 @@ class Result:
 
     @classmethod
     def from_row(cls, row) -> "Result":
+        """From a row of `Store.results`' query (every field but the two derived ones, by name)."""
         d = dict(row)
         if d["n_attempts"]:
-            c, source = d["c_fit"], "attempts"
+            d["c_combined"], d["source"] = d["c_fit"], "attempts"
         else:
-            c, source = d["c_direct"], d["direct_source"] or "direct"
+            d["c_combined"], d["source"] = d["c_direct"], d["direct_source"] or "direct"
             d["r2"] = d["se"] = None
-        names = {f.name for f in fields(cls)} - {"c_combined", "source"}
-        return cls(**{k: d[k] for k in names if k in d}, c_combined=c, source=source)
+        return cls(**d)
 
     def to_dict(self) -> dict:
         d = asdict(self)
