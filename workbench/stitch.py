@@ -6,6 +6,12 @@ view is registered to the views stitched so far: a global alignment from FPFH fe
 A view whose ICP fitness (the share of its points with a partner within the match distance) or inlier RMSE is
 poor did not register, and is refused with its numbers rather than merged into a wrong part. The merged cloud is
 down-sampled on a voxel grid so overlaps are not denser than the rest.
+
+Fitness alone cannot tell a view slid along a flat face from the right pose: sliding a flat top onto itself can
+overlap more than the true pose does. The scans are taken from the side the gripper approaches (`up`), so each
+one saw empty space above its surface; a pose that puts one view's points there (more than FREE_SPACE_TOL_MM
+above the other's highest point in a column it saw) contradicts what the other camera saw. The candidate with
+the best fitness among those that keep that free space is taken, and a view none of them fits is refused.
 """
 
 from __future__ import annotations
@@ -24,6 +30,9 @@ MAX_RMSE_MM = 1.5  # inlier RMSE above this at a 1 mm refinement: a wrong or sli
 RANSAC_SEEDS = 4
 AMBIGUOUS_FITNESS = 0.02  # another alignment within this fitness of the best...
 AMBIGUOUS_MM = 5.0  # ...but this far away: the views alone cannot tell the two apart
+FREE_SPACE_CELL_MM = 2.0  # columns along `up` on the 1 mm copies: about 4 points of the other view in each
+FREE_SPACE_TOL_MM = 3.0  # above the other view's highest point there by more than noise and a wall's edge
+MAX_FREE_SPACE = 0.05  # share of a view's points in the other's free space: right poses <= 0.021, slid >= 0.097
 
 
 @dataclass(frozen=True)
@@ -36,10 +45,12 @@ class Registration:
     rmse_mm: float
     points: int
     ambiguous: bool = False
+    free_space: float = 0.0  # share of points in the free space the other views saw (`free_space_share`)
 
     def to_dict(self) -> dict:
         return {"source": self.source, "fitness": round(self.fitness, 4), "rmse_mm": round(self.rmse_mm, 4),
-                "points": self.points, "ambiguous": self.ambiguous, "transform": self.transform.round(6).tolist()}
+                "points": self.points, "ambiguous": self.ambiguous, "free_space": round(self.free_space, 4),
+                "transform": self.transform.round(6).tolist()}
 
 
 def _cloud(points: np.ndarray):
@@ -88,11 +99,46 @@ def _icp(src, tgt, transform, distances, reg):
     return fine
 
 
-def register(source: np.ndarray, target: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float, float, bool]:
-    """(4 x 4 transform taking `source` onto `target`, ICP fitness, inlier RMSE in mm, ambiguous): each global
-    candidate is refined on a coarse copy, the best one again at the cell size. `ambiguous` when another
-    candidate fits nearly as well in a pose more than a few millimetres away: the part looks alike there (a
-    symmetry only small features break)."""
+def _above_share(a: np.ndarray, b: np.ndarray) -> float:
+    """Share of `a`'s points, among those in a column (FREE_SPACE_CELL_MM square along z) where `b` has points,
+    that lie more than FREE_SPACE_TOL_MM above b's highest point there: where b's camera saw through to b's
+    surface, so nothing of the part can be (both in a frame whose +z points to the cameras)."""
+    if not len(a) or not len(b):
+        return 0.0
+    lo = np.minimum(a[:, :2].min(axis=0), b[:, :2].min(axis=0))
+    ka = np.floor((a[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64)
+    kb = np.floor((b[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64)
+    width = int(max(ka[:, 0].max(), kb[:, 0].max())) + 1
+    ia, ib = ka[:, 0] + width * ka[:, 1], kb[:, 0] + width * kb[:, 1]
+    cols, inv = np.unique(ib, return_inverse=True)
+    top = np.full(len(cols), -np.inf)
+    np.maximum.at(top, inv, b[:, 2])
+    at = np.clip(np.searchsorted(cols, ia), 0, len(cols) - 1)
+    seen = cols[at] == ia
+    if not seen.any():
+        return 0.0
+    return float((a[seen, 2] > top[at[seen]] + FREE_SPACE_TOL_MM).sum() / seen.sum())
+
+
+def free_space_share(source: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> float:
+    """How much of either view lies in the free space the other one saw, seen from `up` (the side the scans were
+    taken from, in the target's frame): the larger share of the two. Near 0 in the right pose (noise, a wall's
+    top edge); a view slid along a flat face puts its raised features where the other saw the face below."""
+    from .poses import rotation_to_z
+
+    rot = rotation_to_z(np.asarray(up, dtype=float) / np.linalg.norm(up))
+    s, t = source @ rot.T, target @ rot.T
+    return max(_above_share(s, t), _above_share(t, s))
+
+
+def register(source: np.ndarray, target: np.ndarray, seed: int = 0, up=(0.0, 0.0, 1.0),
+             name: str = "") -> Registration:
+    """`source`'s registration onto `target` (its transform, ICP fitness, inlier RMSE in mm, free-space share):
+    each global candidate is refined on a coarse copy; of those that keep the free space the views saw
+    (`free_space_share` <= MAX_FREE_SPACE) the best fitness is refined again at the cell size (when none does,
+    the best fitness, whose share then says why it is refused). `ambiguous` when another kept candidate fits
+    nearly as well in a pose more than a few millimetres away: the part looks alike there (a symmetry only small
+    features break)."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -102,19 +148,25 @@ def register(source: np.ndarray, target: np.ndarray, seed: int = 0) -> tuple[np.
     mid = 2 * ICP_VOXEL_MM
     src_mid, tgt_mid = src.voxel_down_sample(mid), tgt.voxel_down_sample(mid)
     tgt_mid.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * mid, max_nn=30))
+    src_fine, tgt_fine = src.voxel_down_sample(ICP_VOXEL_MM), tgt.voxel_down_sample(ICP_VOXEL_MM)
+    fine_pts, tgt_pts = np.asarray(src_fine.points), np.asarray(tgt_fine.points)
     refined = [_icp(src_mid, tgt_mid, t, (4 * ICP_VOXEL_MM, mid), reg)
                for t in _coarse(src_down, tgt_down, src_f, tgt_f, seed)]
-    refined.sort(key=lambda r: -r.fitness)
-    best = refined[0]
+    free = [free_space_share(apply(np.asarray(r.transformation), fine_pts), tgt_pts, up) for r in refined]
+    kept = [r.fitness >= MIN_FITNESS and f <= MAX_FREE_SPACE for r, f in zip(refined, free)]  # a pose off the
+    # target keeps its free space too, so only one that overlaps counts
+    order = sorted(range(len(refined)), key=lambda i: (not kept[i], -refined[i].fitness))
+    best = refined[order[0]]
     probe = np.asarray(src_mid.points)
-    ambiguous = any(r.fitness >= best.fitness - AMBIGUOUS_FITNESS
-                    and _rms_mm(apply(np.asarray(r.transformation), probe),
+    ambiguous = any(refined[i].fitness >= best.fitness - AMBIGUOUS_FITNESS and kept[i]
+                    and _rms_mm(apply(np.asarray(refined[i].transformation), probe),
                                 apply(np.asarray(best.transformation), probe)) > AMBIGUOUS_MM
-                    for r in refined[1:])
-    src_fine, tgt_fine = src.voxel_down_sample(ICP_VOXEL_MM), tgt.voxel_down_sample(ICP_VOXEL_MM)
+                    for i in order[1:])
     tgt_fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * ICP_VOXEL_MM, max_nn=30))
     fine = _icp(src_fine, tgt_fine, best.transformation, (ICP_VOXEL_MM,), reg)
-    return np.asarray(fine.transformation), float(fine.fitness), float(fine.inlier_rmse), ambiguous
+    transform = np.asarray(fine.transformation)
+    return Registration(name, transform, float(fine.fitness), float(fine.inlier_rmse), len(source), ambiguous,
+                        free_space_share(apply(transform, fine_pts), tgt_pts, up))
 
 
 def _rms_mm(a: np.ndarray, b: np.ndarray) -> float:
@@ -125,9 +177,12 @@ def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ transform[:3, :3].T + transform[:3, 3]
 
 
-def stitch(views: list[tuple[str, np.ndarray]], progress=None) -> tuple[np.ndarray, list[Registration]]:
+def stitch(views: list[tuple[str, np.ndarray]], progress=None, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray,
+                                                                                               list[Registration]]:
     """Merge `views` (name, points in mm) into one cloud in the first view's frame; the registrations say how
-    well each view fitted. Raises GeometryError naming a view that does not register."""
+    well each view fitted. `up`: the side the scans were taken from, in the first view's frame (the approach).
+    Raises GeometryError naming a view that does not register, or only in a pose that puts its points where the
+    views before it saw empty space (views overlapping mostly on a flat face)."""
     if len(views) < 2:
         raise GeometryError(views[0][0] if views else "", "stitching needs at least two scans")
     first_name, first = views[0]
@@ -136,13 +191,21 @@ def stitch(views: list[tuple[str, np.ndarray]], progress=None) -> tuple[np.ndarr
     for i, (name, pts) in enumerate(views[1:], 1):
         if progress:
             progress(i - 1, len(views) - 1, f"registering {name}")
-        transform, fitness, rmse, ambiguous = register(pts, merged, seed=i)
-        if fitness < MIN_FITNESS or rmse > MAX_RMSE_MM:
-            raise GeometryError(name, f"does not register onto {', '.join(r.source for r in regs)}: fitness "
-                                      f"{fitness:.2f} (needs >= {MIN_FITNESS:g}), inlier RMSE {rmse:.2f} mm "
-                                      f"(needs <= {MAX_RMSE_MM:g}); do the scans overlap?")
-        regs.append(Registration(name, transform, fitness, rmse, len(pts), ambiguous))
-        merged = np.vstack([merged, apply(transform, pts)])
+        r = register(pts, merged, seed=i, up=up, name=name)
+        onto = ", ".join(x.source for x in regs)
+        if r.fitness < MIN_FITNESS or r.rmse_mm > MAX_RMSE_MM:
+            raise GeometryError(name, f"does not register onto {onto}: fitness {r.fitness:.2f} (needs >= "
+                                      f"{MIN_FITNESS:g}), inlier RMSE {r.rmse_mm:.2f} mm (needs <= "
+                                      f"{MAX_RMSE_MM:g}); do the scans overlap?")
+        if r.free_space > MAX_FREE_SPACE:
+            raise GeometryError(name, f"does not register consistently onto {onto}: its best pose (fitness "
+                                      f"{r.fitness:.2f}, inlier RMSE {r.rmse_mm:.2f} mm) puts {r.free_space:.0%} "
+                                      f"of the points where the other scans saw empty space above the part "
+                                      f"(needs <= {MAX_FREE_SPACE:.0%}): the views overlap too little or mostly "
+                                      f"on a flat face, so the scan slides along it; rescan with more overlap "
+                                      f"(well over half) or with a feature (an edge, a step) in the overlap")
+        regs.append(r)
+        merged = np.vstack([merged, apply(r.transform, pts)])
     if progress:
         progress(len(views) - 1, len(views) - 1, "merging")
     out = np.asarray(_cloud(merged).voxel_down_sample(MERGE_VOXEL_MM).points)
@@ -158,7 +221,7 @@ def save_ply(points: np.ndarray, path) -> None:
     write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
 
 
-def stitch_files(paths, units=None, outliers: bool = False, progress=None):
+def stitch_files(paths, units=None, outliers: bool = False, progress=None, up=(0.0, 0.0, 1.0)):
     """Read each scan (every point, in its own frame) and stitch them: (merged points in the first scan's frame,
     registrations, warnings, the first scan's Geometry). What `predict --stitch` and the TUI's "add scan" share;
     the approach and the top surface are applied to the merged cloud afterwards (`load_stitched`)."""
@@ -174,7 +237,7 @@ def stitch_files(paths, units=None, outliers: bool = False, progress=None):
         views.append((Path(path).name, g.vertices))
         noted += [w for w in n if "covers more than the top surface" not in w]  # judged on the merged cloud
         first = first or g
-    merged, regs = stitch(views, progress)
+    merged, regs = stitch(views, progress, up)
     return merged, regs, noted, first
 
 
@@ -190,7 +253,9 @@ def load_stitched(paths, units=None, approach: str = "+z", surface: str = "auto"
     if poses.parse(approach)[0] == "stable":
         raise GeometryError(paths[0] if paths else "", "--approach stable needs a closed mesh; a stitched cloud "
                                                         "takes +z, -z, ±x, ±y or a vector")
-    merged, regs, noted, first = stitch_files(paths, units, outliers, progress)
+    # the scans were taken from the side the gripper approaches: that side's empty space checks each pose
+    up = poses.resolve(None, approach).approach
+    merged, regs, noted, first = stitch_files(paths, units, outliers, progress, up)
     h = hashlib.sha256(np.ascontiguousarray(merged).tobytes()).hexdigest()
     geom = geometry.Geometry(merged, None, "+".join(str(p) for p in paths), h, units=dict(first.units))
     geom.meta["stitch"] = [r.to_dict() for r in regs]
