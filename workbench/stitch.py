@@ -177,6 +177,21 @@ def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ transform[:3, :3].T + transform[:3, 3]
 
 
+def refusal(r: Registration, onto: str) -> str | None:
+    """Why registration `r` (onto the scans named `onto`) is refused, with its numbers and what to do; None when
+    it is kept."""
+    if r.fitness < MIN_FITNESS or r.rmse_mm > MAX_RMSE_MM:
+        return (f"does not register onto {onto}: fitness {r.fitness:.2f} (needs >= {MIN_FITNESS:g}), inlier RMSE "
+                f"{r.rmse_mm:.2f} mm (needs <= {MAX_RMSE_MM:g}); do the scans overlap?")
+    if r.free_space > MAX_FREE_SPACE:
+        return (f"does not register consistently onto {onto}: its best pose (fitness {r.fitness:.2f}, inlier RMSE "
+                f"{r.rmse_mm:.2f} mm) puts {r.free_space:.0%} of the points where the other scans saw empty space "
+                f"above the part (needs <= {MAX_FREE_SPACE:.0%}): the views overlap too little or mostly on a flat "
+                f"face, so the scan slides along it; rescan with more overlap (well over half) or with a feature "
+                f"(an edge, a step) in the overlap")
+    return None
+
+
 def stitch(views: list[tuple[str, np.ndarray]], progress=None, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray,
                                                                                                list[Registration]]:
     """Merge `views` (name, points in mm) into one cloud in the first view's frame; the registrations say how
@@ -192,18 +207,9 @@ def stitch(views: list[tuple[str, np.ndarray]], progress=None, up=(0.0, 0.0, 1.0
         if progress:
             progress(i - 1, len(views) - 1, f"registering {name}")
         r = register(pts, merged, seed=i, up=up, name=name)
-        onto = ", ".join(x.source for x in regs)
-        if r.fitness < MIN_FITNESS or r.rmse_mm > MAX_RMSE_MM:
-            raise GeometryError(name, f"does not register onto {onto}: fitness {r.fitness:.2f} (needs >= "
-                                      f"{MIN_FITNESS:g}), inlier RMSE {r.rmse_mm:.2f} mm (needs <= "
-                                      f"{MAX_RMSE_MM:g}); do the scans overlap?")
-        if r.free_space > MAX_FREE_SPACE:
-            raise GeometryError(name, f"does not register consistently onto {onto}: its best pose (fitness "
-                                      f"{r.fitness:.2f}, inlier RMSE {r.rmse_mm:.2f} mm) puts {r.free_space:.0%} "
-                                      f"of the points where the other scans saw empty space above the part "
-                                      f"(needs <= {MAX_FREE_SPACE:.0%}): the views overlap too little or mostly "
-                                      f"on a flat face, so the scan slides along it; rescan with more overlap "
-                                      f"(well over half) or with a feature (an edge, a step) in the overlap")
+        problem = refusal(r, ", ".join(x.source for x in regs))
+        if problem:
+            raise GeometryError(name, problem)
         regs.append(r)
         merged = np.vstack([merged, apply(r.transform, pts)])
     if progress:

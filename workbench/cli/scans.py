@@ -68,5 +68,6 @@ def predict_stitched(files, g, meths, dp_bar, read, save_merged, as_json, option
     con = console()
     for r in regs[1:]:
         con.print(f"registered {r.source} onto {regs[0].source}: fitness {r.fitness:.2f}, inlier RMSE "
-                  f"{r.rmse_mm:.2f} mm, {r.points} points" + (" (ambiguous)" if r.ambiguous else ""))
+                  f"{r.rmse_mm:.2f} mm, {r.points} points, {r.free_space:.0%} where the others saw empty space"
+                  + (" (ambiguous)" if r.ambiguous else ""))
     print_table(res)

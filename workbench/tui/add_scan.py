@@ -67,8 +67,8 @@ class ScanSet:
         out = [f"{first}: the reference frame"]
         for r in self.registrations[1:]:
             out.append(f"{r.source} registered onto the scans before it: fitness {r.fitness:.2f}, inlier RMSE "
-                       f"{r.rmse_mm:.2f} mm, {r.points} points" + (" (ambiguous: check the merged cloud)"
-                                                                    if r.ambiguous else ""))
+                       f"{r.rmse_mm:.2f} mm, {r.points} points, {r.free_space:.0%} where the others saw empty space"
+                       + (" (ambiguous: check the merged cloud)" if r.ambiguous else ""))
         return out
 
     def notes(self, part_path: str) -> list[str]:
