@@ -48,8 +48,10 @@ def test_the_free_space_share_of_a_view_slid_along_a_flat_face_is_its_raised_par
     share = stitch.free_space_share(_plate_with_a_block(30.0), a)
     assert share == pytest.approx(21 * 21 / (71 * 101), rel=0.1)
     assert share > stitch.MAX_FREE_SPACE
-    # seen from below, each block is a pit under the other's plate: the same share
-    assert stitch.free_space_share(_plate_with_a_block(30.0), a, up=(0, 0, -1)) == pytest.approx(share, rel=0.1)
+    # seen from below, each block is a pit under the other's plate, and only the pit's inside counts: its edge
+    # columns have the plate beside them (a column is judged by the highest point in it and the 8 around it)
+    below = stitch.free_space_share(_plate_with_a_block(30.0), a, up=(0, 0, -1))
+    assert below == pytest.approx(16 * 16 / (71 * 101), rel=0.15)
     # a step lower than the tolerance (noise, a wall's edge) is not free space
     low, slid = a.copy(), _plate_with_a_block(30.0)
     low[:, 2] *= (stitch.FREE_SPACE_TOL_MM - 0.5) / 10

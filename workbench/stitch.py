@@ -10,7 +10,7 @@ down-sampled on a voxel grid so overlaps are not denser than the rest.
 Fitness alone cannot tell a view slid along a flat face from the right pose: sliding a flat top onto itself can
 overlap more than the true pose does. The scans are taken from the side the gripper approaches (`up`), so each
 one saw empty space above its surface; a pose that puts one view's points there (more than FREE_SPACE_TOL_MM
-above the other's highest point in a column it saw) contradicts what the other camera saw. The candidate with
+above the other's highest point in and around a column it saw) contradicts what the other camera saw. The candidate with
 the best fitness among those that keep that free space is taken, and a view none of them fits is refused.
 """
 
@@ -31,8 +31,8 @@ RANSAC_SEEDS = 4
 AMBIGUOUS_FITNESS = 0.02  # another alignment within this fitness of the best...
 AMBIGUOUS_MM = 5.0  # ...but this far away: the views alone cannot tell the two apart
 FREE_SPACE_CELL_MM = 2.0  # columns along `up` on the 1 mm copies: about 4 points of the other view in each
-FREE_SPACE_TOL_MM = 3.0  # above the other view's highest point there by more than noise and a wall's edge
-MAX_FREE_SPACE = 0.05  # share of a view's points in the other's free space: right poses <= 0.021, slid >= 0.097
+FREE_SPACE_TOL_MM = 3.0  # above the other view's highest point near there by more than noise
+MAX_FREE_SPACE = 0.05  # share of a view's points in the other's free space: right poses 0.000, slid >= 0.10
 
 
 @dataclass(frozen=True)
@@ -101,14 +101,16 @@ def _icp(src, tgt, transform, distances, reg):
 
 def _above_share(a: np.ndarray, b: np.ndarray) -> float:
     """Share of `a`'s points, among those in a column (FREE_SPACE_CELL_MM square along z) where `b` has points,
-    that lie more than FREE_SPACE_TOL_MM above b's highest point there: where b's camera saw through to b's
-    surface, so nothing of the part can be (both in a frame whose +z points to the cameras)."""
+    that lie more than FREE_SPACE_TOL_MM above b's highest point in that column and the 8 around it: where b's
+    camera saw through to b's surface, so nothing of the part can be (both in a frame whose +z points to the
+    cameras). The neighbours keep a column cut by a raised face's edge, where b's samples missed the sliver of
+    the face inside it, from counting the other view's points on that sliver."""
     if not len(a) or not len(b):
         return 0.0
     lo = np.minimum(a[:, :2].min(axis=0), b[:, :2].min(axis=0))
-    ka = np.floor((a[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64)
-    kb = np.floor((b[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64)
-    width = int(max(ka[:, 0].max(), kb[:, 0].max())) + 1
+    ka = np.floor((a[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64) + 1
+    kb = np.floor((b[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64) + 1
+    width = int(max(ka[:, 0].max(), kb[:, 0].max())) + 2
     ia, ib = ka[:, 0] + width * ka[:, 1], kb[:, 0] + width * kb[:, 1]
     cols, inv = np.unique(ib, return_inverse=True)
     top = np.full(len(cols), -np.inf)
@@ -117,7 +119,13 @@ def _above_share(a: np.ndarray, b: np.ndarray) -> float:
     seen = cols[at] == ia
     if not seen.any():
         return 0.0
-    return float((a[seen, 2] > top[at[seen]] + FREE_SPACE_TOL_MM).sum() / seen.sum())
+    ia, highest = ia[seen], top[at[seen]]
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            j = ia + dx + width * dy
+            at = np.clip(np.searchsorted(cols, j), 0, len(cols) - 1)
+            highest = np.where(cols[at] == j, np.maximum(highest, top[at]), highest)
+    return float((a[seen, 2] > highest + FREE_SPACE_TOL_MM).sum() / seen.sum())
 
 
 def free_space_share(source: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> float:
