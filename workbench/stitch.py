@@ -112,6 +112,8 @@ def _above_share(a: np.ndarray, b: np.ndarray) -> float:
     kb = np.floor((b[:, :2] - lo) / FREE_SPACE_CELL_MM).astype(np.int64) + 1
     width = int(max(ka[:, 0].max(), kb[:, 0].max())) + 2
     ia, ib = ka[:, 0] + width * ka[:, 1], kb[:, 0] + width * kb[:, 1]
+    order = np.argsort(ia)  # sorted queries: searchsorted walks the columns once instead of jumping about
+    ia, za = ia[order], a[order, 2]
     cols, inv = np.unique(ib, return_inverse=True)
     top = np.full(len(cols), -np.inf)
     np.maximum.at(top, inv, b[:, 2])
@@ -125,7 +127,7 @@ def _above_share(a: np.ndarray, b: np.ndarray) -> float:
             j = ia + dx + width * dy
             at = np.clip(np.searchsorted(cols, j), 0, len(cols) - 1)
             highest = np.where(cols[at] == j, np.maximum(highest, top[at]), highest)
-    return float((a[seen, 2] > highest + FREE_SPACE_TOL_MM).sum() / seen.sum())
+    return float((za[seen] > highest + FREE_SPACE_TOL_MM).sum() / seen.sum())
 
 
 def free_space_share(source: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> float:
