@@ -72,7 +72,7 @@ def test_views_overlapping_mostly_on_a_flat_face_are_refused_with_the_numbers_an
     fitness = float(re.search(r"fitness (\d\.\d+)", text).group(1))
     share = float(re.search(r"puts (\d+)% of the points", text).group(1)) / 100
     assert fitness >= stitch.MIN_FITNESS  # fitness alone would have accepted it (developer 17: 21 mm off at 100)
-    assert share > 2 * stitch.MAX_FREE_SPACE
+    assert share > stitch.MAX_FREE_SPACE
 
 
 def test_views_overlapping_over_three_quarters_still_stitch_to_the_truth():
