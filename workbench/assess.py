@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import os
 import statistics
 import threading
 import time
@@ -21,6 +22,16 @@ from .plugins import get_manager
 _fitted: dict[tuple, dict] = {}
 _fit_locks: dict[tuple, threading.Lock] = {}
 _fit_locks_lock = threading.Lock()
+
+
+def _new_fit_locks() -> None:
+    """In a worker forked while another thread held a fit's lock (workbench.budget): that thread is not there to
+    release it, so the worker starts with its own locks."""
+    global _fit_locks, _fit_locks_lock
+    _fit_locks, _fit_locks_lock = {}, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_new_fit_locks)
 
 
 @dataclass(frozen=True)
@@ -122,6 +133,19 @@ def _once(kind: str, gripper, make: Callable):
 
 # one assessment's raw answers (`raw_answer`): the grids and states they were made from are held with them
 _answers: contextvars.ContextVar[dict | None] = contextvars.ContextVar("workbench_assess_answers", default=None)
+_scopes = __import__("itertools").count()
+
+
+@contextlib.contextmanager
+def shared_in(scope: dict):
+    """Inside: what `sharing` and one assessment's raw answers share, kept in `scope` from call to call (a method
+    pool's worker answers one method of an assessment per call, workbench.budget)."""
+    t1, t2 = _shared.set(scope.setdefault("shared", {})), _answers.set(scope.setdefault("answers", {}))
+    try:
+        yield
+    finally:
+        _answers.reset(t2)
+        _shared.reset(t1)
 
 
 def raw_answer(method, grids, gripper, state, dp_bar=None) -> Prediction:
@@ -262,8 +286,9 @@ def _gated_instead(name: str, dp_bar: float, gripper, get_grid, options: Options
 
 
 def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider=None, progress=None,
-           grid_params: GridParams | None = None, options: Options = Options()) -> dict:
-    """Every method's answer for a part, plus the permeability summary of its default grid."""
+           grid_params: GridParams | None = None, options: Options = Options(), pool=None) -> dict:
+    """Every method's answer for a part, plus the permeability summary of its default grid. With a `pool`
+    (budget.MethodPool) each method answers in its worker under the pool's time and memory budget."""
     t0 = time.perf_counter()
     from .guards import check_part
 
@@ -288,13 +313,17 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
         summary["coverage"] = clouds.coverage_summary(base, gripper.diameter_mm, gripper.porous_diameter_mm)
     found = openings_mod.cached(get_grid(GridParams()), gripper, geom)  # the gate's grid: holes vs margin
     preds = {}
+    scope = f"{os.getpid()}-{next(_scopes)}"  # one assessment: its methods share in a pool's worker too
     token = _answers.set({})  # this part's raw answers, for methods that combine others; gone with the part
     try:
         with sharing():
             for i, m in enumerate(methods):
                 if progress:
                     progress(i, len(methods), f"method {m.name}")
-                preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
+                if pool is not None and training_provider is None:  # the worker shares as this loop does
+                    preds[m.name] = pool.predict(m, geom, gripper, dp_bar, options, grids, scope=scope)[0]
+                else:
+                    preds[m.name] = predict_one(m, geom, gripper, dp_bar, training_provider, get_grid, options)
     finally:
         _answers.reset(token)
     if progress:
@@ -320,8 +349,13 @@ def predict_path(job: dict) -> dict:
                                            body=job.get("body"), tolerance_mm=job.get("tolerance_mm"),
                                            surface=job.get("surface") or "auto", outliers=bool(job.get("outliers")))
         g = gripper_mod.get(job.get("gripper", "default"))
+        pool = None
+        if job.get("budget") is not None:  # (time s, memory GiB): this worker's own warm pool runs the methods
+            from .budget import Budget, shared_pool
+
+            pool = shared_pool(Budget(*job["budget"]))
         res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
-                     options=Options(job.get("gate", True), job.get("conservative", False)))
+                     options=Options(job.get("gate", True), job.get("conservative", False)), pool=pool)
     except WorkbenchError as exc:
         return {"file": path, "error": str(exc)}
     res["predictions"] = {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import threading
 from collections import OrderedDict
 from pathlib import Path
@@ -73,6 +74,15 @@ _memory: "OrderedDict[tuple, object]" = OrderedDict()
 _memory_bytes = 0
 _memory_lock = threading.Lock()
 _build_locks: dict[tuple, threading.Lock] = {}
+
+
+def _new_locks() -> None:
+    """A worker forked while another thread held one of these locks (workbench.budget) starts with its own."""
+    global _memory_lock, _build_locks
+    _memory_lock, _build_locks = threading.Lock(), {}
+
+
+os.register_at_fork(after_in_child=_new_locks)
 
 
 def array_key(*parts) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 
 import pluggy
@@ -14,6 +15,14 @@ CORE_PLUGINS = ("workbench.readers", "workbench.builders")
 
 _lock = threading.Lock()
 _manager: "Manager | None" = None
+
+
+def _new_lock() -> None:
+    global _lock
+    _lock = threading.Lock()  # a worker forked while another thread held it (workbench.budget) starts with its own
+
+
+os.register_at_fork(after_in_child=_new_lock)
 
 
 class Manager:

@@ -41,22 +41,28 @@ from .scans import scan_options
 @click.option("--strict", is_flag=True, help="A units warning (the file is probably in other units) is an error.")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="Write one line per part (recommendation, decision, C, interval, required Δp) to this CSV.")
+@click.option("--time-budget", "time_budget_s", type=click.FloatRange(0), default=None, metavar="SECONDS",
+              help="Cancel a method still working after this long (default: the workspace's budget.time_s, 180; "
+                   "0: none).")
+@click.option("--memory-budget", "memory_budget_gib", type=click.FloatRange(0), default=None, metavar="GIB",
+              help="Cancel a method that asks for more memory than this (default: budget.memory_gib, 4; 0: none).")
 @scan_options
 def predict(files, gripper_name, methods, dp_bar, units, approach, body, tolerance_mm, all_poses, as_json, jobs,
             executor, scheduler, gate, conservative, no_record, report_dir, mass_kg, accel_m_s2, safety, load_case,
-            friction, strict, csv_path, surface, remove_outliers, stitch_scans, save_merged):
+            friction, strict, csv_path, time_budget_s, memory_budget_gib, surface, remove_outliers, stitch_scans,
+            save_merged):
     """Predict C_combined, force and graspability of each FILE with every method.
 
     A folder is a batch: its parts run in parallel and, with --json, one JSON line is printed as each finishes
     (a bad file is reported in its line as `error`; the exit status is 2 if any failed)."""
     from pathlib import Path
 
-    from .. import assess, geometry, gripper as gripper_mod
-    from ..errors import WorkbenchError
-    from ..progress import rich_progress
+    from .. import assess, gripper as gripper_mod
+    from ..budget import Budget, MethodPool
 
     g = gripper_mod.get(gripper_name)
     g.check_dp(dp_bar)
+    budget = Budget.from_settings(time_budget_s, memory_budget_gib)
     meths = assess.instantiate(list(methods) or None)
     options = assess.Options(gate=gate, conservative=conservative)
     load = None
@@ -86,12 +92,31 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
         return
     if batch:
         try:
-            _batch(files, g, list(methods), dp_bar, {**read, "poses": all_poses}, as_json, jobs, executor,
-                   scheduler, options, rec, strict, csv_path, load)
+            job = {**read, "poses": all_poses, "budget": (budget.time_s, budget.memory_gib)}
+            _batch(files, g, list(methods), dp_bar, job, as_json, jobs, executor, scheduler, options, rec, strict,
+                   csv_path, load)
         finally:
             _finish(rec)
         return
     results, failed = [], 0
+    with MethodPool(1, budget) as pool:  # one warm worker for all the files: what it fitted stays fitted
+        failed = _predict_files(files, g, meths, dp_bar, read, as_json, options, rec, strict, load, mass_kg, safety,
+                                pool, results)
+    _finish(rec)
+    if as_json:
+        echo_json(results)
+    if failed:
+        raise SystemExit(2)
+
+
+def _predict_files(files, g, meths, dp_bar, read, as_json, options, rec, strict, load, mass_kg, safety, pool,
+                   results) -> int:
+    """Each file assessed in turn (its methods in `pool`'s worker); returns how many failed."""
+    from .. import assess, geometry
+    from ..errors import WorkbenchError
+    from ..progress import rich_progress
+
+    failed = 0
     for path in files:
         try:
             geom, noted = geometry.load_noting(path, **read)
@@ -99,7 +124,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
                 click.echo(f"workbench: warning: {w}", err=True)
             _refuse_if_strict(noted, strict)
             with rich_progress(f"{path}", enabled=None if not as_json else False) as progress:
-                res = assess.assess(geom, g, meths, dp_bar, progress=progress, options=options)
+                res = assess.assess(geom, g, meths, dp_bar, progress=progress, options=options, pool=pool)
             if noted:
                 res["warnings"] = noted
         except WorkbenchError as exc:
@@ -120,11 +145,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
         if _no_answer(res):
             failed += 1
             click.echo(f"workbench: error: {path}: no method answered (each one's error is in its row)", err=True)
-    _finish(rec)
-    if as_json:
-        echo_json(results)
-    if failed:
-        raise SystemExit(2)
+    return failed
 
 
 def _with_load(res, g, load) -> None:

@@ -1,0 +1,177 @@
+"""A method past its time or memory budget is cancelled for real (its worker process is killed, its memory freed)
+with a clear error; the other methods answer, from a worker started in its place."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench import assess
+from workbench.budget import Budget, MethodPool
+from workbench.geometry import Geometry
+from workbench.gripper import get as get_gripper
+from workbench.methods import Method
+from workbench.hookspecs import hookimpl
+from workbench.plugins import get_manager
+
+
+class Quick(Method):
+    name = "budget-quick"
+    description = "test: C = 0.3 at once"
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        return self.answer(0.3, gripper, dp_bar, {"pid": os.getpid()})
+
+
+class Sleeper(Method):
+    """Works (a heartbeat file grows every 20 ms) far past any test's time budget."""
+
+    name = "budget-sleeper"
+    description = "test: works for a minute"
+    beat: Path | None = None
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        Sleeper.beat.with_suffix(".pid").write_text(str(os.getpid()))
+        for _ in range(3000):
+            with open(Sleeper.beat, "a") as fh:
+                fh.write(".")
+            time.sleep(0.02)
+        return self.answer(0.9, gripper, dp_bar)
+
+
+class Hog(Method):
+    """Asks for 2 GiB, touched (so it would be resident), far past a small memory budget."""
+
+    name = "budget-hog"
+    description = "test: allocates 2 GiB"
+    beat: Path | None = None
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        Hog.beat.with_suffix(".pid").write_text(str(os.getpid()))
+        block = np.ones(2 << 30, np.uint8)
+        return self.answer(float(block[0]) * 0.5, gripper, dp_bar)
+
+
+class _Plugin:
+    @hookimpl
+    def workbench_register_methods(self, register):
+        for m in (Quick, Sleeper, Hog):
+            register(m)
+
+
+@pytest.fixture
+def test_methods(tmp_path):
+    Sleeper.beat = tmp_path / "sleeper.beat"
+    Hog.beat = tmp_path / "hog.beat"
+    plugin = _Plugin()
+    get_manager().register(plugin, name="test-budget")
+    yield
+    get_manager().unregister(plugin)
+
+
+def plate() -> Geometry:
+    import trimesh
+
+    box = trimesh.creation.box((120.0, 120.0, 10.0))
+    return Geometry(np.asarray(box.vertices, float), np.asarray(box.faces), source="plate")
+
+
+def gone(pid: int) -> bool:
+    return not Path(f"/proc/{pid}").exists()
+
+
+def test_a_method_past_the_time_budget_is_killed_and_the_next_answers_from_a_new_worker(test_methods):
+    g = get_gripper("default")
+    geom = plate()
+    with MethodPool(1, Budget(time_s=1.0, memory_gib=None)) as pool:
+        pred, _ = pool.predict(Quick(), geom, g)
+        first_worker = pred.details["pid"]
+        t0 = time.monotonic()
+        pred, _ = pool.predict(Sleeper(), geom, g)
+        waited = time.monotonic() - t0
+        assert pred.error == "cancelled: ran past 1 s (the time budget, budget.time_s)"
+        assert pred.c_combined is None and 1.0 <= waited < 5.0
+        pid = int(Sleeper.beat.with_suffix(".pid").read_text())
+        assert pid == first_worker and gone(pid)  # killed and reaped: its memory is the machine's again
+        size = Sleeper.beat.stat().st_size
+        time.sleep(0.3)
+        assert Sleeper.beat.stat().st_size == size  # its work stopped
+        pred, _ = pool.predict(Quick(), geom, g)
+        assert pred.error is None and pred.c_combined == pytest.approx(0.3)
+        assert pred.details["pid"] != first_worker and pool.replaced == 1
+
+
+def test_a_method_past_the_memory_budget_is_cancelled_and_its_worker_replaced(test_methods):
+    g = get_gripper("default")
+    geom = plate()
+    with MethodPool(1, Budget(time_s=60.0, memory_gib=0.5)) as pool:
+        t0 = time.monotonic()
+        pred, _ = pool.predict(Hog(), geom, g)
+        assert pred.error == "cancelled: over 0.5 GiB (the memory budget, budget.memory_gib)"
+        assert time.monotonic() - t0 < 30  # refused at the allocation, not at the deadline
+        assert gone(int(Hog.beat.with_suffix(".pid").read_text()))
+        pred, used = pool.predict(Quick(), geom, g)
+        assert pred.c_combined == pytest.approx(0.3) and pool.replaced == 1
+        assert used == [Quick().grid_params(g)]  # the grid it answered on, for the caller's picture
+
+
+def test_assess_with_a_pool_answers_every_method_and_cancels_only_the_slow_one(test_methods):
+    g = get_gripper("default")
+    geom = plate()
+    methods = assess.instantiate(["budget-quick", "budget-sleeper", "permeability", "budget-quick"])
+    with MethodPool(1, Budget(time_s=1.0)) as pool:
+        res = assess.assess(geom, g, methods, options=assess.Options(gate=False), pool=pool)
+        inproc = assess.assess(geom, g, assess.instantiate(["permeability"]), options=assess.Options(gate=False))
+    preds = res["predictions"]
+    assert preds["budget-sleeper"].error.startswith("cancelled: ran past 1 s")
+    assert preds["budget-quick"].c_combined == pytest.approx(0.3)
+    assert preds["permeability"].graspable == inproc["predictions"]["permeability"].graspable
+    assert preds["permeability"].details["s_a_permeability"] == inproc["predictions"]["permeability"].details[
+        "s_a_permeability"]
+
+
+def test_cancelled_while_it_waits_stops_the_method(test_methods):
+    import threading
+
+    g = get_gripper("default")
+    stop = threading.Event()
+    with MethodPool(1, Budget(time_s=None)) as pool:
+        threading.Timer(0.5, stop.set).start()
+        assert pool.predict(Sleeper(), plate(), g, cancelled=stop.is_set) is None
+        assert gone(int(Sleeper.beat.with_suffix(".pid").read_text()))
+
+
+def test_the_budget_comes_from_the_workspace_settings_and_flags_override_it(tmp_path, monkeypatch):
+    from workbench.errors import WorkbenchError
+    from workbench.workspace import save_setting
+
+    monkeypatch.setenv("WORKBENCH_HOME", str(tmp_path / "home"))
+    assert Budget.from_settings() == Budget(180.0, 4.0)
+    save_setting("budget.time_s", 30)
+    save_setting("budget.memory_gib", 0)
+    assert Budget.from_settings() == Budget(30.0, None)  # 0: no limit
+    assert Budget.from_settings(time_s=5, memory_gib=2) == Budget(5.0, 2.0)
+    save_setting("budget.time_s", "soon")
+    with pytest.raises(WorkbenchError, match="budget.time_s: 'soon' is not a number"):
+        Budget.from_settings()
+
+
+def test_predict_reports_the_cancelled_method_and_the_others(test_methods, cli, tmp_path):
+    import trimesh
+
+    part = tmp_path / "plate.stl"
+    trimesh.creation.box((120, 120, 10)).export(part)
+    t0 = time.monotonic()
+    r = cli("predict", part, "-m", "budget-sleeper", "-m", "budget-quick", "--time-budget", "1", "--json",
+            "--no-record", "--no-gate")
+    assert time.monotonic() - t0 < 30
+    import json
+
+    assert r.returncode == 0, r.stderr
+    preds = json.loads(r.stdout)[0]["predictions"]
+    assert preds["budget-sleeper"]["error"].startswith("cancelled: ran past 1 s")
+    assert preds["budget-quick"]["c_combined"] == pytest.approx(0.3)
