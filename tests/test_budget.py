@@ -43,6 +43,16 @@ class Sleeper(Method):
         return self.answer(0.9, gripper, dp_bar)
 
 
+class Nap(Method):
+    name = "budget-nap"
+    description = "test: answers after 0.3 s"
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        time.sleep(0.3)
+        Sleeper.beat.with_suffix(".nap").write_text(str(os.getpid()))
+        return self.answer(0.2, gripper, dp_bar)
+
+
 class Hog(Method):
     """Asks for 2 GiB, touched (so it would be resident), far past a small memory budget."""
 
@@ -59,7 +69,7 @@ class Hog(Method):
 class _Plugin:
     @hookimpl
     def workbench_register_methods(self, register):
-        for m in (Quick, Sleeper, Hog):
+        for m in (Quick, Sleeper, Nap, Hog):
             register(m)
 
 
@@ -134,7 +144,7 @@ def test_assess_with_a_pool_answers_every_method_and_cancels_only_the_slow_one(t
         "s_a_permeability"]
 
 
-def test_cancelled_while_it_waits_stops_the_method(test_methods):
+def test_work_a_cancelled_run_left_is_killed_when_new_work_needs_its_worker(test_methods):
     import threading
 
     g = get_gripper("default")
@@ -142,7 +152,22 @@ def test_cancelled_while_it_waits_stops_the_method(test_methods):
     with MethodPool(1, Budget(time_s=None)) as pool:
         threading.Timer(0.5, stop.set).start()
         assert pool.predict(Sleeper(), plate(), g, cancelled=stop.is_set) is None
-        assert gone(int(Sleeper.beat.with_suffix(".pid").read_text()))
+        pid = int(Sleeper.beat.with_suffix(".pid").read_text())
+        assert not gone(pid)  # nothing waits for its place yet: a short answer would keep the worker warm
+        pred, _ = pool.predict(Quick(), plate(), g)  # the new run's method
+        assert pred.c_combined == pytest.approx(0.3) and pred.details["pid"] != pid
+        assert gone(pid) and pool.replaced == 1
+
+
+def test_a_cancelled_call_that_soon_finishes_keeps_its_warm_worker(test_methods):
+    g = get_gripper("default")
+    with MethodPool(1, Budget(time_s=None)) as pool:
+        pid = pool.predict(Quick(), plate(), g)[0].details["pid"]
+        t0 = time.monotonic()
+        assert pool.predict(Nap(), plate(), g, cancelled=lambda: time.monotonic() - t0 > 0.1) is None
+        pred, _ = pool.predict(Quick(), plate(), g)  # waits for the nap, in the same worker
+        assert pred.details["pid"] == pid and pool.replaced == 0
+        assert Sleeper.beat.with_suffix(".nap").read_text() == str(pid)  # the nap did finish there
 
 
 def test_the_budget_comes_from_the_workspace_settings_and_flags_override_it(tmp_path, monkeypatch):

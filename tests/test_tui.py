@@ -176,12 +176,45 @@ class Gate(Method):
 
     name = "tui-gate"
     description = "test: waits for a gate, then C = 0.25"
-    gate = threading.Event()
+    gate = None  # a FileGate (below): set by the test, seen by the method in its worker process
 
     def predict(self, grid, gripper, state, dp_bar=None):
         assert Gate.gate.wait(20)
         mask = ~np.isnan(grid.height_mm)
         return self.answer(0.25, gripper, dp_bar, {"mask_contact": mask, "mask_other": np.zeros((2, 2), bool)})
+
+
+class FileGate:
+    """An event the method's worker process sees (methods answer in forked workers, workbench.budget): a file that
+    exists while it is set. Unlike multiprocessing's Event, setting it never waits for a waiter the budget killed."""
+
+    def __init__(self):
+        import tempfile
+        from pathlib import Path
+
+        self.path = Path(tempfile.mkdtemp(prefix="tui-gate-")) / "open"
+
+    def set(self):
+        self.path.touch()
+
+    def clear(self):
+        self.path.unlink(missing_ok=True)
+
+    def is_set(self) -> bool:
+        return self.path.exists()
+
+    def wait(self, timeout: float) -> bool:
+        import time
+
+        end = time.monotonic() + timeout
+        while not self.path.exists():
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.01)
+        return True
+
+
+Gate.gate = FileGate()
 
 
 class _GatePlugin:

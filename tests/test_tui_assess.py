@@ -181,23 +181,26 @@ async def test_check_boxes_read_on_and_off_without_colour(shapes_dir, no_trainin
         await wait_until(pilot, lambda: line_at(app, layers).strip().startswith("▐ ▌ Height"), what="layer off")
 
 
-async def test_a_method_past_its_time_budget_is_given_up_and_the_others_finish(shapes_dir, gate_method,
-                                                                                no_training, monkeypatch):
+async def test_a_method_past_its_time_budget_is_cancelled_and_the_others_finish(shapes_dir, gate_method,
+                                                                                no_training, fresh_home):
     from textual.widgets import DataTable
 
-    from workbench.tui.assess import AssessScreen
+    from workbench.workspace import save_setting
 
-    monkeypatch.setattr(AssessScreen, "METHOD_BUDGET_S", 1.5)
-    app = WorkbenchApp(file=str(shapes_dir / "plate.stl"))
+    save_setting("budget.time_s", 3)  # the workspace's budget (the default is 180 s)
+    app = WorkbenchApp(file=str(shapes_dir / "square60.stl"))
     async with app.run_test(size=SIZE) as pilot:
-        screen = await assessed(pilot, app, "every row, the slow one given up")
+        screen = await assessed(pilot, app, "every row, the slow one cancelled")
         table = screen.query_one("#methods", DataTable)
         assert cell_text(table, Gate.name, "grasp") == "error"
-        assert "time budget" in screen._predictions[Gate.name].error
-        assert cell_text(table, "permeability", "grasp") == "yes"
-        Gate.gate.set()  # its late answer changes nothing
-        await wait_until(pilot, lambda: not busy(screen, "assess"), what="the late answer")
-        await settle(pilot)  # and handled
+        assert screen._predictions[Gate.name].error.startswith("cancelled: ran past 3 s")
+        others = [p for n, p in screen._predictions.items() if n != Gate.name]
+        assert len(others) >= 7 and not any((p.error or "").startswith("cancelled") for p in others)
+        assert cell_text(table, "permeability", "grasp") == "no"  # its answer (the square is too small), in time
+        assert screen._pool.replaced == 1  # its worker killed, not left running
+        Gate.gate.set()  # nothing is left to answer late
+        await wait_until(pilot, lambda: not busy(screen, "assess"), what="the run's workers")
+        await settle(pilot)
         assert cell_text(table, Gate.name, "grasp") == "error"
 
 

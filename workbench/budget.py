@@ -33,6 +33,9 @@ DEFAULT_MEMORY_GIB = 4.0
 TIME_KEY = "budget.time_s"
 MEMORY_KEY = "budget.memory_gib"
 POLL_S = 0.05  # how often a waiting caller looks at its deadline and whether it was cancelled
+# new work waits this long for a worker still finishing a cancelled run's call before that worker is killed: a
+# warm answer (well under a second) keeps its worker and what it fitted, a long one stops
+ABANDONED_GRACE_S = 1.0
 PARTS_KEPT = 2  # parts (geometry and grids) a worker keeps: the one on screen and the one before
 GIB = 1 << 30
 
@@ -189,6 +192,8 @@ class _Worker:
         self.process.start()
         child.close()
         self.parts: OrderedDict = OrderedDict()  # the part keys it holds, as the worker keeps them
+        self.abandoned = False  # its caller was cancelled: the answer nobody waits for is let finish, unless
+        self.wanted = False  # a caller needs its place (then it is killed)
 
     def knows(self, key) -> bool:
         return key in self.parts
@@ -232,6 +237,7 @@ class MethodPool:
             return [w.process.pid for w in [*self._idle, *self._busy]]
 
     def _acquire(self, cancelled) -> _Worker | None:
+        since = time.monotonic()
         with self._cond:
             while True:
                 if self._closed:
@@ -245,6 +251,10 @@ class MethodPool:
                 if self._started < self.workers:
                     self._started += 1
                     break
+                if time.monotonic() - since > ABANDONED_GRACE_S:  # a cancelled run's work holds up new work
+                    for w in self._busy:
+                        if w.abandoned:
+                            w.wanted = True
                 self._cond.wait(POLL_S * 4)
         try:
             w = _Worker(self._ctx)
@@ -318,11 +328,32 @@ class MethodPool:
                 self._release(w, True)
                 return reply[1], reply[2]
             if cancelled():
-                self._release(w, False)
+                # a new run (another Δp, the gate box) need not lose this warm worker: it finishes in the
+                # background and is killed only if new work waits for its place, or at the deadline
+                w.abandoned = True
+                threading.Thread(target=self._drain, args=(w, t0), name="workbench-drain", daemon=True).start()
                 return None
             if b.time_s is not None and time.monotonic() - t0 > b.time_s:
                 self._release(w, False)
                 return _cancelled(method.name, dp, b.time_text(), time.monotonic() - t0), []
+
+    def _drain(self, w: _Worker, t0: float) -> None:
+        """Wait for an abandoned call's answer (thrown away) and give the worker back; kill it when its place is
+        wanted, past the deadline, or once the pool closes."""
+        b = self.budget
+        while True:
+            if w.conn.poll(POLL_S):
+                try:
+                    reply = w.conn.recv()
+                except (EOFError, OSError):
+                    self._release(w, False)
+                    return
+                w.abandoned = w.wanted = False
+                self._release(w, reply[0] == "ok")
+                return
+            if w.wanted or self._closed or (b.time_s is not None and time.monotonic() - t0 > b.time_s):
+                self._release(w, False)
+                return
 
     def close(self) -> None:
         with self._cond:

@@ -2,9 +2,10 @@
 the one recommendation (its decision, C, interval, force, the Δp the mass needs and why), the part's warnings naming
 the control that fixes them, and where the gripper does better than at the centre (the placement map).
 
-The grids a run builds are shared between the methods of the run (one lock per grid parameters, so two methods
-wanting the same grid build it once) and kept while the part stays the same, so a new Δp or gripper answers from
-memory and a part seen before answers from the on-disk grid cache.
+Each method answers in a worker process of the screen's warm pool (workbench.budget) under the workspace's time
+and memory budget: one past either is killed and its row says so, the others go on; a new run stops the methods
+of the old one. A worker keeps the grids of the part and what it fitted, so a new Δp or gripper answers from its
+memory and a part seen before answers from the on-disk grid cache; the screen keeps the grids it shows.
 """
 
 from __future__ import annotations
@@ -77,6 +78,11 @@ class GridStore:
         self._locks: dict = {}
         self._guard = threading.Lock()
 
+    def ready(self) -> dict:
+        """The grids built so far (what a worker is sent with the part, so it builds none of them again)."""
+        with self._guard:
+            return {k: v for k, v in self._grids.items()}
+
     def get(self, params):
         from .. import cache
 
@@ -107,10 +113,11 @@ class GridView:
 
 
 class PartLoaded(Message):
-    def __init__(self, run: int, store: GridStore, methods: list, gripper, dp_bar: float, warnings: list[str]):
+    def __init__(self, run: int, store: GridStore, methods: list, gripper, dp_bar: float, warnings: list[str],
+                 pool=None):
         super().__init__()
         self.run, self.store, self.methods, self.gripper, self.dp_bar = run, store, methods, gripper, dp_bar
-        self.warnings = warnings
+        self.warnings, self.pool = warnings, pool
 
 
 class PartFailed(Message):
@@ -134,8 +141,8 @@ class MethodDone(Message):
 class AssessScreen(WorkbenchScreen):
     MODE = "assess"
     CSS_PATH = "assess.tcss"
-    # a method still running after this long is stopped waiting for: its row says so and the run ends without it
-    METHOD_BUDGET_S = 180.0
+    # worker processes the methods share: a slow method holds one, the others go on in the rest
+    POOL_WORKERS = max(2, min(4, os.cpu_count() or 2))
     # short footer descriptions (80 columns hold them all); help shows the tooltip
     BINDINGS = [
         Binding("ctrl+o", "browse", "Open", tooltip="Open file", id="assess.open"),
@@ -182,6 +189,7 @@ class AssessScreen(WorkbenchScreen):
         self._store_noted: list[str] = []
         self._place_command = ""
         self._run_args = None
+        self._pool = None  # workbench.budget.MethodPool, started with the first run
         # (widget, table cursor row) where a run put the focus; the Part path gets it back when the run ends
         # unless the operator has moved on since
         self._focus_parked = None
@@ -355,6 +363,21 @@ class AssessScreen(WorkbenchScreen):
         safety = parse_float(self.query_one("#safety", Input).value or "1", "safety factor", 0.0)
         return mass, safety
 
+    def on_unmount(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+
+    def _method_pool(self):
+        """The warm pool under the workspace's budget as it is now (a changed budget starts a new pool)."""
+        from ..budget import Budget, MethodPool
+
+        budget = Budget.from_settings()
+        if self._pool is None or self._pool.budget != budget:
+            old, self._pool = self._pool, MethodPool(self.POOL_WORKERS, budget)
+            if old is not None:
+                old.close()
+        return self._pool
+
     def action_run(self) -> None:
         from ..errors import WorkbenchError
         from ..gripper import get
@@ -369,6 +392,7 @@ class AssessScreen(WorkbenchScreen):
             g = get(name)
             dp_bar = parse_float(self.query_one("#dp", Input).value, "Δp", 0.0, g.dp_max_bar)
             self._mass()
+            pool = self._method_pool()
         except (WorkbenchError, ValueError) as exc:
             self._problem(str(exc))
             return
@@ -388,7 +412,7 @@ class AssessScreen(WorkbenchScreen):
         self._gripper = g
         self._detail(Text(f"loading {path} …", style="dim"))
         self._options = self._verdict_options()
-        self._load(self._run_id, path, None if units == FILE_UNITS else units, approach, g, dp_bar)
+        self._load(self._run_id, path, None if units == FILE_UNITS else units, approach, g, dp_bar, pool)
         if isinstance(self.focused, Input):
             self._park_focus()
         else:
@@ -472,7 +496,7 @@ class AssessScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ workers
     @thread_worker("assess", ask_before_quit=False)
-    def _load(self, run: int, path: str, units: str, approach: str, g, dp_bar: float) -> None:
+    def _load(self, run: int, path: str, units: str, approach: str, g, dp_bar: float, pool) -> None:
         from .. import assess, geometry
         from ..guards import check_part
         from ..grid import GridParams
@@ -498,7 +522,7 @@ class AssessScreen(WorkbenchScreen):
             self._training_ready.clear()
         # the methods with a stored calibration answer now (the first verdict needs no dataset); the ones to be
         # fitted wait in `_predict` for the first-use build, whose progress shows meanwhile
-        self.post_message(PartLoaded(run, store, methods, g, dp_bar, list(noted)))
+        self.post_message(PartLoaded(run, store, methods, g, dp_bar, list(noted), pool))
         if first_use:
             try:
                 self._first_use_dataset()
@@ -526,20 +550,23 @@ class AssessScreen(WorkbenchScreen):
             box.update(Text(f"mapping placement {message.done}/{message.total} …", style="dim"))
 
     @thread_worker("assess", ask_before_quit=False)
-    def _predict(self, run: int, method, store: GridStore, g, dp_bar: float) -> None:
+    def _predict(self, run: int, method, store: GridStore, g, dp_bar: float, pool) -> None:
         from textual.worker import get_current_worker
-
-        from .. import assess
 
         worker = get_current_worker()
         if method.needs_training and method.stored_state(g) is None:
             self._training_ready.wait()
+        # in a worker process under the budget (predict_one there turns any failure into this method's error and
+        # times everything, a first fit included); a new run cancels this one and so kills its worker
+        answer = pool.predict(method, store.geom, g, dp_bar, self._options, store.ready(),
+                              cancelled=lambda: worker.is_cancelled)
+        if answer is None or worker.is_cancelled:
+            return
+        pred, used = answer
         view = GridView(store)
-        # predict_one turns any failure into this method's error and times everything, a first fit included
-        kwargs = {"options": self._options} if self._options is not None else {}
-        pred = assess.predict_one(method, store.geom, g, dp_bar, get_grid=view, **kwargs)
-        if not worker.is_cancelled:
-            self.post_message(MethodDone(run, method.name, pred, view.first()))
+        for params in used:  # the grids it answered on, from the disk cache its worker filled, for the picture
+            view(params)
+        self.post_message(MethodDone(run, method.name, pred, view.first()))
 
     @thread_worker("place", ask_before_quit=False)
     def _place(self, run: int, method, store: GridStore, g, dp_bar: float, step_mm: float) -> None:
@@ -596,31 +623,22 @@ class AssessScreen(WorkbenchScreen):
             self._run_ended()
         self._started = time.monotonic()
         for m in message.methods:
-            self._predict(message.run, m, message.store, message.gripper, message.dp_bar)
+            self._predict(message.run, m, message.store, message.gripper, message.dp_bar, message.pool)
 
     def _tick_pending(self) -> None:
-        """The time column of a method still running counts up, so a slow one is seen to be working; past the
-        budget it is given up on (its row says so) and the others' run ends without it."""
+        """The time column of a method still running counts up, so a slow one is seen to be working (past the
+        budget its worker cancels it)."""
         pending = [n for n in self._order if n not in self._predictions]
         if not pending:
             return
         table = self.query_one("#methods", DataTable)
         elapsed_s = time.monotonic() - self._started
         for name in pending:
-            if elapsed_s > self.METHOD_BUDGET_S:
-                from ..methods import Prediction
-
-                dp = self._run_args[2]
-                self.post_message(MethodDone(self._run_id, name, Prediction(
-                    name, None, dp, None, None, error=f"stopped waiting after {self.METHOD_BUDGET_S:.0f} s "
-                                                      f"(the time budget); the other methods are not held up"),
-                    None))
-            else:
-                table.update_cell(name, "secs", f"{elapsed_s:.0f}s…", update_width=True)
+            table.update_cell(name, "secs", f"{elapsed_s:.0f}s…", update_width=True)
 
     def on_method_done(self, message: MethodDone) -> None:
         if message.run != self._run_id or message.name in self._predictions:
-            return  # a run since replaced, or a method already given up on
+            return  # a run since replaced
         p, g = message.prediction, self._gripper
         self._predictions[message.name] = p
         self._grids[message.name] = message.grid
