@@ -189,7 +189,15 @@ class _Worker:
         self.conn, child = mp.Pipe()
         self.process = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
                                    name="workbench-method")
-        self.process.start()
+        import gc
+
+        # a forked worker's garbage collector would walk, and so copy page by page, the whole heap it shares with
+        # the parent: frozen, the shared objects are left alone there (the parent thaws its own at once)
+        gc.freeze()
+        try:
+            self.process.start()
+        finally:
+            gc.unfreeze()
         child.close()
         self.parts: OrderedDict = OrderedDict()  # the part keys it holds, as the worker keeps them
         self.abandoned = False  # its caller was cancelled: the answer nobody waits for is let finish, unless
