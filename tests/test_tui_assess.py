@@ -235,3 +235,28 @@ async def test_the_part_field_is_one_key_away(shapes_dir, no_training):
         assert app.focused is screen.query_one("#path")
         await pilot.press("x")  # the whole path was selected: typing replaces it
         assert screen.query_one("#path").value == "x"
+
+
+async def test_the_report_uses_the_placement_map_assess_made_and_recomputes_none(pocket, no_training, acs_validated,
+                                                                                monkeypatch):
+    """F7 writes the map on screen into the report (a map with cushion on a 200 mm plate took 198 s to remake)."""
+    from workbench import placement, report
+
+    app = WorkbenchApp(file=str(pocket))
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await assessed(pilot, app)
+        await wait_until(pilot, lambda: screen._placement is not None, timeout=120, what="the placement map")
+        pm = screen._placement[0]
+        remade, written = [], []
+        real_place, real_context = placement.place, report.context
+        monkeypatch.setattr(placement, "place", lambda *a, **k: remade.append(1) or real_place(*a, **k))
+        monkeypatch.setattr(report, "context", lambda *a, **k: written.append(real_context(*a, **k)) or written[-1])
+        screen.query_one("#methods").focus()
+        await pilot.press("f7")
+        await wait_until(pilot, lambda: any("report written to" in t for t in toasts(app)), timeout=60,
+                         what="the report")
+        assert remade == []
+        place = written[0]["placement"]
+        best = pm.best()
+        assert place["best"] == best and place["method"] == pm.method == "acs"
+        assert place["n_positions"] == pm.force_n.size and place["step_mm"] == pytest.approx(pm.x_mm[1] - pm.x_mm[0])

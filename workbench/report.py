@@ -238,9 +238,12 @@ def report_name(file: str, taken: set) -> str:
 
 
 def placement_for(geom, gripper, method_name: str = "acs", step_mm: float = 10.0, dp_bar=None, options=None,
-                  progress=None):
+                  progress=None, existing=None):
     """The placement map of a part larger than the gripper (None for a smaller one, or when the method cannot
-    place: it is missing, or it combines other methods' grids)."""
+    place: it is missing, or it combines other methods' grids). `existing`, a map already made of this part (the
+    Assess screen's), is the answer as it is: a map can take minutes (cushion on a 200 mm plate: 198 s)."""
+    if existing is not None:
+        return existing
     from . import assess, cache, placement
     from .errors import WorkbenchError
     from .grid import GridParams

@@ -706,17 +706,18 @@ class AssessScreen(WorkbenchScreen):
             return
         recorded = getattr(self, "_recorded", None)
         aid = recorded[1] if recorded and recorded[0] == self._run_id else None
-        self._write_report(self._result(), self._gripper, self._store, aid)
+        mapped = self._placement[0] if self._placement is not None else None  # the map on screen, as it is
+        self._write_report(self._result(), self._gripper, self._store, aid, mapped)
 
     @thread_worker("report", ask_before_quit=False)
-    def _write_report(self, result: dict, g, store: GridStore, aid) -> None:
+    def _write_report(self, result: dict, g, store: GridStore, aid, mapped=None) -> None:
         from .. import report
         from ..grid import GridParams
 
         try:
+            pm = report.placement_for(store.geom, g, options=self._options, existing=mapped)
             path = report.write_report(result, g, report.default_path(result["file"], aid), grid=store.get(GridParams()),
-                                       placement=report.placement_for(store.geom, g, options=self._options),
-                                       assessment_id=aid)
+                                       placement=pm, assessment_id=aid)
             self.app.call_from_thread(self.notify, f"report written to {path}", title="report", timeout=15)
         except Exception as exc:  # noqa: BLE001
             self.app.call_from_thread(self.notify, f"report not written: {error_text(exc)}", severity="error",
