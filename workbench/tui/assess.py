@@ -559,7 +559,7 @@ class AssessScreen(WorkbenchScreen):
         # in a worker process under the budget (predict_one there turns any failure into this method's error and
         # times everything, a first fit included); a new run cancels this one and so kills its worker
         answer = pool.predict(method, store.geom, g, dp_bar, self._options, store.ready(),
-                              cancelled=lambda: worker.is_cancelled)
+                              cancelled=lambda: worker.is_cancelled, scope=f"tui-{id(self)}-{run}")
         if answer is None or worker.is_cancelled:
             return
         pred, used = answer
