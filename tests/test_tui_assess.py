@@ -260,3 +260,32 @@ async def test_the_report_uses_the_placement_map_assess_made_and_recomputes_none
         best = pm.best()
         assert place["best"] == best and place["method"] == pm.method == "acs"
         assert place["n_positions"] == pm.force_n.size and place["step_mm"] == pytest.approx(pm.x_mm[1] - pm.x_mm[0])
+
+
+async def test_m_while_the_placement_map_is_being_made_says_so(pocket, no_training, acs_validated, monkeypatch):
+    """Tried at 80 × 24 on a 500 × 300 mm plate (cushion maps it for minutes): `m` said "No placement map yet
+    (p maps it)" while the map was being made."""
+    import threading
+
+    from workbench import placement
+
+    release = threading.Event()
+    real = placement.place
+
+    def slow_place(*args, **kwargs):
+        release.wait(30)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(placement, "place", slow_place)
+    app = WorkbenchApp(file=str(pocket))
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await assessed(pilot, app)
+        await wait_until(pilot, lambda: "mapping placement" in plain(screen.query_one("#placement")),
+                         what="the map under way")
+        screen.query_one("#methods").focus()
+        await pilot.press("m")
+        assert "still being made" in plain(screen.query_one("#detail"))
+        release.set()
+        await wait_until(pilot, lambda: screen._placement is not None, timeout=120, what="the placement map")
+        await pilot.press("m")
+        assert "placement map (acs" in plain(screen.query_one("#detail"))

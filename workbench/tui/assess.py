@@ -342,7 +342,9 @@ class AssessScreen(WorkbenchScreen):
     def action_map(self) -> None:
         """The picture shows the placement map (force at each gripper centre) or the part under the gripper."""
         if self._placement is None:
-            self._detail(Text("No placement map yet for this part (p maps it).", style="yellow"))
+            mapping = any(w.group == "place" and not (w.is_finished or w.is_cancelled) for w in self.workers)
+            self._detail(Text("The placement map is still being made (its progress is on the line above)."
+                              if mapping else "No placement map yet for this part (p maps it).", style="yellow"))
             return
         self._map_on = not self._map_on
         if self._map_on:
