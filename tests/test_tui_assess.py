@@ -221,7 +221,7 @@ async def test_placement_shows_the_best_position_and_its_map_with_axes(pocket, n
         screen.query_one("#methods").focus()
         await pilot.press("m")
         legend = plain(screen.query_one("#legend"))
-        assert f"x {pm.x_mm[0]:.0f}…{pm.x_mm[-1]:.0f} mm →" in legend and f"1 cell = {PLACE_STEP_MM:g} mm" in legend
+        assert f"x {pm.x_mm[0]:.0f}…{pm.x_mm[-1]:.0f} mm →" in legend and f"cell {PLACE_STEP_MM:g} mm" in legend
         assert f"workbench place {pocket.name} -m acs" in plain(screen.query_one("#detail"))
         assert screen.query_one("#picture").rgb.shape[:2] == pm.force_n.shape
 
@@ -289,3 +289,20 @@ async def test_m_while_the_placement_map_is_being_made_says_so(pocket, no_traini
         await wait_until(pilot, lambda: screen._placement is not None, timeout=120, what="the placement map")
         await pilot.press("m")
         assert "placement map (acs" in plain(screen.query_one("#detail"))
+
+
+async def test_the_placement_maps_legend_fits_on_an_80_by_24_screen(pocket, no_training, acs_validated):
+    """Tried at 80 × 24: with the map on, its legend (axes, scale) sat under the layer list, off the screen."""
+    app = WorkbenchApp(file=str(pocket))
+    async with app.run_test(size=SIZE) as pilot:
+        screen = await assessed(pilot, app)
+        await wait_until(pilot, lambda: screen._placement is not None, timeout=120, what="the placement map")
+        screen.query_one("#methods").focus()
+        await pilot.press("m")
+        await pilot.pause()
+        legend = screen.query_one("#legend")
+        n_lines = len(plain(legend).splitlines())
+        assert n_lines == 5 and legend.region.height >= n_lines  # every line of it shown
+        assert legend.region.bottom <= SIZE[1] - 1  # above the footer
+        await pilot.press("m")  # back to the part: its layers again
+        assert screen.query_one("#layers").display

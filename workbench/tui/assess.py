@@ -347,6 +347,11 @@ class AssessScreen(WorkbenchScreen):
                               if mapping else "No placement map yet for this part (p maps it).", style="yellow"))
             return
         self._map_on = not self._map_on
+        # the map's legend (its axes and scale) takes the layer list's place: at 24 rows both do not fit
+        layers = self.query_one("#layers")
+        layers.display = not self._map_on
+        if self._map_on and self.focused is layers:
+            self.query_one("#methods").focus()
         if self._map_on:
             self._draw_map()
         elif self._shown_method:
@@ -477,6 +482,7 @@ class AssessScreen(WorkbenchScreen):
         self._predictions, self._grids, self._order, self._methods = {}, {}, [], {}
         self._shown_method, self._shown, self._rec = None, None, None
         self._placement, self._map_on = None, False
+        self.query_one("#layers").display = True
         self.query_one("#picture", GridPicture).show(None, "no part")
         self.query_one("#legend", Legend).show([])
         self.query_one("#rec", Static).update("")
@@ -986,11 +992,11 @@ def _map_legend(pm, method: str, step_mm: float) -> list[tuple[str, tuple]]:
     from ..render import _VIRIDIS
 
     hi = float(np.nanmax(pm.force_n)) if np.isfinite(pm.force_n).any() else 0.0
-    return [(f"map: {method}, F at each centre", None), ("0 N", tuple(_VIRIDIS[0].astype(int))),
-            (f"{hi:.0f} N", tuple(_VIRIDIS[-1].astype(int))), ("best position", (255, 255, 255)),
-            ("no prediction", (40, 40, 40)),
+    # five lines: what the picture has of the screen's 24 rows (the method is named on the detail line)
+    return [("0 N (F at each centre)", tuple(_VIRIDIS[0].astype(int))),
+            (f"{hi:.0f} N", tuple(_VIRIDIS[-1].astype(int))), ("best; dark grey: none", (255, 255, 255)),
             (f"x {pm.x_mm[0]:.0f}…{pm.x_mm[-1]:.0f} mm →", None),
-            (f"y {pm.y_mm[0]:.0f}…{pm.y_mm[-1]:.0f} mm ↑", None), (f"1 cell = {step_mm:g} mm", None)]
+            (f"y {pm.y_mm[0]:.0f}…{pm.y_mm[-1]:.0f} mm ↑ · cell {step_mm:g} mm", None)]
 
 
 class _InThread:
