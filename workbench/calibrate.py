@@ -67,6 +67,12 @@ def calibrate(method_name: str, gripper, dataset: str | None = None, progress=No
     fitted = method.fit(train, gripper, progress=progress)
     report = copy.deepcopy(fitted.get("report", {})) if isinstance(fitted, dict) else {}
     state = copy.deepcopy(method.storable(fitted))
+    if isinstance(state, dict):  # what `refit.new_results` knows the last fit by, whatever the method stores
+        import datetime as _dt
+
+        state.setdefault("n_objects", len(train))
+        state.setdefault("training_fingerprint", train.fingerprint())
+        state.setdefault("calibrated_at", _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat())
     return CalibrationResult(method.name, gripper.name, state, report, len(train), train.names,
                              dataset or getattr(objects, "name", ""), time.perf_counter() - t0)
 
@@ -209,8 +215,13 @@ def accept_all(results: list[RefitResult], gripper):
     """Store every refitted calibration and interval in the gripper at once; returns the path."""
     if isinstance(gripper, str):
         gripper = gripper_mod.get(gripper)
+    apply_all(results, gripper)
+    return gripper_mod.save(gripper)
+
+
+def apply_all(results: list[RefitResult], gripper) -> None:
+    """Every refitted calibration and interval into the gripper in memory (written by the caller)."""
     for r in results:
         gripper.methods = {**gripper.methods, r.calibration.method: copy.deepcopy(r.calibration.state)}
         if r.interval is not None:
             gripper.intervals = {**gripper.intervals, r.calibration.method: copy.deepcopy(r.interval)}
-    return gripper_mod.save(gripper)

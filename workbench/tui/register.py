@@ -524,6 +524,9 @@ class RegisterScreen(WorkbenchScreen):
         self.attempts = [a for a in self.attempts if not any(a is b for b in attempts)]
         self.notify(f"{len(attempts)} attempts of {obj[1]} with {grip} saved")
         self._load_history()
+        from .refit_dialog import offer_refit  # "N new results since the last fit — refit?"
+
+        offer_refit(self.app, grip)
 
     # ------------------------------------------------------------------ table, fit and plot
     def _refresh(self) -> None:
