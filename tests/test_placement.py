@@ -217,3 +217,42 @@ def test_cli_place_in_a_pipe_prints_the_numbers_not_the_picture(cli, shapes_dir)
     r = cli("place", shapes_dir / "plate.stl", "--step", "20")
     assert r.returncode == 0, r.stderr
     assert "▀" not in r.stdout and "best position" in r.stdout
+
+
+# ----------------------------------------------------------------------------- the load at the best position
+def test_at_position_judges_one_centre_as_the_map_did():
+    g = gripper.get("default")
+    grid = half_and_half()
+    m = Smoothness()
+    pm = placement.place(grid, m, g, None, step_mm=20.0)
+    best = pm.best()
+    p = placement.at_position(grid, m, g, None, best["x_mm"], best["y_mm"])
+    assert p.c_combined == pytest.approx(best["c_combined"]) and p.graspable == best["graspable"]
+    holed = plate_with_hole()
+    p = placement.at_position(holed, Constant(), g, None, 0.0, 0.0)  # over the hole: the gate closes
+    assert p.c_combined == 0 and not p.graspable and p.decision == "reject"
+
+
+def test_cli_place_mass_gives_the_dp_at_the_best_position_and_refuses_above_dp_max(cli, shapes_dir):
+    import json
+
+    g = gripper.get("default")
+    r = cli("place", shapes_dir / "plate.stl", "--step", "20", "--mass", "2", "--accel", "5", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    best, load = out["best"], out["load"]
+    force = 2 * (9.81 + 5) * 2  # F = m (g + a) S, S = 2 by default
+    assert load["force_required_n"] == pytest.approx(force) and best["load"]["holds"]
+    low, c = best["interval"][0], best["c_combined"]
+    assert low < c and best["decision"] in ("grasp", "test", "reject")
+    assert best["load"]["dp_required_bar"] == pytest.approx(force / (low * 0.1 * g.a_tmax_mm2))
+    assert best["load"]["dp_required_point_bar"] == pytest.approx(force / (c * 0.1 * g.a_tmax_mm2))
+    assert out["min_dp_bar"] == pytest.approx(best["load"]["dp_required_point_bar"])
+    heavy = json.loads(cli("place", shapes_dir / "plate.stl", "--step", "20", "--mass", "60", "--json").stdout)
+    assert not heavy["best"]["load"]["holds"] and heavy["best"]["load"]["reason"].startswith("refused")
+    table = cli("place", shapes_dir / "plate.stl", "--step", "20", "--mass", "60", "--safety", "1.2",
+                "--load-case", "horizontal", "--friction", "0.5")
+    assert table.returncode == 0 and "holding force" in table.stdout and "best position: refused" in table.stdout
+    assert "safety factor 1.2 is below 1.5" in table.stderr
+    bad = cli("place", shapes_dir / "plate.stl", "--mass", "2", "--load-case", "horizontal")
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--friction" in bad.stderr

@@ -159,13 +159,10 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
     porous = np.full(len(centres), np.nan)
     holes = np.zeros(len(centres))  # the holes' share of the porous area at each position (the gate's 2nd rule)
     if options.gate:
-        from . import leak, openings
+        from . import leak
 
-        judged = grid if gate_grid is None else gate_grid
-        porous[todo] = porous_permeability(judged, gripper.porous_diameter_mm, centres[todo])
-        holes[todo] = porous_permeability(openings.holes_grid(judged), gripper.porous_diameter_mm, centres[todo],
-                                          beyond_open=False)
-        found = {int(i): openings.at_position(holes[i], gripper, judged.d_grid_mm) for i in todo}
+        porous[todo], holes[todo], at = _gate_inputs(grid if gate_grid is None else gate_grid, gripper, centres[todo])
+        found = dict(zip(todo.tolist(), at))
     c = np.full(len(centres), np.nan)
     graspable = np.zeros(len(centres), bool)
     gated = np.zeros(len(centres), bool)
@@ -217,6 +214,33 @@ def place(grid: HeightGrid, method, gripper, state, step_mm: float = 5.0, dp_bar
     f = c * dp * forces.N_PER_MM2_PER_BAR * gripper.a_tmax_mm2  # Eq. 1 (0 where gated)
     return PlacementMap(xs, ys, c, f, dp, method.name, time.perf_counter() - t0, graspable.reshape(X.shape),
                         gated.reshape(X.shape), porous.reshape(X.shape) if options.gate else None)
+
+
+def _gate_inputs(judged: HeightGrid, gripper, centres) -> tuple[np.ndarray, np.ndarray, list]:
+    """At each centre: S_a_permeability of the porous area, the holes' share of it, and the openings the gate
+    reads (openings.at_position)."""
+    from . import openings
+
+    porous = porous_permeability(judged, gripper.porous_diameter_mm, centres)
+    holes = porous_permeability(openings.holes_grid(judged), gripper.porous_diameter_mm, centres, beyond_open=False)
+    return porous, holes, [openings.at_position(h, gripper, judged.d_grid_mm) for h in holes]
+
+
+def at_position(grid: HeightGrid, method, gripper, state, x_mm: float, y_mm: float, dp_bar: float | None = None,
+                options=None, gate_grid: HeightGrid | None = None):
+    """The finished prediction (interval, decision, the gate's details) at one gripper centre, judged as `place`
+    judges every position: what the load check at the best position needs."""
+    from .assess import Options, finish
+
+    options = Options() if options is None else options
+    dp = gripper.check_dp(dp_bar)
+    centre = np.array([[x_mm, y_mm]], float)
+    porous = found = None
+    if options.gate:
+        p, _, at = _gate_inputs(grid if gate_grid is None else gate_grid, gripper, centre)
+        porous, found = float(p[0]), at[0]
+    (pred,) = method.predict_positions(grid, gripper, state, centre, dp)
+    return finish(pred, gripper, porous, options, found)
 
 
 def min_dp_for(best: dict | None, gripper, mass_kg: float, safety: float) -> float | None:

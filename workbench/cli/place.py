@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import echo_json, gripper_option, json_option, units_option
+from .loadopts import load_from, load_options, print_load
 from .partopts import part_options
 
 
@@ -14,8 +15,7 @@ from .partopts import part_options
 @click.option("--method", "-m", "method_name", default="acs", show_default=True, help="Method that predicts C.")
 @click.option("--step", "step_mm", type=float, default=5.0, show_default=True, help="Step between positions, mm.")
 @click.option("--dp", "dp_bar", type=float, default=None, help="Pressure difference in bar (default: the maximum).")
-@click.option("--mass", "mass_kg", type=float, default=None, help="Part mass in kg (gives min_dp_bar).")
-@click.option("--safety", type=float, default=2.0, show_default=True, help="Safety factor on the weight.")
+@load_options
 @click.option("--png", type=click.Path(dir_okay=False), default=None, help="Write the force map as a PNG.")
 @click.option("--jobs", "-j", type=click.IntRange(1), default=None, help="Worker processes (default: all cores).")
 @click.option("--gate/--no-gate", default=True, show_default=True,
@@ -24,9 +24,10 @@ from .partopts import part_options
 @units_option
 @part_options
 @json_option
-def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png, jobs, gate, no_record, units,
-          approach, body, tolerance_mm, as_json):
-    """Slide the gripper over FILE and map the predicted force at each position."""
+def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, accel_m_s2, safety, load_case, friction, png,
+          jobs, gate, no_record, units, approach, body, tolerance_mm, as_json):
+    """Slide the gripper over FILE and map the predicted force at each position; with --mass, the Δp the load
+    needs at the best position, from its interval's lower end and from the point C (refused above Δp_max)."""
     from .. import assess, cache, geometry, gripper as gripper_mod, placement, render
     from ..errors import WorkbenchError
     from ..executor import get_executor
@@ -35,8 +36,7 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
 
     if step_mm <= 0:
         raise WorkbenchError("--step must be positive")
-    if mass_kg is not None and (mass_kg <= 0 or safety <= 0):
-        raise WorkbenchError("--mass and --safety must be positive")
+    load = load_from(mass_kg, accel_m_s2, safety, load_case, friction)  # checked before any work
     g = gripper_mod.get(gripper_name)
     g.check_dp(dp_bar)  # before any work, as predict
     method = assess.instantiate([method_name])[0]
@@ -59,8 +59,10 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
            "step_mm": step_mm, "dp_bar": pm.dp_bar,
            "gate": gate, "n_positions": int(pm.force_n.size), "n_evaluated": int(the_count(pm)),
            "n_gated": int(pm.gated.sum()) if gate else 0, "best": best, "seconds": pm.seconds}
-    if mass_kg is not None:
-        out.update(mass_kg=mass_kg, safety=safety, min_dp_bar=placement.min_dp_for(best, g, mass_kg, safety))
+    if load:
+        out.update(mass_kg=mass_kg, safety=safety, load=load, min_dp_bar=None)
+        if best:
+            _load_at_best(best, out, grid, method, g, state, dp_bar, options, gate_grid, load)
     if png:
         from .. import placement_png
 
@@ -94,10 +96,23 @@ def place(file, gripper_name, method_name, step_mm, dp_bar, mass_kg, safety, png
             con.print(f"[red]not graspable at any position[/] (best: {note})")
     else:
         con.print("[red]no position gives a prediction[/]")
-    if mass_kg is not None:
-        dp = out["min_dp_bar"]
-        con.print(f"least Δp holding {mass_kg:g} kg × {safety:g}: " +
-                  (f"{dp:.3f} bar" if dp is not None else f"[red]none within {g.dp_max_bar:g} bar[/]"))
+    if load:
+        print_load(load, {"best position": (best or {}).get("load")})
+
+
+def _load_at_best(best, out, grid, method, g, state, dp_bar, options, gate_grid, load) -> None:
+    """The best position judged again on its own, as predict judges a part (its interval, decision and the
+    gate's leak details), then the load's Δp there (forces.apply_load)."""
+    from .. import forces, placement
+
+    p = placement.at_position(grid, method, g, state, best["x_mm"], best["y_mm"], dp_bar, options,
+                              gate_grid).to_dict()
+    forces.apply_load({"best": p}, g, load)
+    best.update(interval=p.get("interval"), decision=p.get("decision"), load=p.get("load"))
+    check = p.get("load")
+    if check:  # the least Δp at the point C, as before; None when even that is above what the gripper reaches
+        point = check["dp_required_point_bar"]
+        out["min_dp_bar"] = point if point is not None and point <= check["dp_max_bar"] else None
 
 
 def the_count(pm) -> int:

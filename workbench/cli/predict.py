@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import echo_json, fmt, gripper_option, json_option, units_option
+from .loadopts import load_from, load_options, print_load
 from .partopts import part_options
 from .scans import scan_options
 
@@ -30,14 +31,7 @@ from .scans import scan_options
 @click.option("--no-record", is_flag=True, help="Do not store the assessments in the workspace's history.")
 @click.option("--report-dir", type=click.Path(file_okay=False), default=None,
               help="Write each part's HTML report into this folder, with an index.html.")
-@click.option("--mass", "mass_kg", type=float, default=None,
-              help="Part mass in kg: the Δp each method needs to hold it (refused above the gripper's Δp_max).")
-@click.option("--accel", "accel_m_s2", type=float, default=0.0, show_default=True, help="Acceleration in m/s².")
-@click.option("--safety", type=float, default=2.0, show_default=True,
-              help="Safety factor on the holding force (warned below 1.5).")
-@click.option("--load-case", type=click.Choice(["vertical", "horizontal"]), default="vertical", show_default=True,
-              help="vertical: F = m (g + a) S; horizontal (sideways, friction carries it): F = m (g + a/μ) S.")
-@click.option("--friction", type=float, default=None, help="Friction coefficient μ for --load-case horizontal.")
+@load_options
 @click.option("--strict", is_flag=True, help="A units warning (the file is probably in other units) is an error.")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="Write one line per part (recommendation, decision, C, interval, required Δp) to this CSV.")
@@ -65,13 +59,7 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
     budget = Budget.from_settings(time_budget_s, memory_budget_gib)
     meths = assess.instantiate(list(methods) or None)
     options = assess.Options(gate=gate, conservative=conservative)
-    load = None
-    if mass_kg is not None:
-        from .. import forces
-
-        load, load_warnings = forces.load_spec(mass_kg, accel_m_s2, safety, load_case, friction)
-        for w in load_warnings:
-            click.echo(f"workbench: warning: {w}", err=True)
+    load = load_from(mass_kg, accel_m_s2, safety, load_case, friction)
     from ..recorder import Recorder
 
     rec = Recorder(g, units, record=not no_record, report_dir=report_dir)
@@ -155,24 +143,8 @@ def _with_load(res, g, load) -> None:
     forces.apply_load(res["predictions"], g, load)
 
 
-def _friction(load) -> str:
-    return "" if load["friction"] is None else f", μ {load['friction']:g}"
-
-
 def _print_load(res) -> None:
-    from .common import console
-
-    load = res.get("load")
-    if not load:
-        return
-    con = console()
-    con.print(f"load: {load['mass_kg']:g} kg, a {load['accel_m_s2']:g} m/s², {load['load_case']}"
-              f"{_friction(load)}, safety "
-              f"{load['safety']:g}: holding force {load['force_required_n']:.1f} N")
-    for name, p in res["predictions"].items():
-        if p.get("load"):
-            colour = "green" if p["load"]["holds"] else "red"
-            con.print(f"  [{colour}]{name}[/]: {p['load']['reason']}")
+    print_load(res.get("load"), {name: p.get("load") for name, p in res["predictions"].items()})
 
 
 def _refuse_if_strict(noted, strict: bool) -> None:
