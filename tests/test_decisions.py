@@ -329,3 +329,22 @@ def test_cli_validate_shows_decisions_and_saves_the_per_part_intervals(cli, tiny
                                             and out["recommended"]["method"] == "acs")
     r = cli("validate", "--dataset", "tiny", "--method", "acs", "--fast", "--intervals", "3", env=env)
     assert r.returncode == 0 and "grasp/test/reject" in r.stdout and "false grasp" in r.stdout
+
+
+def test_a_run_of_one_method_keeps_the_flag_with_a_better_stored_record():
+    from workbench.validate import merge_intervals
+
+    def rec(decided, rmse, n=31):
+        return {"q_c": 0.2, "quality": {"n": n, "decided": decided, "false_grasps": 0, "loo_rmse_n": rmse}}
+
+    old = {"cushion": {**rec(10, 70.0), "recommended": True}, "acs": rec(2, 88.0)}
+    merged = merge_intervals(old, {"acs": rec(4, 85.0)}, {"method": "acs"})
+    assert merged["cushion"]["recommended"] and "recommended" not in merged["acs"]
+    merged = merge_intervals(old, {"acs": rec(12, 85.0)}, {"method": "acs"})
+    assert merged["acs"]["recommended"] and "recommended" not in merged["cushion"]
+    merged = merge_intervals(old, {"acs": rec(10, 69.0)}, {"method": "acs"})  # a tie on decided: lower RMSE
+    assert merged["acs"]["recommended"]
+    merged = merge_intervals(old, {"acs": rec(3, 40.0, n=4)}, {"method": "acs"})  # other objects: no rival
+    assert merged["acs"]["recommended"] and "recommended" not in merged["cushion"]
+    merged = merge_intervals(old, {"cushion": rec(9, 71.0)}, None)  # validated again with a false grasp somewhere
+    assert not any(iv.get("recommended") for iv in merged.values())

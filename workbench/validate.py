@@ -420,7 +420,17 @@ def merge_intervals(old: dict, new: dict, recommended: dict | None) -> dict:
     merged = {n: dict(iv) for n, iv in (old or {}).items()}
     merged.update({n: dict(iv) for n, iv in new.items()})  # a method validated again loses an old flag
     if recommended and recommended["method"] in new:
+        # a run of some methods only: a method it did not validate keeps the flag if its stored record (on as many
+        # objects) is better by the same rule (most parts decided, then the lower LOO RMSE), so runs one method at a time agree
+        def rank(name):
+            q = merged[name].get("quality") or {}
+            return -q.get("decided", 0), q.get("loo_rmse_n") if q.get("loo_rmse_n") is not None else math.inf
+
+        n_now = (new[recommended["method"]].get("quality") or {}).get("n")
+        kept = [n for n, iv in merged.items() if iv.get("recommended") and n not in new
+                and (iv.get("quality") or {}).get("n") == n_now]  # a record on other objects is no rival
+        best = min([recommended["method"], *kept], key=rank)
         for iv in merged.values():
             iv.pop("recommended", None)
-        merged[recommended["method"]]["recommended"] = True
+        merged[best]["recommended"] = True
     return merged
