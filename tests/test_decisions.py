@@ -348,3 +348,20 @@ def test_a_run_of_one_method_keeps_the_flag_with_a_better_stored_record():
     assert merged["acs"]["recommended"] and "recommended" not in merged["cushion"]
     merged = merge_intervals(old, {"cushion": rec(9, 71.0)}, None)  # validated again with a false grasp somewhere
     assert not any(iv.get("recommended") for iv in merged.values())
+
+
+def test_the_oracle_of_hand_made_rows():
+    def row(c, m, gated=False):
+        return {"predicted_c": c, "measured_c": m, "gated": gated}
+
+    rows = [row(0.30, 0.40), row(0.30, 0.20), row(0.18, 0.30), row(0.10, 0.20),  # graspable
+            row(0.05, 0.02), row(0.12, 0.05), row(0.20, 0.10), row(0.0, 0.01, gated=True)]  # not
+    o = decisions.oracle(rows, 0.15, uncovered=1)
+    assert (o["n"], o["n_graspable"], o["n_ungraspable"]) == (8, 4, 4)
+    assert o["point"] == {"grasp": 3, "reject": 3}  # C ≥ 0.15 on 3 graspable, C < 0.15 on 3 not (1 gated)
+    # 0.30 ± 0.10 and 0.30 ± 0.10 reach 0.20 ≥ 0.15: grasp; 0.18 ± 0.12 straddles; 0.05 ± 0.03 rejects;
+    # 0.12 ± 0.07 straddles; the gated one rejects
+    assert o["covering"] == {"grasp": 2, "reject": 2, "false_grasps": 0}
+    assert o["gain_if_uncovered"] == {"grasp": 1, "reject": 1} and (o["best_grasp"], o["best_reject"]) == (3, 3)
+    assert decisions.uncovered_needed(o, 3, 3) == 2 and decisions.uncovered_needed(o, 2, 2) == 0
+    assert decisions.uncovered_needed(o, 4, 2) is None  # 0.10 for a graspable part: no interval grasps it

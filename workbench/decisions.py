@@ -74,3 +74,57 @@ def recommend(result: dict, gripper) -> dict | None:
               if q.get("n") else "")
     return {"method": name, "decision": decision, "c_combined": c, "interval": interval,
             "force_n": _get(p, "force_n"), "reason": f"{name}: {why}{record}"}
+
+
+def oracle(rows, threshold_c: float, uncovered: int = 0) -> dict:
+    """The most a symmetric interval around each part's point C could decide (the model family of
+    `intervals`: C ± q σ(x)), given leave-one-out rows (`measured_c`, `predicted_c`, `gated`).
+
+    `point`: any interval holding C decides grasp only where C ≥ C_thr and reject only where C < C_thr.
+    `covering`: the narrowest interval that still covers the measured value, C ± |C − C_measured| (a perfect
+    residual-scale model); no interval that covers every part decides more. `uncovered` parts may in addition
+    be left out of their interval (the coverage level allows a few), each chosen knowing it gains a correct
+    decision there: what an oracle with both kinds of knowledge reaches. Gated parts are rejected whatever the
+    interval (the gate decides them)."""
+    thr = threshold_c
+    rows = [r for r in rows if r.get("predicted_c") is not None]
+    out = {"n": len(rows), "n_graspable": sum(r["measured_c"] >= thr for r in rows)}
+    out["n_ungraspable"] = out["n"] - out["n_graspable"]
+    point = {GRASP: 0, REJECT: 0}
+    covering = {GRASP: 0, REJECT: 0, "false_grasps": 0}
+    gain = {GRASP: 0, REJECT: 0}  # parts `test` when covered that their point C decides rightly
+    for r in rows:
+        c, m, ok = r["predicted_c"], r["measured_c"], r["measured_c"] >= thr
+        if r.get("gated"):
+            point[REJECT] += not ok
+            covering[REJECT] += not ok
+            continue
+        point[GRASP] += ok and c >= thr
+        point[REJECT] += (not ok) and c < thr
+        d = decide(c, (c - abs(c - m), c + abs(c - m)), thr)
+        if d == GRASP:
+            covering[GRASP] += ok
+            covering["false_grasps"] += not ok  # never: the lower end is at most the measured value
+        elif d == REJECT:
+            covering[REJECT] += not ok
+        elif ok and c >= thr:
+            gain[GRASP] += 1
+        elif not ok and c < thr:
+            gain[REJECT] += 1
+    out["point"] = point
+    out["covering"] = covering
+    out["gain_if_uncovered"] = gain
+    # with k parts left uncovered, spent where they settle the most: grasps and rejects compete for them
+    out["uncovered"] = uncovered
+    out["best_grasp"] = covering[GRASP] + min(uncovered, gain[GRASP])
+    out["best_reject"] = covering[REJECT] + min(uncovered, gain[REJECT])
+    return out
+
+
+def uncovered_needed(o: dict, grasp_target: int, reject_target: int) -> int | None:
+    """How many parts an oracle (`oracle`) must leave uncovered to reach both targets; None if it cannot."""
+    need_g = max(0, grasp_target - o["covering"][GRASP])
+    need_r = max(0, reject_target - o["covering"][REJECT])
+    if need_g > o["gain_if_uncovered"][GRASP] or need_r > o["gain_if_uncovered"][REJECT]:
+        return None
+    return need_g + need_r
