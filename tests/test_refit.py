@@ -157,3 +157,18 @@ async def test_later_is_not_asked_again_until_more_results_come(tiny_dataset, mo
         assert app.screen is first  # the same one result: not asked again
         assert not refit_dialog.offers_of(app).should_offer("default", 1)
         assert refit_dialog.offers_of(app).should_offer("default", 2)
+
+
+def test_cli_calibrate_all_says_what_it_learns(cli, tiny_dataset, monkeypatch):  # noqa: F811
+    import json
+
+    _only_acs()
+    _pull_later(monkeypatch)
+    env = {"WORKBENCH_HOME": str(tiny_dataset)}
+    r = cli("calibrate", "--all", "--fast", "--folds", "2", "--dry-run", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    new = json.loads(r.stdout)["new_since_last_fit"]
+    assert new["n"] == 1 and new["objects"] == ["plate88"] and new["last_fit"]
+    r = cli("calibrate", "--all", "--fast", "--folds", "2", env=env)
+    assert r.returncode == 0 and "1 new result since the last fit" in r.stdout and "plate88" in r.stdout
+    assert refit.new_results(gripper_mod.get("default")).n_new == 0

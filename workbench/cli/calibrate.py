@@ -56,6 +56,9 @@ def _all(g, dataset, fast, dry_run, folds, as_json) -> None:
     from ..progress import rich_progress
     from .common import console
 
+    from .. import refit
+
+    new = refit.new_results(g, dataset)  # before the refit: what it is about to learn
     with rich_progress(f"refitting every calibrated method for {g.name}", enabled=None if not as_json else False) \
             as progress:
         results = cal.refit_all(g, dataset, progress=progress, fast=fast, folds=folds)
@@ -63,7 +66,9 @@ def _all(g, dataset, fast, dry_run, folds, as_json) -> None:
         raise WorkbenchError(f"gripper {g.name!r} has no calibrated method to refit (`workbench calibrate -m NAME`)")
     path = None if dry_run else cal.accept_all(results, g)
     if as_json:
-        echo_json({"saved": None if path is None else str(path), "methods": [
+        echo_json({"saved": None if path is None else str(path),
+                   "new_since_last_fit": {"n": new.n_new, "objects": list(new.objects), "last_fit": new.last_fit},
+                   "methods": [
             {"method": r.calibration.method, "n_objects": r.calibration.n_objects, "n_before": r.n_before,
              "new_results": r.new_results, "cv_rmse_n": r.cv_rmse_n, "cv_rmse_before_n": r.cv_rmse_before_n,
              "interval": r.interval, "seconds": r.calibration.seconds} for r in results]})
@@ -81,6 +86,9 @@ def _all(g, dataset, fast, dry_run, folds, as_json) -> None:
                   f"per part, q {iv['q_norm']:.2f}" if iv.get("kind") == "normalised" else "-",
                   fmt(r.calibration.seconds, ".1f"))
     con = console()
+    if new.n_new:
+        con.print(f"{new.n_new} new result{'s' if new.n_new != 1 else ''} since the last fit ({new.last_fit}): "
+                  + ", ".join(new.objects[:10]) + (" …" if new.n_new > 10 else ""))
     con.print(t)
     con.print("(before: the stored interval's K-fold RMSE, or its leave-one-out RMSE; `workbench validate "
               "--save-intervals` measures the decisions again)")
