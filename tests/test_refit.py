@@ -18,8 +18,8 @@ def _state(when, fingerprint):
 
 
 def test_count_new_counts_results_written_after_the_oldest_fit_that_has_not_seen_them():
-    stamped = [("plate", "2026-12-15T09:00:00+00:00"), ("wavy", "2026-12-15T11:00:00+00:00"),
-               ("beads", "2026-12-16T08:00:00+00:00"), ("cone", None)]
+    stamped = [("plate", "2026-12-15T09:00:00+00:00", "d1"), ("wavy", "2026-12-15T11:00:00+00:00", "d2"),
+               ("beads", "2026-12-16T08:00:00+00:00", "d3"), ("cone", None, "d4")]
     fits = {"acs": _state(FIT, "old"), "cushion": _state("2026-12-15T12:00:00+00:00", "old"),
             "ensemble": {"weights": [1.0]}}  # no date: says nothing about what it saw
     new = refit.count_new(fits, stamped, "today", "default")
@@ -34,6 +34,19 @@ def test_count_new_counts_results_written_after_the_oldest_fit_that_has_not_seen
     assert refit.count_new({"ensemble": {"weights": [1.0]}}, stamped, "today").n_new == 0
     # a naive stamp is UTC
     assert refit.count_new({"acs": _state("2026-12-15T10:00:00", "old")}, stamped, "today").n_new == 2
+
+
+def test_a_fit_with_digests_knows_exactly_what_it_saw():
+    """The paper set built after the fit (every result written later) with one result changed by a new pull:
+    only that one is new, whatever the times say."""
+    stamped = [("plate", "2026-12-16T08:00:00+00:00", "d1"), ("wavy", "2026-12-16T08:00:00+00:00", "d2x"),
+               ("new", "2026-12-16T09:00:00+00:00", "d5")]
+    fit = {**_state(FIT, "old"), "training_digests": ["d1", "d2", "d3"]}
+    new = refit.count_new({"acs": fit}, stamped, "today")
+    assert (new.n_new, new.objects) == (2, ("wavy", "new"))
+    from workbench.training import digest
+
+    assert digest("plate", "abc", 0.25) == digest("plate", "abc", 0.25) != digest("plate", "abc", 0.26)
 
 
 def test_records_and_their_summary():

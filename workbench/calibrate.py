@@ -70,8 +70,11 @@ def calibrate(method_name: str, gripper, dataset: str | None = None, progress=No
     if isinstance(state, dict):  # what `refit.new_results` knows the last fit by, whatever the method stores
         import datetime as _dt
 
+        from .training import digests
+
         state.setdefault("n_objects", len(train))
         state.setdefault("training_fingerprint", train.fingerprint())
+        state.setdefault("training_digests", digests(train))
         state.setdefault("calibrated_at", _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat())
     return CalibrationResult(method.name, gripper.name, state, report, len(train), train.names,
                              dataset or getattr(objects, "name", ""), time.perf_counter() - t0)

@@ -2,11 +2,11 @@
 method and its intervals from the store (what `workbench calibrate --all` does), with leave-one-out before and
 after.
 
-"The last fit" is known from what every calibration stores (`workbench.calibrate.calibrate` stamps it when a
-method does not): `calibrated_at` and the fingerprint of the training set it was fitted on. A result counts as
-new when the training set's fingerprint differs from a calibration's and the result was written after that
-calibration. The fingerprint check keeps a freshly built paper set (written after the shipped gripper was
-calibrated, with the very values it was fitted on) from counting as new.
+"The last fit" is known from what every calibration stores (`workbench.calibrate.calibrate` adds what a method
+does not): `calibrated_at`, the fingerprint of the training set it was fitted on and each of its results'
+digest. When the training set's fingerprint differs from a calibration's, a result whose digest the calibration
+does not hold is new to it (a result changed by a new pull included). A calibration stored without digests
+(by an older workbench) counts the results written after its `calibrated_at` instead.
 
 Leave-one-out is `workbench validate`'s (everything fitted without the object predicted). Before: the decision
 record stored with the gripper's interval (`validate --save-intervals`); after: measured again on today's
@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+
+from .training import digest
 
 
 @dataclass(frozen=True)
@@ -68,18 +70,25 @@ def _time(iso: str) -> datetime:
     return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
 
 
-def count_new(calibrations: dict, stamped: list[tuple[str, str | None]], fingerprint: str,
-              gripper: str = "") -> NewResults:
+def count_new(calibrations: dict, stamped: list[tuple], fingerprint: str, gripper: str = "") -> NewResults:
     """The results a gripper's calibrations have not seen. `calibrations`: the gripper's [methods.NAME] states;
-    `stamped`: (object, when its result was last written) for today's training set; `fingerprint`: that set's."""
+    `stamped`: (object, when its result was last written, its `digest`) for today's training set;
+    `fingerprint`: that set's. A calibration with `training_digests` knows exactly which results it saw (a
+    result since changed by a new pull is new); one without, only when: a result written after it is new."""
     dated = {n: s for n, s in calibrations.items() if isinstance(s, dict) and s.get("calibrated_at")}
     stale = sorted(n for n, s in dated.items() if s.get("training_fingerprint") != fingerprint)
     if not stale:
         return NewResults(gripper, 0, n_now=len(stamped))
     last = min(dated[n]["calibrated_at"] for n in stale)
-    since = _time(last)
-    new = tuple(name for name, when in stamped if when and _time(when) > since)
-    return NewResults(gripper, len(new), new, last, tuple(stale), len(stamped))
+    new = []
+    for name, when, dig in stamped:
+        for n in stale:
+            seen = dated[n].get("training_digests")
+            if (dig not in seen) if isinstance(seen, list) else \
+                    (when is not None and _time(when) > _time(dated[n]["calibrated_at"])):
+                new.append(name)
+                break
+    return NewResults(gripper, len(new), tuple(new), last, tuple(stale), len(stamped))
 
 
 def new_results(gripper, dataset: str | None = None) -> NewResults:
@@ -90,7 +99,8 @@ def new_results(gripper, dataset: str | None = None) -> NewResults:
         train = st.training_objects(gripper, dataset)
         when = {(r["object"], r["geometry_hash"]): r["updated"]
                 for r in st.results(gripper=gripper.name, dataset=dataset)}
-    stamped = [(o.name, when.get((o.name, o.geometry_hash))) for o in train]
+    stamped = [(o.name, when.get((o.name, o.geometry_hash)), digest(o.name, o.geometry_hash, o.c_combined))
+               for o in train]
     return count_new(gripper.methods, stamped, train.fingerprint(), gripper.name)
 
 

@@ -11,3 +11,15 @@ def training_set(gripper, dataset: str | None = None, progress=None) -> Training
     from . import datasets
 
     return datasets.training_set(gripper, dataset, progress=progress)
+
+
+def digest(name: str, geometry_hash: str, c_combined: float) -> str:
+    """An object's result as a fit saw it (what `TrainingSet.fingerprint` hashes, one object at a time)."""
+    import hashlib
+
+    return hashlib.sha256(f"{name}|{geometry_hash}|{c_combined!r}".encode()).hexdigest()[:8]
+
+
+def digests(training) -> list[str]:
+    """What a calibration stores as `training_digests` (workbench/refit.py): every object's digest, sorted."""
+    return sorted(digest(o.name, o.geometry_hash, o.c_combined) for o in training)

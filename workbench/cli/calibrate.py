@@ -162,7 +162,8 @@ def _print(result, g, path) -> None:
 
 
 # bookkeeping of a stored calibration, not settings of the method
-NOT_SETTINGS = {"fit", "rmse_n", "coefficients", "n_objects", "training", "training_fingerprint", "calibrated_at"}
+NOT_SETTINGS = {"fit", "rmse_n", "coefficients", "n_objects", "training", "training_fingerprint", "calibrated_at",
+                "training_digests"}
 
 
 def _setting_keys(fits) -> list[str]:
