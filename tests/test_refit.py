@@ -46,7 +46,8 @@ def test_a_fit_with_digests_knows_exactly_what_it_saw():
     assert (new.n_new, new.objects) == (2, ("wavy", "new"))
     from workbench.training import digest
 
-    assert digest("plate", "abc", 0.25) == digest("plate", "abc", 0.25) != digest("plate", "abc", 0.26)
+    assert digest("plate", 0.25) == digest("plate", 0.25) != digest("plate", 0.26)
+    assert refit.count_new({"acs": {**fit, "training_digests": ["d1", "d2x", "d5", "d9"]}}, stamped, "today").n_new == 0
 
 
 def test_records_and_their_summary():

@@ -4,9 +4,9 @@ after.
 
 "The last fit" is known from what every calibration stores (`workbench.calibrate.calibrate` adds what a method
 does not): `calibrated_at`, the fingerprint of the training set it was fitted on and each of its results'
-digest. When the training set's fingerprint differs from a calibration's, a result whose digest the calibration
-does not hold is new to it (a result changed by a new pull included). A calibration stored without digests
-(by an older workbench) counts the results written after its `calibrated_at` instead.
+digest (name and measured C). A result whose digest a calibration does not hold is new to it (a result changed
+by a new pull included). A calibration stored without digests (by an older workbench) counts, when its
+fingerprint differs from today's training set's, the results written after its `calibrated_at` instead.
 
 Leave-one-out is `workbench validate`'s (everything fitted without the object predicted). Before: the decision
 record stored with the gripper's interval (`validate --save-intervals`); after: measured again on today's
@@ -74,9 +74,16 @@ def count_new(calibrations: dict, stamped: list[tuple], fingerprint: str, grippe
     """The results a gripper's calibrations have not seen. `calibrations`: the gripper's [methods.NAME] states;
     `stamped`: (object, when its result was last written, its `digest`) for today's training set;
     `fingerprint`: that set's. A calibration with `training_digests` knows exactly which results it saw (a
-    result since changed by a new pull is new); one without, only when: a result written after it is new."""
+    result since changed by a new pull is new); one without knows its training set's fingerprint and when it
+    was made: when the fingerprint differs, a result written after it is new."""
     dated = {n: s for n, s in calibrations.items() if isinstance(s, dict) and s.get("calibrated_at")}
-    stale = sorted(n for n, s in dated.items() if s.get("training_fingerprint") != fingerprint)
+    today = {dig for _, _, dig in stamped}
+
+    def seen_all(st):  # digests say it exactly; without them, the fingerprint
+        seen = st.get("training_digests")
+        return today <= set(seen) if isinstance(seen, list) else st.get("training_fingerprint") == fingerprint
+
+    stale = sorted(n for n, s in dated.items() if not seen_all(s))
     if not stale:
         return NewResults(gripper, 0, n_now=len(stamped))
     last = min(dated[n]["calibrated_at"] for n in stale)
@@ -99,7 +106,7 @@ def new_results(gripper, dataset: str | None = None) -> NewResults:
         train = st.training_objects(gripper, dataset)
         when = {(r["object"], r["geometry_hash"]): r["updated"]
                 for r in st.results(gripper=gripper.name, dataset=dataset)}
-    stamped = [(o.name, when.get((o.name, o.geometry_hash)), digest(o.name, o.geometry_hash, o.c_combined))
+    stamped = [(o.name, when.get((o.name, o.geometry_hash)), digest(o.name, o.c_combined))
                for o in train]
     return count_new(gripper.methods, stamped, train.fingerprint(), gripper.name)
 

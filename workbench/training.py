@@ -13,13 +13,14 @@ def training_set(gripper, dataset: str | None = None, progress=None) -> Training
     return datasets.training_set(gripper, dataset, progress=progress)
 
 
-def digest(name: str, geometry_hash: str, c_combined: float) -> str:
-    """An object's result as a fit saw it (what `TrainingSet.fingerprint` hashes, one object at a time)."""
+def digest(name: str, c_combined: float) -> str:
+    """An object's result as a fit saw it: its name and measured C (not its geometry's hash, which a rebuilt
+    dataset or a new mesh reader changes while the result stays the one the fit saw)."""
     import hashlib
 
-    return hashlib.sha256(f"{name}|{geometry_hash}|{c_combined!r}".encode()).hexdigest()[:8]
+    return hashlib.sha256(f"{name}|{c_combined!r}".encode()).hexdigest()[:8]
 
 
 def digests(training) -> list[str]:
     """What a calibration stores as `training_digests` (workbench/refit.py): every object's digest, sorted."""
-    return sorted(digest(o.name, o.geometry_hash, o.c_combined) for o in training)
+    return sorted(digest(o.name, o.c_combined) for o in training)
