@@ -115,10 +115,10 @@ def test_a_cancelled_refit_writes_nothing(tiny_dataset, monkeypatch):  # noqa: F
 
 
 async def test_register_save_offers_the_refit_and_yes_refits_in_the_background(tiny_dataset, monkeypatch):  # noqa: F811
-    from textual.widgets import Select, Static
+    from textual.widgets import Static
 
     from test_tui import SIZE, plain, wait_until
-    from test_tui_register import open_register
+    from test_tui_register import choose_object, open_register
     from workbench.tui import refit_dialog
     from workbench.tui.app import WorkbenchApp
 
@@ -131,8 +131,7 @@ async def test_register_save_offers_the_refit_and_yes_refits_in_the_background(t
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_register(pilot, app)
-        screen.query_one("#object", Select).value = ("tiny", "plate88")
-        await pilot.pause(0.1)
+        await choose_object(pilot, screen, ("tiny", "plate88"))
         await pilot.click("#dp")
         await pilot.press(*"0.4", "enter", *"120", "enter", *"0.2", "enter", *"60", "enter")
         await pilot.press("ctrl+s")
