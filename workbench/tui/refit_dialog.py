@@ -15,7 +15,7 @@ from pathlib import Path
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding
-from textual.containers import Horizontal, Vertical
+from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.screen import ModalScreen
 from textual.widgets import Button, ProgressBar, Static
 
@@ -69,7 +69,7 @@ def after_text(outcome) -> str:
     lines = []
     for name, a in outcome.after.items():
         b = outcome.before.get(name)
-        lines.append(f"{name}{' ★' if a.recommended else ''} leave-one-out (objects), g/t/r: grasp/test/reject")
+        lines.append(f"{name}{' ★' if a.recommended else ''} leave-one-out: (objects) RMSE, g/t/r grasp/test/reject")
         lines.append(f"  before: {b.summary() if b else 'no stored record'}")
         lines.append(f"  after:  {a.summary()}")
     for r in outcome.refits:
@@ -85,6 +85,9 @@ def after_text(outcome) -> str:
 class RefitDialog(ModalScreen[None]):
     """y refits, n / Escape declines (or cancels a refit under way), h hides the dialog while it runs."""
 
+    DEFAULT_CSS = """
+    RefitDialog #refit-scroll { height: auto; max-height: 14; }
+    """
     BINDINGS = [
         Binding("y", "refit", "Refit", id="refit.yes"),
         Binding("n,escape", "later", "Later", id="refit.no"),
@@ -99,7 +102,9 @@ class RefitDialog(ModalScreen[None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog", id="refit-box"):
-            yield Static(prompt_text(self.new, self.loo_methods, self.records), classes="dialog-text", id="refit-text")
+            with VerticalScroll(id="refit-scroll"):  # nine methods' before → after outgrow 24 rows
+                yield Static(prompt_text(self.new, self.loo_methods, self.records), classes="dialog-text",
+                             id="refit-text")
             yield ProgressBar(total=1, id="refit-progress", show_eta=False)
             yield Static("", id="refit-status")
             with Horizontal(classes="dialog-buttons"):
