@@ -70,9 +70,9 @@ def _only_acs(dataset="tiny"):
 
 def _pull_later(monkeypatch, obj="plate88"):
     """Two attempts on `obj` registered a minute after the fit (the store's clock moved on)."""
-    import workbench.store as store_mod
+    import workbench.store.database as store_db
 
-    monkeypatch.setattr(store_mod, "_now", lambda: "2099-01-01T00:01:00+00:00")
+    monkeypatch.setattr(store_db, "_now", lambda: "2099-01-01T00:01:00+00:00")
     with Store() as st:
         st.add_attempts(obj, "default", [(0.2, 60.0), (0.4, 120.0)], dataset="tiny")
 
@@ -125,9 +125,9 @@ async def test_register_save_offers_the_refit_and_yes_refits_in_the_background(t
     _only_acs()
     monkeypatch.setitem(refit_dialog.REFIT_OPTIONS, "fast", True)
     monkeypatch.setitem(refit_dialog.REFIT_OPTIONS, "folds", 3)
-    import workbench.store as store_mod
+    import workbench.store.database as store_db
 
-    monkeypatch.setattr(store_mod, "_now", lambda: "2099-01-01T00:01:00+00:00")
+    monkeypatch.setattr(store_db, "_now", lambda: "2099-01-01T00:01:00+00:00")
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_register(pilot, app)

@@ -104,8 +104,7 @@ def new_results(gripper, dataset: str | None = None) -> NewResults:
 
     with Store() as st:
         train = st.training_objects(gripper, dataset)
-        when = {(r["object"], r["geometry_hash"]): r["updated"]
-                for r in st.results(gripper=gripper.name, dataset=dataset)}
+        when = {(r.object, r.geometry_hash): r.updated for r in st.results(gripper=gripper.name, dataset=dataset)}
     stamped = [(o.name, when.get((o.name, o.geometry_hash)), digest(o.name, o.c_combined))
                for o in train]
     return count_new(gripper.methods, stamped, train.fingerprint(), gripper.name)

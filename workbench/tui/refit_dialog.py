@@ -203,10 +203,18 @@ class RefitDialog(ModalScreen[None]):
         self.query_one("#refit-no", Button).label = "Close (n)"
 
 
+def _ask(app, dialog: RefitDialog) -> None:
+    """On the app's thread: one prompt at a time, and none the operator declined for as many results."""
+    if any(isinstance(s, RefitDialog) for s in app.screen_stack):
+        return
+    if offers_of(app).should_offer(dialog.gripper.name, dialog.new.n_new):
+        app.push_screen(dialog)
+
+
 def offer_refit(app, gripper_name: str) -> None:
     """After results were saved: count the gripper's new results in a worker and, when there are some the
     operator has not declined (and no refit is under way), ask."""
-    if any(w.group == "refit" and not w.is_finished for w in app.workers):
+    if any(w.group in ("refit", "refit-check") and not w.is_finished for w in app.workers):
         return
 
     def look() -> None:
@@ -221,7 +229,7 @@ def offer_refit(app, gripper_name: str) -> None:
             except Exception as exc:  # noqa: BLE001 - a prompt that cannot be made is not the operator's error
                 app.call_from_thread(app.notify, f"refit check: {error_text(exc)}", severity="warning")
                 return
-        if new.n_new and offers_of(app).should_offer(gripper_name, new.n_new):
-            app.call_from_thread(app.push_screen, RefitDialog(g, new, loo, records))
+        if new.n_new:
+            app.call_from_thread(_ask, app, RefitDialog(g, new, loo, records))
 
     app.run_worker(look, thread=True, group="refit-check", exit_on_error=False)
