@@ -420,8 +420,9 @@ def merge_intervals(old: dict, new: dict, recommended: dict | None) -> dict:
     merged = {n: dict(iv) for n, iv in (old or {}).items()}
     merged.update({n: dict(iv) for n, iv in new.items()})  # a method validated again loses an old flag
     if recommended and recommended["method"] in new:
-        # a run of some methods only: a method it did not validate keeps the flag if its stored record (on as many
-        # objects) is better by the same rule (most parts decided, then the lower LOO RMSE), so runs one method at a time agree
+        # a run of some methods only: a method it did not validate keeps the flag if its stored record (on as
+        # many objects) is better by the same rule (most parts decided, then the lower LOO RMSE), so runs of one
+        # method at a time agree
         def rank(name):
             q = merged[name].get("quality") or {}
             return -q.get("decided", 0), q.get("loo_rmse_n") if q.get("loo_rmse_n") is not None else math.inf

@@ -20,7 +20,8 @@ def load_options(fn):
         click.option("--load-case", type=click.Choice(["vertical", "horizontal"]), default="vertical",
                      show_default=True,
                      help="vertical: F = m (g + a) S; horizontal (sideways, friction carries it): F = m (g + a/μ) S."),
-        click.option("--friction", type=float, default=None, help="Friction coefficient μ for --load-case horizontal."),
+        click.option("--friction", type=float, default=None,
+                     help="Friction coefficient μ for --load-case horizontal."),
     ]
     return functools.reduce(lambda f, opt: opt(f), reversed(opts), fn)
 
