@@ -67,7 +67,7 @@ def _warm(_):
 
 def engine_run(folder: Path, executor: str, jobs: int) -> tuple[float, float, int]:
     """(start-up s, batch s, parts) with the executor's workers started and warmed before the batch clock."""
-    from workbench import assess
+    from workbench import assess, batch
     from workbench.executor import get_executor
 
     parts = assess.list_parts(folder)
@@ -76,7 +76,7 @@ def engine_run(folder: Path, executor: str, jobs: int) -> tuple[float, float, in
     with get_executor(executor, jobs) as ex:
         list(ex.map_unordered(_warm, list(range(jobs * 2))))
         t1 = time.perf_counter()
-        n = sum(1 for _ in ex.map_unordered(assess.predict_path, jobs_list))
+        n = sum(1 for _ in ex.map_unordered(batch.predict_path, jobs_list))
         t2 = time.perf_counter()
     return t1 - t0, t2 - t1, n
 

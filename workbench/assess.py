@@ -336,50 +336,6 @@ def assess(geom: Geometry, gripper, methods=None, dp_bar=None, training_provider
     return out
 
 
-def predict_path(job: dict) -> dict:
-    """A picklable unit of batch work: read one file and assess it. Errors come back in the result (`error`)."""
-    from . import geometry
-    from . import gripper as gripper_mod
-
-    path = job["file"]
-    if job.get("poses"):
-        return _predict_poses_job(job)
-    try:
-        geom, noted = geometry.load_noting(path, job.get("units"), approach=job.get("approach", "+z"),
-                                           body=job.get("body"), tolerance_mm=job.get("tolerance_mm"),
-                                           surface=job.get("surface") or "auto", outliers=bool(job.get("outliers")))
-        g = gripper_mod.get(job.get("gripper", "default"))
-        pool = None
-        if job.get("budget") is not None:  # (time s, memory GiB): this worker's own warm pool runs the methods
-            from .budget import Budget, shared_pool
-
-            pool = shared_pool(Budget(*job["budget"]))
-        res = assess(geom, g, job.get("methods") or None, job.get("dp_bar"),
-                     options=Options(job.get("gate", True), job.get("conservative", False)), pool=pool)
-    except WorkbenchError as exc:
-        return {"file": path, "error": str(exc)}
-    res["predictions"] = {k: {kk: vv for kk, vv in v.to_dict().items() if kk != "method"}
-                          for k, v in res["predictions"].items()}
-    res["file"] = path
-    if noted:
-        res["warnings"] = noted
-    return res
-
-
-def _predict_poses_job(job: dict) -> dict:
-    """A batch item with --poses: every resting pose of the part (`assess_poses`)."""
-    from . import gripper as gripper_mod
-    from . import poses
-
-    try:
-        g = gripper_mod.get(job.get("gripper", "default"))
-        read = {k: job.get(k) for k in ("units", "body", "tolerance_mm")}
-        return assess_poses(job["file"], g, job.get("methods") or None, job.get("dp_bar"), read,
-                                  Options(job.get("gate", True), job.get("conservative", False)))
-    except WorkbenchError as exc:
-        return {"file": job["file"], "error": str(exc)}
-
-
 def list_parts(directory) -> list[str]:
     """The geometry files in a folder (by the registered extensions), sorted by name."""
     from pathlib import Path

@@ -162,7 +162,7 @@ def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, 
     import sys
     from pathlib import Path
 
-    from .. import assess
+    from .. import batch
     from ..errors import WorkbenchError
     from ..executor import TaskError, get_executor
     from ..methods import _jsonable
@@ -185,7 +185,7 @@ def _batch(paths, g, methods, dp_bar, read, as_json, jobs, executor, scheduler, 
     failed = 0
     rows = []
     with get_executor(executor, jobs, scheduler) as ex, rich_progress("predicting", enabled=None) as progress:
-        for done, (i, res) in enumerate(ex.map_unordered(assess.predict_path, jobs_list), 1):
+        for done, (i, res) in enumerate(ex.map_unordered(batch.predict_path, jobs_list), 1):
             if isinstance(res, TaskError):
                 res = {"file": parts[i], "error": res.error}
             if load and "error" not in res:
