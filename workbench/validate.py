@@ -17,7 +17,7 @@ import time
 from . import assess, decisions, fits_cache, openings
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
-from .methods import TrainingSet
+from .methods import TrainingObject, TrainingSet
 from .progress import Cancelled
 
 
@@ -69,6 +69,48 @@ def load_objects(gripper, dataset: str | None = None) -> TrainingSet:
     return TrainingSet(list(objects) + list(val), getattr(objects, "name", dataset or ""))
 
 
+@dataclasses.dataclass(eq=False)
+class _SharedGrids(TrainingObject):
+    """A training object whose grids are read once per validation and then shared by every method, fold and
+    prediction (each of the ~9,000 predictions of a full comparison read two or three grid files before)."""
+
+    _grids: dict = dataclasses.field(default_factory=dict, repr=False)
+    _gate: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def grid(self, params):
+        if params not in self._grids:
+            self._grids[params] = super().grid(params)
+        return self._grids[params]
+
+    def __reduce__(self):  # a worker process gets the plain object, not the grids
+        return TrainingObject, tuple(getattr(self, f.name) for f in dataclasses.fields(TrainingObject))
+
+
+def _shared(objects):
+    """The objects with their grids shared (see `_SharedGrids`); objects of other kinds (tests) as they are."""
+    out = [_SharedGrids(**{f.name: getattr(o, f.name) for f in dataclasses.fields(TrainingObject)})
+           if type(o) is TrainingObject else o for o in objects]
+    return TrainingSet(out, getattr(objects, "name", ""))
+
+
+def _gate_inputs(obj, gripper, options):
+    """(porous permeability, openings) of the part for the core's gate: a function of the part and the
+    gripper's two diameters only, so computed once per object when the object keeps it."""
+    if not options.gate:
+        return None, None
+    key = (float(gripper.diameter_mm), float(gripper.porous_diameter_mm))
+    memo = getattr(obj, "_gate", None)
+    if memo is not None and key in memo:
+        return memo[key]
+    from .grid import GridParams
+
+    base = obj.grid(GridParams())
+    out = base.s_a_permeability(gripper.porous_diameter_mm), openings.cached(base, gripper)
+    if memo is not None:
+        memo[key] = out
+    return out
+
+
 def _predict(method, obj, gripper, state, options=None) -> tuple[float | None, bool | None, str | None]:
     """The held-out object's prediction exactly as `workbench predict` makes it: the method's grid(s), then the
     core's gate (paper 4.6) unless switched off."""
@@ -80,11 +122,8 @@ def _predict_gated(method, obj, gripper, state, options=None):
     """(C, point verdict, error, gated): `_predict` and whether the gate closed on the part."""
     options = options or assess.Options()
     try:
-        from .grid import GridParams
-
         pred = method.predict(assess.grids_for(method, gripper, state, obj.grid), gripper, state)
-        porous = obj.grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
-        found = openings.cached(obj.grid(GridParams()), gripper) if options.gate else None
+        porous, found = _gate_inputs(obj, gripper, options)
         pred = assess.finish(pred, gripper, porous, options, found)
         gate = pred.details.get("gate")
         return pred.c_combined, pred.graspable, None, bool(gate and not gate["passed"])
@@ -362,7 +401,7 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     `gate`: the core's permeability gate on every method, as in `predict`; `interval_folds` 0 skips intervals."""
     if objects is None:
         objects = load_objects(gripper, dataset)
-    train, val = split_objects(objects)
+    train, val = split_objects(_shared(objects))
     val, left_out = seen_in_training(train, val)
     if not train:
         raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"

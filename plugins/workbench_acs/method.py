@@ -33,6 +33,24 @@ FAST_SPACE = {
 }
 
 
+_GROUPINGS: list = []  # (space key, geometry hashes, grouping) of the tables searched last (fits.distinct_columns)
+
+
+def _grouping(training, space, S):
+    """The distinct columns of S, from the grouping of a table over a superset of these objects when one was
+    found before (a leave-one-out fold and its interval folds are subsets of the set fitted first): finding them
+    costs a third of the search they save."""
+    key = (space.segmentation_key(), tuple(space.grid_settings), space.builder)
+    hashes = {o.geometry_hash for o in training}
+    for k, have, grouping in _GROUPINGS:
+        if k == key and hashes <= have:
+            return grouping
+    grouping = fits.distinct_columns(S.reshape(S.shape[0], -1)) or ()
+    _GROUPINGS.insert(0, (key, hashes, grouping))
+    del _GROUPINGS[4:]
+    return grouping
+
+
 def _fitted(S, i, res) -> float:
     return float(fits.predict_c(S[i, res["combo"], res["diameter_index"]], res["coefficients"]))
 
@@ -96,7 +114,7 @@ class Acs(Method):
         S = table.training_table(training, space, progress, workers)
         C = np.array([o.c_combined for o in training], float)
         newtons_per_c = gripper.force_n(1.0)  # RMSE in N: C x dp_max x A_tmax
-        found = fits.search(S, C, newtons_per_c, progress=progress)
+        found = fits.search(S, C, newtons_per_c, progress=progress, distinct=_grouping(training, space, S))
         diameters = space.diameters_mm
         chosen = self.params["fit"]
         per_fit = {}

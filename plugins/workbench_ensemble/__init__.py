@@ -35,6 +35,9 @@ class Ensemble(Method):
         return {"folds": 3, "base_fast": True}
 
     def _bases(self) -> dict:
+        """The base methods, their fits through the core's fit cache: a leave-one-out fold of `validate` fits
+        acs on the very sets (each fold, and each of its inner folds) that the stacking here fits it on."""
+        from workbench import fits_cache
         from workbench.plugins import get_manager
 
         registered = get_manager().methods()
@@ -45,7 +48,7 @@ class Ensemble(Method):
         for n in self.params["base"]:
             cls = registered[n]
             kw = cls.fast_params() if self.params["base_fast"] else {}
-            out[n] = cls(**kw)
+            out[n] = fits_cache.caching(cls(**kw))
         return out
 
     def grid_requests(self, gripper, state):
