@@ -165,9 +165,21 @@ def get_or_build(namespace: str, key: str, build: Callable[[], object], check: C
     return value
 
 
+_home_names: dict = {}
+
+
+def _home_name() -> str:
+    """str(workspace.home()) for the memory keys, once per WORKBENCH_HOME: a leave-one-out refit looks up
+    thousands of cached blocks, and home() makes the directory each time it is asked."""
+    env = os.environ.get("WORKBENCH_HOME")
+    if env not in _home_names:
+        _home_names[env] = str(workspace.home())
+    return _home_names[env]
+
+
 def cached_array(namespace: str, key: str, check: Callable | None = None):
     """The cached value if memory or disk has it (a damaged file is removed), else None; builds nothing."""
-    mkey = (str(workspace.home()), namespace, key)
+    mkey = (_home_name(), namespace, key)
     value = _recall(mkey)
     if value is None:
         value = _load(array_path(namespace, key), check)

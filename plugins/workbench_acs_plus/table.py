@@ -102,12 +102,22 @@ def training_counts(training, space: Space, pairs, progress=None, workers=None) 
     settings = space.grid_settings
     blocks = {}
     todo = []
+    # the keys' parts once, not per block: a fit looks up objects x settings x pairs blocks (2,480 for the
+    # default space), and hashing the settings again for each was most of a leave-one-out refit
+    params_of = [space.grid_params(dg, zs) for dg, zs in settings]
+    params_keys = [p.key() for p in params_of]
+    block_keys = {pair: space.block_key(*pair) for pair in pairs}
+    shape = (len(space.z_comb_mm), len(space.diameters_mm))
+
+    def check(b):
+        return b["contact"].shape == shape
+
     for i, obj in enumerate(training):
-        for j, (dg, zs) in enumerate(settings):
-            params = space.grid_params(dg, zs)
+        for j, params in enumerate(params_of):
             missing = []
             for zg, w in pairs:
-                b = _load(obj.geometry_hash, params, space, zg, w)
+                b = cache.cached_array(CACHE, cache.array_key(obj.geometry_hash, params_keys[j],
+                                                              block_keys[zg, w]), check=check)
                 if b is None:
                     missing.append((zg, w))
                 else:

@@ -6,6 +6,7 @@ Settings searched on a small grid fixed by physical reasoning, ranked by PRESS i
 from __future__ import annotations
 
 import datetime as _dt
+import weakref
 
 import numpy as np
 
@@ -32,6 +33,17 @@ FAST_SPACE = {
     "ridge": [0.001],
 }
 KEYS = ("rho_mm", "depth_mm", "tol_mm", "slope_max_deg")
+
+
+_MEMOS: dict[int, dict] = {}  # id(grid) -> what member_features derived from it; an entry leaves with its grid
+
+
+def _memo_of(grid) -> dict:
+    memo = _MEMOS.get(id(grid))
+    if memo is None:
+        memo = _MEMOS[id(grid)] = {}
+        weakref.finalize(grid, _MEMOS.pop, id(grid), None)
+    return memo
 
 
 class Cushion(Method):
@@ -148,20 +160,28 @@ class Cushion(Method):
         return state.get("members") or [{k: state[k] for k in (*KEYS, "coefficients") if k in state}]
 
     def member_features(self, grid, state) -> list[dict] | None:
-        """Every member's features (all of reach.FEATURES), one closing per distinct rho; None: no surface."""
+        """Every member's features (all of reach.FEATURES), one closing per distinct rho; None: no surface.
+        Remembered per grid (`_memo_of`): leave-one-out asks the same part again with the members of each fold,
+        and the closing is most of a prediction."""
         members = self.members(state)
-        disc = reach.prepare(grid, float(state["diameter_mm"]), float(state["porous_diameter_mm"]),
-                             2 * max(float(m["rho_mm"]) for m in members))
+        disc_args = (float(state["diameter_mm"]), float(state["porous_diameter_mm"]),
+                     2 * max(float(m["rho_mm"]) for m in members))
+        memo = _memo_of(grid)
+        if disc_args not in memo:
+            memo[disc_args] = reach.prepare(grid, *disc_args)
+        disc = memo[disc_args]
         if not np.isfinite(disc.top_mm):
             return None
-        envelopes, out = {}, []
+        out = []
+        seal_gap = state.get("seal_gap_mm", "tol")
         for m in members:
             rho = float(m["rho_mm"])
-            if rho not in envelopes:
-                envelopes[rho] = reach.envelope_mm(disc.surface_mm, rho, disc.d_grid_mm)
-            out.append(reach.candidate_features(disc, envelopes[rho], float(m["depth_mm"]), float(m["tol_mm"]),
-                                                float(m["slope_max_deg"]),
-                                                state.get("seal_gap_mm", "tol")))
+            if (disc_args, rho) not in memo:
+                memo[disc_args, rho] = reach.envelope_mm(disc.surface_mm, rho, disc.d_grid_mm)
+            key = (disc_args, rho, float(m["depth_mm"]), float(m["tol_mm"]), float(m["slope_max_deg"]), seal_gap)
+            if key not in memo:
+                memo[key] = reach.candidate_features(disc, memo[disc_args, rho], *key[2:])
+            out.append(dict(memo[key]))
         return out
 
     def predict(self, grid, gripper, state, dp_bar=None):
