@@ -33,11 +33,15 @@ class Cloud:
     _trees: dict = field(default_factory=dict, repr=False, compare=False)
 
     def tree(self, which: str = "points"):
-        """k-d tree of one of the point sets, built once."""
+        """k-d tree of one of the point sets, built once. The scoring clouds' trees answer only distances (the
+        score, `registration.pose_rms`), which do not depend on how a tree is built: built unbalanced with
+        larger leaves, their queries take half the time. The others keep scipy's defaults, because the polish
+        uses which neighbour was found, and among equally near ones that depends on the tree."""
         if which not in self._trees:
             from scipy.spatial import cKDTree
 
-            self._trees[which] = cKDTree(getattr(self, f"{which}_mm"))
+            kw = {"leafsize": 32, "compact_nodes": False, "balanced_tree": False} if which == "points" else {}
+            self._trees[which] = cKDTree(getattr(self, f"{which}_mm"), **kw)
         return self._trees[which]
 
 
@@ -47,7 +51,11 @@ def voxel_downsample(points_mm: np.ndarray, d_mm: float) -> np.ndarray:
     if len(points_mm) == 0:
         return points_mm.copy()
     ij = np.floor(points_mm[:, :2] / d_mm + 0.5).astype(np.int64)
-    _, inv, counts = np.unique(ij, axis=0, return_inverse=True, return_counts=True)
+    # one integer per column, ordered as the (i, j) rows are: np.unique of rows sorts a structured view, ten
+    # times slower, and every prediction downsamples its part's cloud three times
+    ij -= ij.min(axis=0)
+    _, inv, counts = np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1], return_inverse=True,
+                               return_counts=True)
     inv = inv.ravel()
     out = np.zeros((len(counts), 3))
     for c in range(3):
