@@ -80,6 +80,11 @@ def _path(key: str) -> Path:
     return workspace.subdir("cache/fits") / f"{key}.pkl"
 
 
+def stored(method, training, gripper) -> bool:
+    """Whether this fit is on disk (without reading it)."""
+    return not os.environ.get("WORKBENCH_NO_FIT_CACHE") and _path(fit_key(method, training, gripper)).exists()
+
+
 def load(key: str):
     """The stored state, or None."""
     path = _path(key)

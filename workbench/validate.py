@@ -202,6 +202,84 @@ class _FeatureCache:
         return intervals.feature_vector(c_pred, self.of(obj))
 
 
+PREFIT_MIN_SECONDS = 0.5  # an in-sample fit quicker than this (or from the fit cache): folds are fitted in turn
+PREFIT_MAX_BYTES = 2 << 20  # states larger than this (cpd's clouds) cost more to send back than to fit here
+
+
+class _FitTask:
+    """Picklable: one fit in a worker process, by a new instance of the method (its class and parameters),
+    through the fit cache."""
+
+    def __init__(self, method, gripper):
+        self.cls, self.params, self.gripper = type(method), method.get_params(), gripper
+
+    def __call__(self, training):
+        return fits_cache.cached_fit(self.cls(**self.params), training, self.gripper)
+
+
+class _Prefitted:
+    """The method, its `fit` answered by the states fitted ahead (`_prefit`) where there is one; everything else
+    is the method's own."""
+
+    def __init__(self, method, states: dict):
+        self._method, self._states = method, states
+
+    def __getattr__(self, name):
+        return getattr(self._method, name)
+
+    def fit(self, training, gripper, progress=None):
+        state = self._states.pop(training.fingerprint(), None)  # each fold's state is asked for once
+        return state if state is not None else self._method.fit(training, gripper, progress=progress)
+
+
+def _fold_sets(train: TrainingSet, state, interval_folds: int) -> list[TrainingSet]:
+    """Every training set that leave-one-out fits on: each object's complement and, with intervals (and no
+    stacking residuals of the fit's own), the K folds inside each complement."""
+    from . import intervals
+
+    inner = interval_folds and interval_folds > 1 and not (isinstance(state, dict) and state.get("cv_objects"))
+    out = []
+    for obj in train:
+        rest = train.without(obj)
+        out.append(rest)
+        if inner and len(rest):
+            out.extend(fit_on for fit_on, _ in intervals.folds(rest, interval_folds))
+    return out
+
+
+def _prefit(method, gripper, train, state, seconds: float, interval_folds: int, progress=None):
+    """The method with its leave-one-out fits (folds and interval folds) made ahead on the core executor's
+    workers, every core busy instead of one; the folds that the fit cache holds, or all of them when a fit is
+    cheap, its state large, the machine has one core or a set does not pickle, are left to be fitted in turn.
+    The states are those `method.fit` makes (a fit is a pure function of its inputs)."""
+    import os
+    import pickle
+
+    workers = min(os.cpu_count() or 1, 8)
+    if workers < 2 or seconds < PREFIT_MIN_SECONDS or not getattr(method, "stores_state", False):
+        return method
+    try:
+        if len(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)) > PREFIT_MAX_BYTES:
+            return method
+        task = _FitTask(method, gripper)
+        sets = [t for t in _fold_sets(train, state, interval_folds) if not fits_cache.stored(method, t, gripper)]
+        pickle.dumps((task, sets[:1]))
+    except Exception:  # noqa: BLE001 - a method or an object that does not pickle: fitted in turn
+        return method
+    if len(sets) < 2:
+        return method
+    from .executor import TaskError, get_executor
+
+    states = {}
+    with get_executor("local", workers, start="auto") as ex:
+        for done, (k, st) in enumerate(ex.map_unordered(task, sets), 1):
+            if not isinstance(st, TaskError):  # a fold that fails here fails again in turn, with its message
+                states[sets[k].fingerprint()] = st
+            if progress:
+                progress(done, len(sets), "fold fits")  # may raise Cancelled: the executor stops its workers
+    return _Prefitted(method, states)
+
+
 def _out_of_fold(method, state, rest, gripper, predict_c, k: int) -> list:
     """(object, out-of-fold C) for every object of `rest`: from the fit's own stacking residuals when it made
     them (an ensemble), else K-fold inside `rest`."""
@@ -306,9 +384,13 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
 
     if progress:
         progress(done, total, f"{label} · {phase}")
+    t_fit = time.perf_counter()
     full_state = method.fit(train, gripper, progress=inner)
+    t_fit = time.perf_counter() - t_fit
     in_sample = {o.name: _predict(method, o, gripper, full_state, options) for o in train}
     n = len(train)
+    phase = "leave-one-out fits"
+    method = _prefit(method, gripper, train, full_state, t_fit, interval_folds, inner)
     tick(f"leave-one-out 1/{n}")
     loo_rows = []
     for i, obj in enumerate(train, start=1):
