@@ -46,11 +46,14 @@ def run_cmd(args, env) -> tuple[float, float]:
     return time.perf_counter() - t0, _children_cpu() - c0
 
 
+RUN_MM = (time.time_ns() // 1000) % 997 / 1000  # each run's boxes differ from every earlier run's (new geometry)
+
+
 def new_part(d: Path, i: int) -> Path:
     import trimesh
 
     path = d / f"box{i}.stl"
-    trimesh.creation.box((70.0 + 3.7 * i, 90.0 + 2.3 * i, 12.0 + i)).export(path)
+    trimesh.creation.box((70.0 + 3.7 * i + RUN_MM, 90.0 + 2.3 * i, 12.0 + i)).export(path)
     return path
 
 
