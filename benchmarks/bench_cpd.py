@@ -7,7 +7,7 @@ Stages (each prints a table):
   fit      first fit (grids + clouds built and cached) and a second fit (everything from the cache)
   predict  one leave-one-out prediction per object against the other 30, each with an EMPTY pair cache:
            seconds per prediction (target < 5 s on 2 cores), the leave-one-out RMSE in N (paper: 33.6 N)
-  matrix   the full 31 x 31 similarity matrix from an empty pair cache (target < 10 min)
+  matrix   the full 31 x 31 similarity matrix from an empty pair cache (target <= 60 s wall, issue 15)
   agree    the fast search against the slow reference (CPD at 2 mm from all 12 start rotations, scale fixed,
            scored the same way) for queries from different shape families, each held out of its pool:
            shared objects of the two top-5 (target >= 4) and |C_fast - C_ref| (target < 0.02).
@@ -124,7 +124,7 @@ def main(argv=None):
         m.pair_cache = None
         sim = similarity(rms, float(state["length_mm"]))
         table("31 x 31 similarity matrix from an empty cache", ["pairs", "registered", "wall s", "cpu s", "target"],
-              [[stats["pairs"], stats["computed"], f"{dt:.1f}", f"{cpu:.1f}", "< 600"]])
+              [[stats["pairs"], stats["computed"], f"{dt:.1f}", f"{cpu:.1f}", "<= 60 (issue 15; < 600 before)"]])
         out["matrix"] = {"seconds": dt, "cpu_s": cpu, **stats, "names": state["names"], "similarity": sim.tolist()}
 
     if "agree" in stages:

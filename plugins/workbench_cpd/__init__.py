@@ -11,6 +11,8 @@ score, the scale and the coarse-to-fine search.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from workbench.errors import MethodError
@@ -24,6 +26,21 @@ from .pairs import Engine, similarity
 from .selection import select_length
 
 DEFAULT_LENGTH_MM = 5.0  # the similarity length when it is not chosen by leave-one-out (see docs/methods.md, cpd)
+
+
+_QUERIES: dict[int, dict] = {}  # id(grid) -> {cloud params: its cloud}; an entry leaves with its grid
+
+
+def _query_cloud(grid, params: CloudParams):
+    """The part's cloud, made once per grid and settings: leave-one-out asks the same part again against the pool
+    of each fold, and the cloud keeps its k-d trees."""
+    memo = _QUERIES.get(id(grid))
+    if memo is None:
+        memo = _QUERIES[id(grid)] = {}
+        weakref.finalize(grid, _QUERIES.pop, id(grid), None)
+    if params not in memo:
+        memo[params] = make_cloud(grid, params)
+    return memo[params]
 
 
 class CPD(Method):
@@ -111,7 +128,7 @@ class CPD(Method):
         if float(state["diameter_mm"]) != float(gripper.diameter_mm):
             raise MethodError("cpd: the state was fitted for another gripper diameter")
         engine = self.engine(gripper)
-        query = make_cloud(grid, self.cloud_params(gripper))
+        query = _query_cloud(grid, self.cloud_params(gripper))
         if len(query.points_mm) < 3:
             raise MethodError("cpd: the part has no surface inside the gripper disc")
         pool = state["clouds"]
