@@ -5,6 +5,7 @@ acs settings ranked by the training set's own leave-one-out (PRESS) error. Every
 from __future__ import annotations
 
 import datetime as _dt
+import weakref
 from itertools import product
 
 import numpy as np
@@ -49,6 +50,18 @@ def _broadcast(counts: dict) -> dict:
         out["total"], out["total_porous"] = t, tp
     assert out["contact"].ndim == nd
     return out
+
+
+_MEMOS: dict[int, dict] = {}  # id(grid) -> its prepared discs and counts; an entry leaves with its grid
+
+
+def _memo_of(grid) -> dict:
+    """What predictions derived from one grid: leave-one-out asks the same part again with each fold's members."""
+    memo = _MEMOS.get(id(grid))
+    if memo is None:
+        memo = _MEMOS[id(grid)] = {}
+        weakref.finalize(grid, _MEMOS.pop, id(grid), None)
+    return memo
 
 
 class AcsPlus(Method):
@@ -191,18 +204,20 @@ class AcsPlus(Method):
         diameters = np.unique([float(m["diameter_mm"]) for m in self.members(state)])
         return contact.prepare(grid, diameters, float(state["region_diameter_mm"]), "disc")
 
-    def member_features(self, prep, state) -> list[dict]:
-        """Every member's features (all of features.FEATURES) from one prepared grid."""
-        out, cache = [], {}
+    def member_features(self, prep, state, memo=None, prep_key=None) -> list[dict]:
+        """Every member's features (all of features.FEATURES) from one prepared grid. `memo`: a dict kept with
+        the grid (`_memo_of`), where the counts of each (Z_grasp, width, Z_comb list) stay for the next state."""
+        out, cache = [], {} if memo is None else memo
+        zcs = sorted({float(v["z_comb_mm"]) for v in self.members(state)})
+        settings = (tuple(zcs), float(state["porous_diameter_mm"]), int(state.get("connectivity", 8)),
+                    str(state.get("combine", "top")))
         for m in self.members(state):
-            key = (float(m["z_grasp_mm"]), float(m["width_mm"]))
+            key = (prep_key, float(m["z_grasp_mm"]), float(m["width_mm"]), settings)
             if key not in cache:
-                zcs = sorted({float(v["z_comb_mm"]) for v in self.members(state)})
                 cache[key] = (zcs, _broadcast(features.counts_table(
-                    prep, key[0], key[1], zcs, float(state["porous_diameter_mm"]),
-                    int(state.get("connectivity", 8)), str(state.get("combine", "top")))))
-            zcs, counts = cache[key]
-            i_zc = zcs.index(float(m["z_comb_mm"]))
+                    prep, key[1], key[2], zcs, *settings[1:])))
+            zcs_, counts = cache[key]
+            i_zc = zcs_.index(float(m["z_comb_mm"]))
             i_d = int(np.searchsorted(prep.diameters_mm, float(m["diameter_mm"])))
             out.append({f: float(features.feature_values(counts, f, graded=True)[i_zc, i_d])
                         for f in features.FEATURES})
@@ -215,8 +230,15 @@ class AcsPlus(Method):
     def predict(self, grid, gripper, state, dp_bar=None, prep=None):
         if not state or "coefficients" not in state:
             raise MethodError(f"{self.name}: no calibration (run `workbench calibrate --method {self.name}`)")
-        prep = self.prepare(grid, state) if prep is None else prep
-        values = self.member_features(prep, state)
+        if prep is None:  # a whole grid: prepared once per member diameters, counts kept (`_memo_of`)
+            memo = _memo_of(grid)
+            prep_key = (tuple(np.unique([float(m["diameter_mm"]) for m in self.members(state)])),
+                        float(state["region_diameter_mm"]))
+            if prep_key not in memo:
+                memo[prep_key] = self.prepare(grid, state)
+            values = self.member_features(memo[prep_key], state, memo, prep_key)
+        else:
+            values = self.member_features(prep, state)
         members = self.members(state)
         lo, hi = state.get("c_range", [0.0, 1.0])
         cs = [regress.predict_c([v[f] for f in state["features"]], m["coefficients"], lo, hi)
