@@ -17,7 +17,7 @@ import time
 from . import assess, decisions, fits_cache, openings
 from .errors import MethodError, WorkbenchError
 from .gripper import training_hint
-from .methods import TrainingSet
+from .methods import TrainingObject, TrainingSet
 from .progress import Cancelled
 
 
@@ -69,6 +69,48 @@ def load_objects(gripper, dataset: str | None = None) -> TrainingSet:
     return TrainingSet(list(objects) + list(val), getattr(objects, "name", dataset or ""))
 
 
+@dataclasses.dataclass(eq=False)
+class _SharedGrids(TrainingObject):
+    """A training object whose grids are read once per validation and then shared by every method, fold and
+    prediction (each of the ~9,000 predictions of a full comparison read two or three grid files before)."""
+
+    _grids: dict = dataclasses.field(default_factory=dict, repr=False)
+    _gate: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def grid(self, params):
+        if params not in self._grids:
+            self._grids[params] = super().grid(params)
+        return self._grids[params]
+
+    def __reduce__(self):  # a worker process gets the plain object, not the grids
+        return TrainingObject, tuple(getattr(self, f.name) for f in dataclasses.fields(TrainingObject))
+
+
+def _shared(objects):
+    """The objects with their grids shared (see `_SharedGrids`); objects of other kinds (tests) as they are."""
+    out = [_SharedGrids(**{f.name: getattr(o, f.name) for f in dataclasses.fields(TrainingObject)})
+           if type(o) is TrainingObject else o for o in objects]
+    return TrainingSet(out, getattr(objects, "name", ""))
+
+
+def _gate_inputs(obj, gripper, options):
+    """(porous permeability, openings) of the part for the core's gate: a function of the part and the
+    gripper's two diameters only, so computed once per object when the object keeps it."""
+    if not options.gate:
+        return None, None
+    key = (float(gripper.diameter_mm), float(gripper.porous_diameter_mm))
+    memo = getattr(obj, "_gate", None)
+    if memo is not None and key in memo:
+        return memo[key]
+    from .grid import GridParams
+
+    base = obj.grid(GridParams())
+    out = base.s_a_permeability(gripper.porous_diameter_mm), openings.cached(base, gripper)
+    if memo is not None:
+        memo[key] = out
+    return out
+
+
 def _predict(method, obj, gripper, state, options=None) -> tuple[float | None, bool | None, str | None]:
     """The held-out object's prediction exactly as `workbench predict` makes it: the method's grid(s), then the
     core's gate (paper 4.6) unless switched off."""
@@ -80,11 +122,8 @@ def _predict_gated(method, obj, gripper, state, options=None):
     """(C, point verdict, error, gated): `_predict` and whether the gate closed on the part."""
     options = options or assess.Options()
     try:
-        from .grid import GridParams
-
         pred = method.predict(assess.grids_for(method, gripper, state, obj.grid), gripper, state)
-        porous = obj.grid(GridParams()).s_a_permeability(gripper.porous_diameter_mm) if options.gate else None
-        found = openings.cached(obj.grid(GridParams()), gripper) if options.gate else None
+        porous, found = _gate_inputs(obj, gripper, options)
         pred = assess.finish(pred, gripper, porous, options, found)
         gate = pred.details.get("gate")
         return pred.c_combined, pred.graspable, None, bool(gate and not gate["passed"])
@@ -161,6 +200,84 @@ class _FeatureCache:
         from . import intervals
 
         return intervals.feature_vector(c_pred, self.of(obj))
+
+
+PREFIT_MIN_SECONDS = 0.5  # an in-sample fit quicker than this (or from the fit cache): folds are fitted in turn
+PREFIT_MAX_BYTES = 2 << 20  # states larger than this (cpd's clouds) cost more to send back than to fit here
+
+
+class _FitTask:
+    """Picklable: one fit in a worker process, by a new instance of the method (its class and parameters),
+    through the fit cache."""
+
+    def __init__(self, method, gripper):
+        self.cls, self.params, self.gripper = type(method), method.get_params(), gripper
+
+    def __call__(self, training):
+        return fits_cache.cached_fit(self.cls(**self.params), training, self.gripper)
+
+
+class _Prefitted:
+    """The method, its `fit` answered by the states fitted ahead (`_prefit`) where there is one; everything else
+    is the method's own."""
+
+    def __init__(self, method, states: dict):
+        self._method, self._states = method, states
+
+    def __getattr__(self, name):
+        return getattr(self._method, name)
+
+    def fit(self, training, gripper, progress=None):
+        state = self._states.pop(training.fingerprint(), None)  # each fold's state is asked for once
+        return state if state is not None else self._method.fit(training, gripper, progress=progress)
+
+
+def _fold_sets(train: TrainingSet, state, interval_folds: int) -> list[TrainingSet]:
+    """Every training set that leave-one-out fits on: each object's complement and, with intervals (and no
+    stacking residuals of the fit's own), the K folds inside each complement."""
+    from . import intervals
+
+    inner = interval_folds and interval_folds > 1 and not (isinstance(state, dict) and state.get("cv_objects"))
+    out = []
+    for obj in train:
+        rest = train.without(obj)
+        out.append(rest)
+        if inner and len(rest):
+            out.extend(fit_on for fit_on, _ in intervals.folds(rest, interval_folds))
+    return out
+
+
+def _prefit(method, gripper, train, state, seconds: float, interval_folds: int, progress=None):
+    """The method with its leave-one-out fits (folds and interval folds) made ahead on the core executor's
+    workers, every core busy instead of one; the folds that the fit cache holds, or all of them when a fit is
+    cheap, its state large, the machine has one core or a set does not pickle, are left to be fitted in turn.
+    The states are those `method.fit` makes (a fit is a pure function of its inputs)."""
+    import os
+    import pickle
+
+    workers = min(os.cpu_count() or 1, 8)
+    if workers < 2 or seconds < PREFIT_MIN_SECONDS or not getattr(method, "stores_state", False):
+        return method
+    try:
+        if len(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)) > PREFIT_MAX_BYTES:
+            return method
+        task = _FitTask(method, gripper)
+        sets = [t for t in _fold_sets(train, state, interval_folds) if not fits_cache.stored(method, t, gripper)]
+        pickle.dumps((task, sets[:1]))
+    except Exception:  # noqa: BLE001 - a method or an object that does not pickle: fitted in turn
+        return method
+    if len(sets) < 2:
+        return method
+    from .executor import TaskError, get_executor
+
+    states = {}
+    with get_executor("local", workers, start="auto") as ex:
+        for done, (k, st) in enumerate(ex.map_unordered(task, sets), 1):
+            if not isinstance(st, TaskError):  # a fold that fails here fails again in turn, with its message
+                states[sets[k].fingerprint()] = st
+            if progress:
+                progress(done, len(sets), "fold fits")  # may raise Cancelled: the executor stops its workers
+    return _Prefitted(method, states)
 
 
 def _out_of_fold(method, state, rest, gripper, predict_c, k: int) -> list:
@@ -267,9 +384,13 @@ def validate_method(method, gripper, train: TrainingSet, val: TrainingSet, progr
 
     if progress:
         progress(done, total, f"{label} · {phase}")
+    t_fit = time.perf_counter()
     full_state = method.fit(train, gripper, progress=inner)
+    t_fit = time.perf_counter() - t_fit
     in_sample = {o.name: _predict(method, o, gripper, full_state, options) for o in train}
     n = len(train)
+    phase = "leave-one-out fits"
+    method = _prefit(method, gripper, train, full_state, t_fit, interval_folds, inner)
     tick(f"leave-one-out 1/{n}")
     loo_rows = []
     for i, obj in enumerate(train, start=1):
@@ -362,7 +483,7 @@ def validate(gripper, dataset: str | None = None, methods=None, fast: bool = Fal
     `gate`: the core's permeability gate on every method, as in `predict`; `interval_folds` 0 skips intervals."""
     if objects is None:
         objects = load_objects(gripper, dataset)
-    train, val = split_objects(objects)
+    train, val = split_objects(_shared(objects))
     val, left_out = seen_in_training(train, val)
     if not train:
         raise WorkbenchError(f"no training objects with measured C_combined for gripper {gripper.name!r}"
