@@ -24,10 +24,8 @@ from textual.message import Message
 from textual.widgets import Button, DataTable, Input, Label, Select, SelectionList, Static
 from textual.widgets.selection_list import Selection
 
-from .common import (
-    WorkbenchScreen, WorkProgress, error_text, fmt, gripper_select, parse_float, pct, refresh_gripper_select,
-    thread_worker, worker_progress,
-)
+from .common import WorkbenchScreen, WorkProgress, error_text, fmt, parse_float, pct, thread_worker, worker_progress
+from .widgets.gripper_select import GripperSelect
 from .fields import PathInput, Tick, TickList
 from .add_scan import scan_notes
 from .picture import (
@@ -213,7 +211,7 @@ class AssessScreen(WorkbenchScreen):
                          tooltip="the side of the part the gripper approaches from")
         with Horizontal(classes="row"):
             yield Label("Gripper ", classes="label")
-            yield gripper_select(self.app)
+            yield GripperSelect(self.app.gripper_name)
             yield Label(" Δp ", classes="label")
             yield Input(id="dp", compact=True, classes="number")
             yield Label(" bar  mass ", classes="label")
@@ -256,8 +254,7 @@ class AssessScreen(WorkbenchScreen):
             self._park_focus()
 
     def active_gripper_changed(self) -> None:
-        select = self.query_one("#gripper", Select)
-        refresh_gripper_select(select, self.app)
+        self.reload_grippers()
         self._fill_dp(force=False)
 
     def _fill_dp(self, force: bool) -> None:

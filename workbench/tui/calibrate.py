@@ -11,10 +11,8 @@ from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import Button, Checkbox, Label, ProgressBar, Select, Static
 
-from .common import (
-    WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, thread_worker,
-    worker_progress,
-)
+from .common import WorkProgress, WorkbenchScreen, error_text, fmt, thread_worker, worker_progress
+from .widgets.gripper_select import GripperSelect
 from .compare import ALL_DATASETS
 
 
@@ -68,7 +66,7 @@ class CalibrateScreen(WorkbenchScreen):
             yield Select([(m, m) for m in methods], id="method", compact=True, allow_blank=not methods,
                          prompt="no calibratable method")
             yield Label(" Gripper ", classes="label")
-            yield gripper_select(self.app)
+            yield GripperSelect(self.app.gripper_name)
             yield Label(" Dataset ", classes="label")
             yield Select([("all", ALL_DATASETS)], value=ALL_DATASETS, id="dataset", allow_blank=False,
                          compact=True)
@@ -90,7 +88,7 @@ class CalibrateScreen(WorkbenchScreen):
         self._fill_datasets()
 
     def active_gripper_changed(self) -> None:
-        refresh_gripper_select(self.query_one("#gripper", Select), self.app)
+        self.reload_grippers()
         self._fill_datasets()
 
     def _fill_datasets(self) -> None:

@@ -1,4 +1,4 @@
-"""What every screen shares: the frame (top bar, body, footer), gripper choices, parsing and progress messages.
+"""What every screen shares: the frame (top bar, body, footer), parsing and progress messages.
 
 Nothing here imports the heavy core modules at import time: the first screen must draw within 2 s of launch.
 """
@@ -71,52 +71,14 @@ class WorkbenchScreen(Screen):
     def active_gripper_changed(self) -> None:
         """Called when the screen comes back or the active gripper changes; screens refresh their choices."""
 
+    def reload_grippers(self) -> None:
+        """Offer every gripper again in this screen's gripper choice, following the active gripper."""
+        from .widgets.gripper_select import GripperSelect
 
-# ----------------------------------------------------------------------------- grippers
-
-
-def gripper_options() -> tuple[list[tuple[str, str]], str | None]:
-    """(label, name) choices of every gripper, and a problem message if a configuration could not be read."""
-    from ..errors import WorkbenchError
-    from ..gripper import available
-
-    try:
-        grippers = available()
-    except WorkbenchError as exc:
-        return [("default", "default")], str(exc)
-    return [(name, name) for name in sorted(grippers)], None
-
-
-def gripper_select(app, id: str = "gripper"):
-    """A compact Select of the grippers, on the active one."""
-    from textual.widgets import Select
-
-    options, _ = gripper_options()
-    names = [v for _, v in options]
-    active = getattr(app, "gripper_name", "default")
-    select = Select(options, id=id, allow_blank=False, compact=True,
-                    value=active if active in names else names[0])
-    select._last_active = active
-    return select
-
-
-def refresh_gripper_select(select, app, follow_active: bool = True) -> None:
-    """Fill a gripper Select; keep its choice unless the active gripper changed (then follow it)."""
-    options, problem = gripper_options()
-    names = [v for _, v in options]
-    current = select.value if isinstance(select.value, str) else None
-    active = getattr(app, "gripper_name", "default")
-    last_active = getattr(select, "_last_active", None)
-    select.set_options(options)
-    if follow_active and (current is None or active != last_active):
-        current = active
-    if current not in names:
-        current = names[0] if names else None
-    if current is not None:
-        select.value = current
-    select._last_active = active
-    if problem:
-        app.notify(problem, severity="error", title="grippers")
+        for select in self.query(GripperSelect):
+            problem = select.reload(self.app.gripper_name)
+            if problem:
+                self.notify(problem, severity="error", title="grippers")
 
 
 # ----------------------------------------------------------------------------- parsing and formatting

@@ -18,10 +18,8 @@ from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import Button, Checkbox, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
 
-from .common import (
-    WorkProgress, WorkbenchScreen, error_text, fmt, gripper_select, refresh_gripper_select, thread_worker,
-    worker_progress,
-)
+from .common import WorkProgress, WorkbenchScreen, error_text, fmt, thread_worker, worker_progress
+from .widgets.gripper_select import GripperSelect
 OUTCOME_STYLE = {"FP": "bold white on red", "FN": "bold black on yellow"}
 ALL_DATASETS = "__all__"
 # the scatter's colours, one per method (red is the threshold's); the legend beside the plot uses the same
@@ -141,7 +139,7 @@ class CompareScreen(WorkbenchScreen):
             yield Select([("all training objects", ALL_DATASETS)], value=ALL_DATASETS, id="dataset",
                          allow_blank=False, compact=True)
             yield Label(" Gripper ", classes="label")
-            yield gripper_select(self.app)
+            yield GripperSelect(self.app.gripper_name)
             yield Checkbox("fast", id="fast", compact=True)
             yield Checkbox("gate", True, id="gate", compact=True,
                            tooltip="the permeability check at the porous diameter gates every method (paper 4.6)")
@@ -168,7 +166,7 @@ class CompareScreen(WorkbenchScreen):
         self._fill_datasets()
 
     def active_gripper_changed(self) -> None:
-        refresh_gripper_select(self.query_one("#gripper", Select), self.app)
+        self.reload_grippers()
         self._fill_datasets()
 
     def _fill_datasets(self) -> None:
