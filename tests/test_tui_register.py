@@ -13,7 +13,6 @@ from test_tui import (
 )
 from workbench.store import Store
 from workbench.tui.app import WorkbenchApp
-from workbench.tui.register import read_attempts_csv
 
 A_TMAX_MM2 = math.pi * 75**2  # default gripper, 150 mm
 
@@ -148,19 +147,6 @@ async def test_add_the_assessed_part_as_an_object(fresh_home, shapes_dir):
     with Store() as s:
         obj = s.get_object("plate", "lab")
     assert obj.category == "flat" and obj.split == "validation"
-
-
-def test_csv_of_attempts_with_or_without_a_header(tmp_path):
-    a = tmp_path / "a.csv"
-    a.write_text("force_n,dp_bar\n120.5,0.4\n60,0.2\n")
-    assert read_attempts_csv(a) == [(0.4, 120.5), (0.2, 60.0)]
-    b = tmp_path / "b.csv"
-    b.write_text("0.4;120,5\n0.2;60\n")
-    assert read_attempts_csv(b) == [(0.4, 120.5), (0.2, 60.0)]
-    bad = tmp_path / "bad.csv"
-    bad.write_text("dp_bar,force_n\n0.4,120\n0.3,lots\n")
-    with pytest.raises(ValueError, match="line 3"):
-        read_attempts_csv(bad)
 
 
 # ----------------------------------------------------------------------------- quitting with unsaved attempts
@@ -506,11 +492,11 @@ async def test_attempts_being_saved_are_not_saved_twice_and_one_typed_meanwhile_
         screen._refresh()
         await pilot.press("ctrl+s")
         await wait_until(pilot, lambda: busy(screen), what="the save worker writing")
-        assert screen.save_unsaved_work() == "a save is still being written: try again in a moment"
+        assert await screen.save_unsaved_work() == "a save is still being written: try again in a moment"
         screen.attempts.append(Attempt(0.4, force_n(0.2, 0.4)))  # typed while the first is written
         assert screen.unsaved_work()[0].startswith("1 unsaved attempt ")
         release.set()
-        await wait_until(pilot, lambda: not screen._saving, what="save done")
+        await wait_until(pilot, lambda: not screen.draft.saving, what="save done")
         await wait_until(pilot, lambda: settled(screen), what="the saved attempts shown")
         assert [a.dp_bar for a in screen.attempts if a.saved_id is None] == [0.4]
     with Store() as s:

@@ -131,10 +131,10 @@ class WorkbenchApp(App):
             lines.append("Still running (stopped if you quit): " + ", ".join(jobs) + ".")
         savable = bool(unsaved) and all(can_save for _, _, can_save in unsaved)
 
-        def answer(choice: str | None) -> None:
+        async def answer(choice: str | None) -> None:
             if choice == "save":
                 for screen, _, _ in unsaved:
-                    problem = screen.save_unsaved_work()
+                    problem = await screen.save_unsaved_work()  # written in the screen's worker
                     if problem:
                         self.notify(f"not saved, not quitting: {problem}", severity="error", timeout=10)
                         return
@@ -146,9 +146,12 @@ class WorkbenchApp(App):
 
     def _mode_screens(self) -> list[Screen]:
         """Every screen made so far, of every mode (a mode's screen is made when first shown)."""
-        stacks = getattr(self, "_screen_stacks", None) or {}
         seen: list[Screen] = []
-        for stack in [*stacks.values(), self.screen_stack]:
+        for mode in [*self.MODES, None]:  # None: the current mode's
+            try:
+                stack = self.get_screen_stack(mode)
+            except KeyError:  # a mode whose screen was never shown
+                continue
             for screen in stack:
                 if screen not in seen:
                     seen.append(screen)
@@ -157,7 +160,7 @@ class WorkbenchApp(App):
     def _unsaved_work(self) -> list[tuple[Screen, str, bool]]:
         """(screen, what is unsaved, whether it can be saved from here) of each screen holding unsaved work; a
         screen tells by an `unsaved_work()` method returning None or (text, can_save), and saves with
-        `save_unsaved_work()` returning None or the problem."""
+        `async save_unsaved_work()` returning None or the problem."""
         out = []
         for screen in self._mode_screens():
             ask = getattr(screen, "unsaved_work", None)

@@ -11,13 +11,29 @@ from typing import Iterator
 def opened() -> Iterator:
     from .. import store as store_mod
 
-    s = store_mod.open_store() if hasattr(store_mod, "open_store") else store_mod.Store()
+    s = store_mod.open_store()
     try:
         yield s
     finally:
-        close = getattr(s, "close", None)
-        if close:
-            close()
+        s.close()
+
+
+def object_choices() -> list[tuple[str, tuple[str, str]]]:
+    """("dataset/object", (dataset, object)) of every object in the store, for a Select."""
+    with opened() as s:
+        return [(f"{field(d, 'name')}/{field(o, 'name')}", (field(d, "name"), field(o, "name")))
+                for d in s.list_datasets() for o in s.list_objects(field(d, "name"))]
+
+
+def saved_attempts(dataset: str, object_name: str, gripper: str) -> list:
+    """The stored attempts of an object with a gripper, oldest first, as the Register screen's rows."""
+    from .models.draft import Attempt
+
+    with opened() as s:
+        return [Attempt(float(field(r, "dp_bar")), float(field(r, "force_n")), int(field(r, "id")),
+                        str(field(r, "timestamp", "") or ""), str(field(r, "operator", "") or ""),
+                        None if field(r, "dp_reached_bar") is None else float(field(r, "dp_reached_bar")))
+                for r in s.attempts(object_name, gripper, dataset=dataset)]
 
 
 def dataset_names() -> tuple[list[str], str | None]:

@@ -1,13 +1,16 @@
 """Register results: pull-off attempts (Δp, F) of an object with a gripper. New attempts are typed in (or loaded
-from a CSV) next to the saved history; the C_combined fit over both updates with every change (Eq. 1 through the
-origin, with R²), with a plot of F over Δp and the fitted line. Save writes the new attempts in one transaction;
-deleting a saved attempt asks first."""
+from a results CSV, the layout `workbench results add --csv` reads) next to the saved history; the C_combined fit
+over both updates with every change (Eq. 1 through the origin, with R²), with a plot of F over Δp and the fitted
+line. Save writes the new attempts in one transaction; deleting a saved attempt asks first; ctrl+e exports the
+saved attempts as `workbench results export` does.
+
+The attempts are a plain model (models/draft.py); every read and write of the store or a file runs in a thread
+worker that posts its answer back, so the screen stays responsive and a problem is shown where it happened."""
 
 from __future__ import annotations
 
-import csv
 import getpass
-from dataclasses import dataclass
+import itertools
 from pathlib import Path
 
 from rich.text import Text
@@ -15,69 +18,57 @@ from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.message import Message
 from textual.widgets import Button, DataTable, Input, Label, Select, Static
 
-from .common import (
-    WorkbenchScreen, error_text, fmt, gripper_select, parse_float, refresh_gripper_select, thread_worker,
-)
-from .data_access import field, opened
+from .common import WorkbenchScreen, error_text, fmt, thread_worker
+from .models.draft import Attempt, DraftAttempts
+from .widgets.gripper_select import GripperSelect
+
+__all__ = ["Attempt", "RegisterScreen"]
+
+Shown = tuple[tuple[str, str] | None, str | None]  # ((dataset, object), gripper), each None when none is chosen
 
 
-@dataclass
-class Attempt:
-    dp_bar: float
-    force_n: float
-    saved_id: int | None = None  # the store's id of a saved attempt; None for a new one
-    timestamp: str = ""
-    operator: str = ""
+class ObjectsRead(Message):
+    def __init__(self, options: list, problem: str | None, select: tuple[str, str] | None):
+        super().__init__()
+        self.options, self.problem, self.select = options, problem, select
 
 
-def read_attempts_csv(path: str | Path) -> list[tuple[float, float]]:
-    """(dp_bar, force_n) rows of a CSV: columns named dp_bar and force_n, or the first two columns; a header row is
-    skipped. A bad row raises ValueError naming its line."""
-    path = Path(path).expanduser()
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read: {exc}") from None
-    sample = text[:2048]
-    try:
-        dialect = csv.Sniffer().sniff(sample, delimiters=",;\t")
-    except csv.Error:
-        dialect = csv.excel
-    rows = list(csv.reader(text.splitlines(), dialect))
-    out: list[tuple[float, float]] = []
-    i_dp, i_f = 0, 1
-    for lineno, row in enumerate(rows, 1):
-        cells = [c.strip() for c in row]
-        if not any(cells) or cells[0].startswith("#"):
-            continue
-        if lineno == 1 or not out and not _numeric(cells[0]):
-            names = [c.lower() for c in cells]
-            if not _numeric(cells[0]):  # a header
-                i_dp = next((k for k, n in enumerate(names) if n.startswith(("dp", "δp", "delta"))), 0)
-                i_f = next((k for k, n in enumerate(names) if n.startswith(("force", "f_", "f "))
-                            or n == "f"), 1)
-                continue
-        if len(cells) <= max(i_dp, i_f):
-            raise ValueError(f"{path}:{lineno}: expected a pressure difference and a force")
-        try:
-            dp = parse_float(cells[i_dp], f"line {lineno}: Δp", 0.0)
-            force = parse_float(cells[i_f], f"line {lineno}: force", 0.0, low_open=False)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
-        out.append((dp, force))
-    if not out:
-        raise ValueError(f"{path}: no attempts found")
-    return out
+class HistoryRead(Message):
+    """The saved attempts of `shown`, read after a selection, a save or a delete; `saved_n` attempts were just
+    saved (their draft rows are dropped), `problem` says why the store could not be read or written."""
+
+    def __init__(self, shown: Shown, saved: list[Attempt] | None, problem: str | None = None, note: str = "",
+                 saved_n: int = 0, read: int = 0):
+        super().__init__()
+        self.shown, self.saved, self.problem, self.note, self.saved_n = shown, saved, problem, note, saved_n
+        self.read = read  # the number of the read, in the order reads started
 
 
-def _numeric(text: str) -> bool:
-    try:
-        float(text.replace(",", "."))
-        return True
-    except ValueError:
-        return False
+class SaveFailed(Message):
+    def __init__(self, problem: str):
+        super().__init__()
+        self.problem = problem
+
+
+class ObjectAdded(Message):
+    def __init__(self, dataset: str, name: str, problem: str | None = None):
+        super().__init__()
+        self.dataset, self.name, self.problem = dataset, name, problem
+
+
+class CsvRead(Message):
+    def __init__(self, path: str, rows: list[dict] | None = None, problem: str | None = None):
+        super().__init__()
+        self.path, self.rows, self.problem = path, rows, problem
+
+
+class CsvWritten(Message):
+    def __init__(self, path: str, n: int = 0, problem: str | None = None):
+        super().__init__()
+        self.path, self.n, self.problem = path, n, problem
 
 
 class RegisterScreen(WorkbenchScreen):
@@ -91,6 +82,9 @@ class RegisterScreen(WorkbenchScreen):
                 id="register.add-part"),
         Binding("delete,x", "delete", "Delete", tooltip="Delete attempt", id="register.delete"),
         Binding("e", "edit", "Edit", tooltip="Edit attempt", id="register.edit"),
+        # as on the Compare screen; a priority binding, so it exports from a field too (End still moves there)
+        Binding("ctrl+e", "export_csv", "Export", tooltip="Export the saved attempts as CSV", show=False,
+                priority=True, id="register.export"),
         Binding("escape", "leave_field", "Leave field", show=False, id="register.leave-field"),
     ]
 
@@ -99,20 +93,36 @@ class RegisterScreen(WorkbenchScreen):
 
     def __init__(self):
         super().__init__()
-        self.attempts: list[Attempt] = []
+        self.draft = DraftAttempts()
         self._fit = None
         # the (object, gripper) the table shows, which the unsaved attempts were typed for; the Selects may
         # differ while the operator is asked what becomes of unsaved attempts (see `_follow_selection`)
-        self._shown: tuple[tuple[str, str] | None, str | None] = (None, None)
+        self._shown: Shown = (None, None)
         self._asking = False  # the UnsavedDialog of a selection change is open
-        self._saving: list[Attempt] = []  # attempts a save worker is writing now (not to be saved twice)
+        self._switch_after_save = False  # a failed save puts the Selects back on what is shown
+        self._reads = itertools.count(1)  # numbers the history reads (see `_post_history`)
+        self._shown_read = 0  # the number of the read shown
+
+    @property
+    def shown(self) -> Shown:
+        """((dataset, object), gripper) the table shows, each None when none is chosen."""
+        return self._shown
+
+    @property
+    def attempts(self) -> list[Attempt]:
+        """The rows of the table: saved attempts first, then the new ones."""
+        return self.draft.rows
+
+    @attempts.setter
+    def attempts(self, rows: list[Attempt]) -> None:
+        self.draft.rows = list(rows)
 
     def compose_body(self) -> ComposeResult:
         with Horizontal(classes="row"):
             yield Label("Object ", classes="label")
             yield Select([], id="object", compact=True, prompt="choose (ctrl+n adds the part)")
             yield Label(" Gripper ", classes="label")
-            yield gripper_select(self.app)
+            yield GripperSelect(self.app.gripper_name)
         with Horizontal(classes="row"):
             yield Label("Δp ", classes="label")
             yield Input(id="dp", compact=True, classes="number")
@@ -138,7 +148,7 @@ class RegisterScreen(WorkbenchScreen):
         self.query_one("#dp", Input).focus()
 
     def active_gripper_changed(self) -> None:
-        refresh_gripper_select(self.query_one("#gripper", Select), self.app)
+        self.reload_grippers()
         self._fill_objects()
 
     def on_resize(self) -> None:
@@ -153,71 +163,66 @@ class RegisterScreen(WorkbenchScreen):
         if isinstance(self.focused, Input):
             self.query_one("#attempts", DataTable).focus()
 
+    def _operator(self) -> str:
+        return self.query_one("#operator", Input).value.strip() or _user()
+
     # ------------------------------------------------------------------ quitting
     def unsaved_work(self) -> tuple[str, bool] | None:
         """What quitting would lose, and whether `save_unsaved_work` can save it (an object and a gripper are
         chosen); None when nothing is unsaved."""
-        n = len(self._unsaved())
+        n = len(self.draft.unsaved)
         if not n:
             return None
-        obj, grip = self._selection()
+        obj, grip = self._shown
         where = f" of {obj[0]}/{obj[1]} with {grip}" if obj and grip else " (no object chosen: cannot be saved)"
         return f"{n} unsaved attempt{'s' if n > 1 else ''}{where}.", bool(obj and grip)
 
-    def save_unsaved_work(self) -> str | None:
-        """Save the new attempts now (one transaction); None once saved, else the problem."""
-        if self._saving:
-            return "a save is still being written: try again in a moment"
-        new = self._unsaved()
-        obj, grip = self._selection()
-        if not new:
-            return None
-        if not obj or not grip:
-            return "choose an object and a gripper first"
-        operator = self.query_one("#operator", Input).value.strip() or _user()
-        try:
-            self._write(obj, grip, [(a.dp_bar, a.force_n) for a in new], operator)
-        except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
-            return error_text(exc)
-        self._saved(new, obj, grip)
-        return None
+    async def save_unsaved_work(self) -> str | None:
+        """Save the new attempts now (one transaction, in the save worker); None once saved, else the problem."""
+        problem = self._save_problem()
+        if problem:
+            return None if problem == "no new attempts to save" else problem
+        return await self._start_save().wait()
 
-    def _unsaved(self) -> list[Attempt]:
-        """The attempts typed here and not yet saved, nor being saved."""
-        return [a for a in self.attempts if a.saved_id is None and not any(a is b for b in self._saving)]
+    def _save_problem(self) -> str | None:
+        if self.draft.saving:
+            return "a save is still being written: try again in a moment"
+        obj, grip = self._shown
+        if self.draft.unsaved and not (obj and grip):
+            return "choose an object and a gripper first"
+        if not self.draft.unsaved:
+            return "no new attempts to save"
+        return None
 
     # ------------------------------------------------------------------ objects and history
     def _fill_objects(self, select_name: tuple[str, str] | None = None) -> None:
-        from ..errors import WorkbenchError
+        # after the next refresh: on the screen's first mount and resume its Selects are not composed yet
+        self.call_after_refresh(self._read_objects, select_name)
 
-        select = self.query_one("#object", Select)
-        current = select_name or (select.value if isinstance(select.value, tuple) else None)
+    @thread_worker("register-read", ask_before_quit=False)
+    def _read_objects(self, select_name: tuple[str, str] | None) -> None:
+        from .data_access import object_choices
+
         try:
-            with opened() as s:
-                options = []
-                for d in s.list_datasets():
-                    dname = field(d, "name")
-                    for o in s.list_objects(dname):
-                        name = field(o, "name")
-                        options.append((f"{dname}/{name}", (dname, name)))
-        except (ImportError, WorkbenchError, OSError) as exc:
-            self.notify(f"results store: {error_text(exc)}", severity="error")
-            options = []
-        select.set_options(options)
-        if current in [v for _, v in options]:
+            options, problem = object_choices(), None
+        except Exception as exc:  # noqa: BLE001 - an unreadable store is a message
+            options, problem = [], f"results store: {error_text(exc)}"
+        self.post_message(ObjectsRead(options, problem, select_name))
+
+    def on_objects_read(self, message: ObjectsRead) -> None:
+        if message.problem:
+            self.notify(message.problem, severity="error")
+        select = self.query_one("#object", Select)
+        current = message.select or (select.value if isinstance(select.value, tuple) else None)
+        select.set_options(message.options)
+        if current in [v for _, v in message.options]:
             select.value = current
         self._follow_selection(reload=True)
 
-    def _selection(self) -> tuple[tuple[str, str] | None, str | None]:
-        """((dataset, object), gripper) the table shows and the unsaved attempts belong to, each None when
-        nothing is; what the Selects show may differ while the operator is asked about unsaved attempts."""
-        return self._shown
-
-    def _chosen(self) -> tuple[tuple[str, str] | None, str | None]:
+    def _chosen(self) -> Shown:
         """((dataset, object), gripper) the Selects show, each None when nothing is."""
         obj = self.query_one("#object", Select).value
-        grip = self.query_one("#gripper", Select).value
-        return (obj if isinstance(obj, tuple) else None, grip if isinstance(grip, str) else None)
+        return (obj if isinstance(obj, tuple) else None, self.query_one("#gripper", GripperSelect).gripper)
 
     @on(Select.Changed, "#object")
     @on(Select.Changed, "#gripper")
@@ -234,11 +239,9 @@ class RegisterScreen(WorkbenchScreen):
             if reload:
                 self._load_history()
             return
-        if self._saving:  # the attempts shown are being written for the object shown: switch after that
-            self.notify("a save is still being written: choose again in a moment", severity="warning")
-            self._restore_selection()
-            return
-        new = self._unsaved()
+        if self.draft.saving:  # the attempts shown are being written for the object shown: switch after that
+            return  # (the save's end follows the Selects)
+        new = self.draft.unsaved
         old_obj, old_grip = self._shown
         if not new or (old_obj is None and old_grip == chosen[1]):
             # nothing unsaved; or attempts typed before any object was chosen: they are for the one chosen now
@@ -249,7 +252,7 @@ class RegisterScreen(WorkbenchScreen):
         self._asking = True
         self.app.push_screen(self._unsaved_dialog(len(new), chosen), self._switch_answered)
 
-    def _unsaved_dialog(self, n: int, chosen: tuple[tuple[str, str] | None, str | None]):
+    def _unsaved_dialog(self, n: int, chosen: Shown):
         from .dialogs import UnsavedDialog
 
         def where(obj, grip) -> str:
@@ -266,16 +269,16 @@ class RegisterScreen(WorkbenchScreen):
     def _switch_answered(self, choice: str | None) -> None:
         self._asking = False
         if choice == "save":
-            problem = self.save_unsaved_work()  # for the object and gripper they were typed for
+            problem = self._save_problem()  # for the object and gripper they were typed for
             if problem:
                 self.notify(f"not saved, not switched: {problem}", severity="error", timeout=10)
                 self._restore_selection()
                 return
-            self._follow_selection()  # nothing unsaved now (a no-op if saving already showed the new choice)
+            self._switch_after_save = True
+            self._start_save()  # once saved, the history read shows what the Selects show now
         elif choice == "discard":
-            dropped = self._unsaved()
-            self.attempts = [a for a in self.attempts if not any(a is b for b in dropped)]
-            self.notify(f"{len(dropped)} unsaved attempt{'s' if len(dropped) > 1 else ''} discarded", timeout=4)
+            n = self.draft.discard_unsaved()
+            self.notify(f"{n} unsaved attempt{'s' if n > 1 else ''} discarded", timeout=4)
             self._follow_selection(reload=True)
         else:
             self._restore_selection()
@@ -296,24 +299,55 @@ class RegisterScreen(WorkbenchScreen):
                 self.notify(f"{value} is no longer offered", severity="warning")
 
     def _load_history(self) -> None:
-        """Saved attempts of the object with the gripper the Selects show, kept ahead of the unsaved ones (which
-        are then theirs: callers ask the operator first when those were typed for another)."""
+        """Show the object and gripper the Selects show: their saved attempts are read in a worker, kept ahead of
+        the unsaved ones (which are then theirs: callers ask the operator first when those were typed for
+        another)."""
         from ..errors import WorkbenchError
+        from ..gripper import get
 
-        new = [a for a in self.attempts if a.saved_id is None]
-        saved: list[Attempt] = []
-        self._shown = obj, grip = self._chosen()
-        if obj and grip:
-            try:
-                with opened() as s:
-                    for r in s.attempts(obj[1], grip, dataset=obj[0]):
-                        saved.append(Attempt(float(field(r, "dp_bar")), float(field(r, "force_n")),
-                                             int(field(r, "id")), str(field(r, "timestamp", "") or ""),
-                                             str(field(r, "operator", "") or "")))
-            except (ImportError, WorkbenchError, OSError) as exc:
-                self.notify(f"results store: {error_text(exc)}", severity="error")
-        self.attempts = saved + new
+        chosen = self._chosen()
+        if chosen != self._shown:
+            self.draft.show_saved([])  # another object's history is not shown while this one's is read
+        self._shown = obj, grip = chosen
+        try:
+            self.draft.gripper = get(grip) if grip else None
+        except WorkbenchError:
+            self.draft.gripper = None  # the fit line says why
         self._refresh()
+        if obj and grip:
+            self._read_history(chosen)
+
+    @thread_worker("register-read", ask_before_quit=False)
+    def _read_history(self, shown: Shown) -> None:
+        self._post_history(shown)
+
+    def _post_history(self, shown: Shown, note: str = "", saved_n: int = 0) -> None:
+        """Read the saved attempts of `shown` (in a worker) and post them. Reads are numbered as they start, so
+        a read that started earlier and arrives later never replaces a newer one."""
+        from .data_access import saved_attempts
+
+        read = next(self._reads)
+        (dataset, name), grip = shown
+        try:
+            saved, problem = saved_attempts(dataset, name, grip), None
+        except Exception as exc:  # noqa: BLE001 - an unreadable store is a message
+            saved, problem = None, f"results store: {error_text(exc)}"
+        self.post_message(HistoryRead(shown, saved, problem, note, saved_n, read))
+
+    def on_history_read(self, message: HistoryRead) -> None:
+        if message.saved_n:
+            self.draft.save_done()
+            self._switch_after_save = False
+        if message.note:
+            self.notify(message.note)
+        if message.problem:
+            self.notify(message.problem, severity="error", timeout=10)
+        if message.saved is not None and message.shown == self._shown and message.read > self._shown_read:
+            self.draft.show_saved(message.saved)
+            self._shown_read = message.read
+        self._refresh()
+        if message.saved_n:
+            self._follow_selection()  # a save before a switch: now show what the Selects show
 
     # ------------------------------------------------------------------ editing
     @on(Button.Pressed, "#add")
@@ -330,58 +364,46 @@ class RegisterScreen(WorkbenchScreen):
             self.query_one("#dp", Input).focus()
 
     def _add_from_inputs(self) -> bool:
+        from ..errors import WorkbenchError
+
         dp_in, f_in = self.query_one("#dp", Input), self.query_one("#force", Input)
         try:
-            attempt = self._parse(dp_in.value, f_in.value)
-        except ValueError as exc:
+            self.draft.add(dp_in.value, f_in.value)
+        except WorkbenchError as exc:
             self.notify(str(exc), severity="error")
             return False
-        self.attempts.append(attempt)
         f_in.value = ""
         self._refresh()
         return True
 
-    def _parse(self, dp_text: str, f_text: str) -> Attempt:
-        from ..gripper import get
-
-        grip = self._selection()[1]
-        high = None
-        if grip:
-            try:
-                high = get(grip).dp_max_bar
-            except Exception:  # noqa: BLE001 - an unreadable gripper is reported elsewhere
-                high = None
-        dp = parse_float(dp_text, "Δp", 0.0, high)
-        force = parse_float(f_text, "force", 0.0, low_open=False)
-        return Attempt(dp, force)
-
     def _cursor_attempt(self) -> int | None:
         table = self.query_one("#attempts", DataTable)
-        if not table.row_count or not 0 <= table.cursor_row < len(self.attempts):
+        if not table.row_count or not 0 <= table.cursor_row < len(self.draft):
             return None
         return table.cursor_row
 
     def action_edit(self) -> None:
+        from ..errors import WorkbenchError
         from .dialogs import FormDialog
 
         i = self._cursor_attempt()
         if i is None:
             return
-        a = self.attempts[i]
-        if a.saved_id is not None:
+        a = self.draft.rows[i]
+        if a.saved:
             self.notify("saved attempts are not edited: delete it and add the corrected one", severity="warning")
             return
 
         def check(values: dict) -> str | None:
             try:
-                self._parse(values["dp"], values["force"])
-            except ValueError as exc:
+                self.draft.check(values["dp"], values["force"])
+            except WorkbenchError as exc:
                 return str(exc)
             return None
 
         def done(values: dict | None) -> None:
             if values:
-                self.attempts[i] = self._parse(values["dp"], values["force"])
+                self.draft.edit(i, values["dp"], values["force"])
                 self._refresh()
 
         self.app.push_screen(FormDialog("Edit attempt", [("dp", "Δp / bar", f"{a.dp_bar:g}"),
@@ -396,55 +418,115 @@ class RegisterScreen(WorkbenchScreen):
         i = self._cursor_attempt()
         if i is None:
             return
-        a = self.attempts[i]
-        if a.saved_id is None:
-            del self.attempts[i]
+        a = self.draft.rows[i]
+        if not a.saved:
+            self.draft.remove(i)
             self._refresh()
             return
 
         def answer(yes: bool | None) -> None:
             if yes:
-                self._delete_saved(a)
+                self._delete_saved(a.saved_id, self._shown)
 
         self.app.push_screen(ConfirmDialog(f"Delete the saved attempt Δp = {a.dp_bar:g} bar, F = {a.force_n:g} N "
                                            f"({a.timestamp or 'no time'}) from the database?", "Delete", "Keep"),
                              answer)
 
-    def _delete_saved(self, a: Attempt) -> None:
-        from ..errors import WorkbenchError
+    @thread_worker("register-write")
+    def _delete_saved(self, attempt_id: int, shown: Shown) -> None:
+        from .data_access import opened
 
         try:
             with opened() as s:
-                s.delete_attempt(a.saved_id)  # the store refits C_combined from the rest
-        except (WorkbenchError, OSError) as exc:
-            self.notify(error_text(exc), severity="error")
+                s.delete_attempt(attempt_id)  # the store refits C_combined from the rest
+        except Exception as exc:  # noqa: BLE001 - nothing was deleted; shown on the screen
+            self.post_message(HistoryRead(shown, None, error_text(exc)))
             return
-        self.notify("attempt deleted")
-        self._load_history()
+        self._post_history(shown, note="attempt deleted")
 
     # ------------------------------------------------------------------ CSV and new objects
     def action_load_csv(self) -> None:
         from .dialogs import PathDialog
 
         def chosen(path: str | None) -> None:
-            if not path:
-                return
-            try:
-                rows = read_attempts_csv(path)
-            except ValueError as exc:
-                self.notify(str(exc), severity="error", timeout=8)
-                return
-            self.attempts.extend(Attempt(dp, f) for dp, f in rows)
-            self.notify(f"{len(rows)} attempts loaded from {path} (not saved yet)")
-            self._refresh()
+            if path:
+                self._read_csv(path)
 
-        self.app.push_screen(PathDialog("Load attempts from a CSV (columns dp_bar, force_n)", "",
-                                        "attempts.csv"), chosen)
+        self.app.push_screen(PathDialog("Load attempts from a results CSV (columns dp_bar, force_n; as "
+                                        "`workbench results export` writes)", "", "attempts.csv"), chosen)
+
+    @thread_worker("register-read", ask_before_quit=False)
+    def _read_csv(self, path: str) -> None:
+        from ..results import read_results_csv
+
+        try:
+            rows = read_results_csv(Path(path).expanduser())
+        except Exception as exc:  # noqa: BLE001 - names the file and line
+            self.post_message(CsvRead(path, problem=error_text(exc)))
+            return
+        self.post_message(CsvRead(path, rows))
+
+    def on_csv_read(self, message: CsvRead) -> None:
+        from ..errors import WorkbenchError
+
+        if message.problem:
+            self.notify(message.problem, severity="error", timeout=8)
+            return
+        obj, grip = self._shown
+        try:
+            added, skipped, direct = self.draft.load_rows(message.rows, obj[1] if obj else None,
+                                                          obj[0] if obj else None, grip, where=message.path)
+        except WorkbenchError as exc:
+            self.notify(f"nothing loaded: {exc}", severity="error", timeout=10)
+            return
+        notes = [f"{added} attempt{'s' if added != 1 else ''} loaded from {message.path} (not saved yet)"]
+        if skipped:
+            notes.append(f"{skipped} already saved, skipped")
+        if direct:
+            notes.append(f"{direct} direct C_combined row{'s' if direct > 1 else ''} left out (`workbench results "
+                         "add OBJECT --c` registers one)")
+        self.notify("; ".join(notes), timeout=8)
+        self._refresh()
+
+    def action_export_csv(self) -> None:
+        from .dialogs import PathDialog
+
+        obj, grip = self._shown
+        if not obj or not grip:
+            self.notify("choose an object and a gripper first", severity="error")
+            return
+
+        def chosen(path: str | None) -> None:
+            if path:
+                self._write_csv(path, self._shown)
+
+        self.app.push_screen(PathDialog(f"Export the saved attempts of {obj[1]} with {grip} as CSV",
+                                        f"{obj[1]}-{grip}.csv"), chosen)
+
+    @thread_worker("register-write")
+    def _write_csv(self, path: str, shown: Shown) -> None:
+        from ..datasets import write_results_csv
+        from .data_access import opened
+
+        (dataset, name), grip = shown
+        try:
+            with opened() as s:  # the very file `workbench results export --object --gripper --dataset` writes
+                n = write_results_csv(Path(path).expanduser(), s, dataset=dataset, object=name, gripper=grip)
+        except Exception as exc:  # noqa: BLE001 - shown on the screen
+            self.post_message(CsvWritten(path, problem=error_text(exc)))
+            return
+        self.post_message(CsvWritten(path, n))
+
+    def on_csv_written(self, message: CsvWritten) -> None:
+        if message.problem:
+            self.notify(f"not exported: {message.problem}", severity="error", timeout=8)
+        else:
+            self.notify(f"{message.n} row{'s' if message.n != 1 else ''} written to {message.path}")
 
     def action_add_part(self) -> None:
         from .dialogs import FormDialog
 
-        path = getattr(self.app, "assessed_path", None)
+        path = self.app.assessed_path
         if not path:
             self.notify("assess a part first (screen 1): it can then be added as an object", severity="warning")
             return
@@ -467,63 +549,71 @@ class RegisterScreen(WorkbenchScreen):
             ("name", "name", stem), ("dataset", "dataset", "lab"), ("category", "category", "lab"),
             ("split", "split (training/validation/unlabelled)", "validation"), ("notes", "notes", "")], check, "Add"), done)
 
+    @thread_worker("register-write")
     def _add_object(self, path: str, v: dict) -> None:
-        from ..errors import WorkbenchError
+        from .data_access import opened
 
         try:
             with opened() as s:
                 s.add_dataset(v["dataset"])  # a no-op for an existing dataset
                 s.add_object(v["dataset"], v["name"], str(Path(path).resolve()), v["category"], v["split"],
                              v["notes"])
-        except (WorkbenchError, OSError) as exc:
-            self.notify(error_text(exc), severity="error", timeout=8)
+        except Exception as exc:  # noqa: BLE001 - shown on the screen
+            self.post_message(ObjectAdded(v["dataset"], v["name"], error_text(exc)))
             return
-        self.notify(f"object {v['name']} added to {v['dataset']}")
-        self._fill_objects(select_name=(v["dataset"], v["name"]))
+        self.post_message(ObjectAdded(v["dataset"], v["name"]))
+
+    def on_object_added(self, message: ObjectAdded) -> None:
+        if message.problem:
+            self.notify(message.problem, severity="error", timeout=8)
+            return
+        self.notify(f"object {message.name} added to {message.dataset}")
+        self._fill_objects(select_name=(message.dataset, message.name))
 
     # ------------------------------------------------------------------ save
     @on(Button.Pressed, "#save")
     def action_save(self) -> None:
-        if self._saving:
-            self.notify("a save is still being written", severity="warning")
+        problem = self._save_problem()
+        if problem:
+            self.notify(problem, severity="warning" if problem.startswith(("no new", "a save")) else "error")
             return
-        new = self._unsaved()
-        obj, grip = self._selection()
-        if not obj or not grip:
-            self.notify("choose an object and a gripper first", severity="error")
-            return
-        if not new:
-            self.notify("no new attempts to save", severity="warning")
-            return
-        operator = self.query_one("#operator", Input).value.strip() or _user()
-        self._saving = new
-        self._save(obj, grip, new, operator)
+        self._start_save()
+
+    def _start_save(self):
+        """The save worker for the unsaved attempts of what is shown (the caller checked there are some)."""
+        obj, grip = self._shown
+        batch = self.draft.begin_save()
+        operator = self._operator()
+        return self._save(self._shown, self.draft.entries(batch, obj[1], obj[0], grip, operator), operator)
 
     @staticmethod
-    def _write(obj: tuple[str, str], grip: str, rows: list, operator: str) -> None:
+    def _write(obj: tuple[str, str], grip: str, rows: list[dict], operator: str) -> None:
+        from .data_access import opened
+
         with opened() as s:
             # one transaction: all rows or none; the store refits C_combined over every attempt
-            s.add_attempts(obj[1], grip, rows, operator, dataset=obj[0])
+            s.add_entries(rows, dataset=obj[0], gripper_default=grip, operator=operator)
 
-    @thread_worker("register", exclusive=True)
-    def _save(self, obj: tuple[str, str], grip: str, attempts: list, operator: str) -> None:
+    @thread_worker("register-write", exclusive=True)
+    def _save(self, shown: Shown, entries: list[dict], operator: str) -> str | None:
+        """Write, then read the history back for the screen; returns the problem (None once saved)."""
+        obj, grip = shown
         try:
-            self._write(obj, grip, [(a.dp_bar, a.force_n) for a in attempts], operator)
+            self._write(obj, grip, entries, operator)
         except Exception as exc:  # noqa: BLE001 - the store names the bad row; nothing was written
-            self.app.call_from_thread(self._save_failed, error_text(exc))
-            return
-        self.app.call_from_thread(self._saved, attempts, obj, grip)
+            self.post_message(SaveFailed(error_text(exc)))
+            return error_text(exc)
+        self._post_history(shown, note=f"{len(entries)} attempts of {obj[1]} with {grip} saved",
+                           saved_n=len(entries))
+        return None
 
-    def _save_failed(self, problem: str) -> None:
-        self._saving = []
-        self.notify(problem, severity="error", timeout=10)
-
-    def _saved(self, attempts: list, obj: tuple[str, str], grip: str) -> None:
-        """`attempts` are in the store now: drop exactly those (others typed meanwhile stay unsaved)."""
-        self._saving = []
-        self.attempts = [a for a in self.attempts if not any(a is b for b in attempts)]
-        self.notify(f"{len(attempts)} attempts of {obj[1]} with {grip} saved")
-        self._load_history()
+    def on_save_failed(self, message: SaveFailed) -> None:
+        self.draft.save_failed()
+        switching, self._switch_after_save = self._switch_after_save, False
+        self.notify(("not saved, not switched: " if switching else "not saved: ") + message.problem,
+                    severity="error", timeout=10)
+        if switching:
+            self._restore_selection()
 
     # ------------------------------------------------------------------ table, fit and plot
     def _refresh(self) -> None:
@@ -538,60 +628,55 @@ class RegisterScreen(WorkbenchScreen):
             columns.append(("who", "by"))
         for key, label in columns:
             table.add_column(label, key=key)
-        for k, a in enumerate(self.attempts, 1):
-            state = (Text(_short_time(a.timestamp) or "saved", style="green") if a.saved_id is not None
+        for k, a in enumerate(self.draft.rows, 1):
+            state = (Text(_short_time(a.timestamp) or "saved", style="green") if a.saved
                      else Text("new", style="bold yellow"))
             table.add_row(*[str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator][:len(columns)])
-        if self.attempts:
-            table.move_cursor(row=min(max(row, 0), len(self.attempts) - 1))
+        if self.draft.rows:
+            table.move_cursor(row=min(max(row, 0), len(self.draft) - 1))
         self._update_fit()
 
     def _update_fit(self) -> None:
         from ..errors import WorkbenchError
-        from ..gripper import get
-        from ..results import fit_c_combined
 
         label = self.query_one("#fit", Static)
-        grip = self._selection()[1]
         self._fit = None
-        n_new = sum(a.saved_id is None for a in self.attempts)
-        g = None
-        if not self.attempts:
+        n_new = len(self.draft.new)
+        grip = self._shown[1]
+        if not self.draft.rows:
             label.update(Text("no attempts: type Δp and F (Enter adds), or load a CSV with ctrl+l", style="dim"))
+        elif self.draft.gripper is None and grip:
+            label.update(Text(f"gripper {grip!r} cannot be read: no fit", style="red"))
         else:
             try:
-                g = get(grip)
-                self._fit = fit_c_combined([a.dp_bar for a in self.attempts], [a.force_n for a in self.attempts],
-                                           g.a_tmax_mm2)
+                self._fit = f = self.draft.fit()
             except WorkbenchError as exc:
                 label.update(Text(str(exc), style="red"))
             else:
-                f = self._fit
                 label.update(Text.assemble(("C_combined ", "dim"), (f"{f.c_combined:.4f}", "bold"),
                                            ("  R² ", "dim"), fmt(f.r2, ".3f"), ("  SE ", "dim"), fmt(f.se, ".4f"),
                                            ("  n ", "dim"), f"{f.n_attempts} ({n_new} new)"))
-        self._plot(g)
+        self._plot(self.draft.gripper)
 
     def _plot(self, g) -> None:
         from textual_plotext import PlotextPlot
 
-        try:
-            plot = self.query_one("#plot", PlotextPlot)
-        except Exception:  # noqa: BLE001 - not mounted yet
-            return
+        plots = self.query("#plot").results(PlotextPlot)
+        plot = next(plots, None)
+        if plot is None:
+            return  # not mounted yet
         plt = plot.plt
         plt.clear_data()
         plt.title("F over Δp")
         plt.xlabel("Δp / bar")
         plt.ylabel("F / N")
-        saved = [a for a in self.attempts if a.saved_id is not None]
-        new = [a for a in self.attempts if a.saved_id is None]
+        saved, new = self.draft.saved, self.draft.new
         if saved:
             plt.scatter([a.dp_bar for a in saved], [a.force_n for a in saved], label="saved", color="cyan")
         if new:
             plt.scatter([a.dp_bar for a in new], [a.force_n for a in new], label="new", color="yellow")
         if self._fit is not None and g is not None:
-            top = max([a.dp_bar for a in self.attempts] + [g.dp_max_bar])
+            top = max([a.dp_bar for a in self.draft.rows] + [g.dp_max_bar])
             # Eq. 1: F = C_combined * dp * A_tmax
             plt.plot([0.0, top], [0.0, g.force_n(self._fit.c_combined, top)], label="fit", color="red")
             plt.xlim(0.0, top * 1.05)
