@@ -452,13 +452,10 @@ class AssessScreen(WorkbenchScreen):
             self._focus_parked = None
 
     def _verdict_options(self):
-        """The core's verdict options (gate, conservative) as checked, when this core has them."""
+        """The core's verdict options (gate, conservative) as checked."""
         from .. import assess
 
-        options = getattr(assess, "Options", None)
-        if options is None:
-            return None
-        return options(gate=self.query_one("#gate", Tick).value,
+        return assess.Options(gate=self.query_one("#gate", Tick).value,
                        conservative=self.query_one("#conservative", Tick).value)
 
     @on(Tick.Changed, "#gate, #conservative")

@@ -51,16 +51,15 @@ class TickList(SelectionList):
     def render_line(self, y: int):
         from rich.segment import Segment
         from textual.strip import Strip
-        from textual.widgets._toggle_button import ToggleButton
 
         strip = super().render_line(y)
         segments = list(strip)
-        if len(segments) < 3 or segments[1].text != ToggleButton.BUTTON_INNER:
+        if len(segments) < 3 or segments[1].text != Checkbox.BUTTON_INNER:  # the stock mark (a class attribute)
             return strip
         try:
             selection = self.get_option_at_index(self.scroll_offset.y + y)
         except Exception:  # noqa: BLE001 - a line past the options: as drawn
             return strip
-        mark = "✓" if selection.value in self._selected else " "
+        mark = "✓" if selection.value in self.selected else " "
         segments[1] = Segment(mark, segments[1].style, segments[1].control)
         return Strip(segments, strip.cell_length)
