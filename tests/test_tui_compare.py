@@ -105,6 +105,7 @@ async def run_compare(pilot, app, gate: bool):
     from textual.widgets import Checkbox, Select
 
     screen = await switch_to(pilot, app, "3")
+    await wait_until(pilot, lambda: screen.query_one("#dataset").names is not None, what="the datasets read")
     screen.query_one("#dataset", Select).value = "lab"
     screen.query_one("#gate", Checkbox).value = gate
     screen.result = None
@@ -188,6 +189,7 @@ async def test_calibration_can_be_cancelled_and_writes_nothing(lab):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "4")
+        await wait_until(pilot, lambda: screen.query_one("#dataset").names is not None, what="the datasets read")
         assert screen.query_one("#method", Select).value == "slowfit"
         screen.query_one("#dataset", Select).value = "lab"
         await pilot.press("f5")
@@ -213,6 +215,7 @@ async def test_calibration_accepted_is_written_to_the_gripper(lab):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "4")
+        await wait_until(pilot, lambda: screen.query_one("#dataset").names is not None, what="the datasets read")
         screen.query_one("#dataset", Select).value = "lab"
         await pilot.press("f5")
         await wait_until(pilot, lambda: screen.result is not None, what="calibration")
@@ -232,8 +235,9 @@ async def test_data_screen_shows_objects_with_measured_c_and_their_grid(lab):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "5")
-        assert screen.query_one("#dataset", Select).value == "lab"
         table = screen.query_one("#objects", DataTable)
+        await wait_until(pilot, lambda: table.row_count == len(MEASURED), what="the objects read")  # in a worker
+        assert screen.query_one("#dataset", Select).value == "lab"
         assert [r.value for r in table.rows] == list(MEASURED)
         assert [cell_text(table, n, "c") for n in MEASURED] == [f"{c:.3f}" for c in MEASURED.values()]
         assert cell_text(table, "cyl80", "category") == "round"
@@ -332,6 +336,7 @@ async def test_calibrating_twice_replaces_the_curve(lab):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "4")
+        await wait_until(pilot, lambda: screen.query_one("#dataset").names is not None, what="the datasets read")
         screen.query_one("#dataset", Select).value = "lab"
         box = screen.query_one("#curve-box")
         await calibrate_once(pilot, screen, "countingfit", expect_run=1)
@@ -393,6 +398,7 @@ async def test_compare_progress_says_which_method_and_fold(lab):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "3")
+        await wait_until(pilot, lambda: screen.query_one("#dataset").names is not None, what="the datasets read")
         screen.query_one("#dataset", Select).value = "lab"
         status = screen.query_one("#status", Static)
         bar = screen.query_one("#progress", ProgressBar)
@@ -442,6 +448,7 @@ async def test_compare_keeps_saying_it_is_cancelling_until_the_run_ends(lab):
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         screen = await switch_to(pilot, app, "3")
+        await wait_until(pilot, lambda: screen.query_one("#dataset").names is not None, what="the datasets read")
         screen.query_one("#dataset", Select).value = "lab"
         status = screen.query_one("#status", Static)
         await pilot.press("f5")

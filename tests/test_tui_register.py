@@ -31,7 +31,7 @@ def lab_object(fresh_home, shapes_dir):
 
 async def open_register(pilot, app):
     screen = await switch_to(pilot, app, "2")
-    await wait_until(pilot, lambda: settled(screen), what="the register screen filled")
+    await wait_until(pilot, lambda: screen.objects is not None and settled(screen), what="the register screen filled")
     return screen
 
 
@@ -305,7 +305,9 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
         await settle(pilot)  # laid out with its row
         table = screen.query_one("#attempts", DataTable)
         assert "who" in [c.value for c in table.columns] and table.max_scroll_x == 0
-        assert any("a-long-operator-name" in line for line in screen_lines(app))
+        # the history arrives from a worker: drawn once the table repaints
+        await wait_until(pilot, lambda: any("a-long-operator-name" in line for line in screen_lines(app)),
+                         what="the operator column drawn")
 
 
 def cell_text_of(table, row: int, col_key: str) -> str:

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
 from click.testing import CliRunner
 
 from test_tui import SIZE, wait_until
@@ -211,14 +210,13 @@ def _refuse(obj, grip, rows, operator):
     raise WorkbenchError("disk full")
 
 
-@pytest.mark.parametrize("n", [1])
-def test_cli_reads_what_results_py_writes(tmp_path, n):
+def test_cli_reads_what_results_py_writes(tmp_path):
     """Both sides read and write through workbench/results.py: a field holding a comma, quote or newline and a
     name starting with '#' survive a write and a read."""
     from workbench.results import CSV_COLUMNS, read_results_csv, write_csv
 
     rows = [{"object": "#3, \"odd\"\nname", "dataset": "lab", "gripper": "default", "dp_bar": "0.3",
-             "force_n": "100.5", "operator": "a,b", "timestamp": "2026-12-01T10:00:00+00:00"}] * n
+             "force_n": "100.5", "operator": "a,b", "timestamp": "2026-12-01T10:00:00+00:00"}]
     path = tmp_path / "x.csv"
     write_csv(path, CSV_COLUMNS, rows)
     back = read_results_csv(path)

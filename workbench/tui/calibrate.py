@@ -12,6 +12,7 @@ from textual.message import Message
 from textual.widgets import Button, Checkbox, Label, ProgressBar, Select, Static
 
 from .common import WorkProgress, WorkbenchScreen, error_text, fmt, thread_worker, worker_progress
+from .widgets.dataset_select import DatasetSelect
 from .widgets.gripper_select import GripperSelect
 from .compare import ALL_DATASETS
 
@@ -68,8 +69,7 @@ class CalibrateScreen(WorkbenchScreen):
             yield Label(" Gripper ", classes="label")
             yield GripperSelect(self.app.gripper_name)
             yield Label(" Dataset ", classes="label")
-            yield Select([("all", ALL_DATASETS)], value=ALL_DATASETS, id="dataset", allow_blank=False,
-                         compact=True)
+            yield DatasetSelect(ALL_DATASETS, "all")
         with Horizontal(classes="row"):
             yield Checkbox("fast (coarse search)", id="fast", compact=True)
             yield Button("Start", id="start", variant="primary", compact=True)
@@ -84,17 +84,12 @@ class CalibrateScreen(WorkbenchScreen):
                            id="curve-box")
             yield Static("", id="summary")
 
-    def on_mount(self) -> None:
-        self._fill_datasets()
-
     def active_gripper_changed(self) -> None:
         self.reload_grippers()
         self._fill_datasets()
 
     def _fill_datasets(self) -> None:
-        from .common import fill_dataset_select
-
-        fill_dataset_select(self.query_one("#dataset", Select), ALL_DATASETS, "all")
+        self.query_one("#dataset", DatasetSelect).reload()  # read in its worker
 
     def _calibrating(self) -> bool:
         return any(w.group == "calibrate" and not w.is_finished for w in self.workers)

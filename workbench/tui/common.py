@@ -84,19 +84,6 @@ class WorkbenchScreen(Screen):
 # ----------------------------------------------------------------------------- parsing and formatting
 
 
-def fill_dataset_select(select, all_value: str, all_label: str) -> str | None:
-    """Offer every dataset of the workspace (and "all") in a Select, keeping the current choice if it is still
-    there; returns the store's problem message, if any."""
-    from .data_access import dataset_names
-
-    current = select.value
-    names, problem = dataset_names()
-    options = [(all_label, all_value)] + [(n, n) for n in names]
-    select.set_options(options)
-    select.value = current if current in [v for _, v in options] else all_value
-    return problem
-
-
 def parse_float(text: str, what: str, low: float | None = None, high: float | None = None,
                 low_open: bool = True) -> float:
     """A finite number from a text field, or ValueError with a message an operator can act on."""

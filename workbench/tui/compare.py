@@ -19,6 +19,7 @@ from textual.message import Message
 from textual.widgets import Button, Checkbox, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
 
 from .common import WorkProgress, WorkbenchScreen, error_text, fmt, thread_worker, worker_progress
+from .widgets.dataset_select import DatasetSelect
 from .widgets.gripper_select import GripperSelect
 OUTCOME_STYLE = {"FP": "bold white on red", "FN": "bold black on yellow"}
 ALL_DATASETS = "__all__"
@@ -136,8 +137,7 @@ class CompareScreen(WorkbenchScreen):
     def compose_body(self) -> ComposeResult:
         with Horizontal(classes="row"):
             yield Label("Dataset ", classes="label")
-            yield Select([("all training objects", ALL_DATASETS)], value=ALL_DATASETS, id="dataset",
-                         allow_blank=False, compact=True)
+            yield DatasetSelect(ALL_DATASETS, "all training objects")
             yield Label(" Gripper ", classes="label")
             yield GripperSelect(self.app.gripper_name)
             yield Checkbox("fast", id="fast", compact=True)
@@ -162,19 +162,16 @@ class CompareScreen(WorkbenchScreen):
             with TabPane("Scatter", id="tab-scatter"):
                 yield Static("run a comparison first", id="scatter-empty")
 
-    def on_mount(self) -> None:
-        self._fill_datasets()
-
     def active_gripper_changed(self) -> None:
         self.reload_grippers()
         self._fill_datasets()
 
     def _fill_datasets(self) -> None:
-        from .common import fill_dataset_select
+        self.query_one("#dataset", DatasetSelect).reload()  # read in its worker: `on_dataset_select_read`
 
-        problem = fill_dataset_select(self.query_one("#dataset", Select), ALL_DATASETS, "all training objects")
-        if problem:
-            self.query_one("#status", Static).update(Text(problem, style="red"))
+    def on_dataset_select_read(self, message: DatasetSelect.Read) -> None:
+        if message.problem:
+            self.query_one("#status", Static).update(Text(message.problem, style="red"))
 
     # ------------------------------------------------------------------ run and cancel
     @on(Button.Pressed, "#run")

@@ -39,6 +39,22 @@ class BuildDone(Message):
         self.summary, self.problem, self.cancelled = summary, problem, cancelled
 
 
+class DatasetsRead(Message):
+    def __init__(self, rows: list[tuple[str, int]], problem: str | None, select: str | None):
+        super().__init__()
+        self.rows, self.problem, self.select = rows, problem, select
+
+
+class DatasetObjects(Message):
+    """The objects of a dataset, (name, category, split), and their results for a gripper, (C, n, R²) by name."""
+
+    def __init__(self, dataset: str, gripper: str, objects: list | None = None, results: dict | None = None,
+                 problem: str | None = None):
+        super().__init__()
+        self.dataset, self.gripper, self.problem = dataset, gripper, problem
+        self.objects, self.results = objects or [], results or {}
+
+
 class ObjectGrid(Message):
     def __init__(self, name: str, grid=None, problem: str | None = None, dataset: str | None = None):
         super().__init__()
@@ -56,13 +72,8 @@ def clip(text: str, width: int) -> str:
 
 
 def form_fields() -> list[tuple[str, str]]:
-    """The editable fields this version of the Gripper has."""
-    from dataclasses import fields
-
-    from ..gripper import Gripper
-
-    known = {f.name for f in fields(Gripper)}
-    return [(k, label) for k, label in GRIPPER_FIELDS if k in known]
+    """The (key, label) of each field the gripper form edits."""
+    return list(GRIPPER_FIELDS)
 
 
 def form_values(g) -> dict:
@@ -117,6 +128,7 @@ class DataScreen(WorkbenchScreen):
     def __init__(self):
         super().__init__()
         self._grippers: list = []
+        self._build_note: str | None = None  # a finished build's summary, shown until another dataset is listed
 
     def compose_body(self) -> ComposeResult:
         with TabbedContent(id="tabs"):
@@ -162,31 +174,36 @@ class DataScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ datasets
     def _fill_datasets(self, select: str | None = None) -> None:
-        from ..errors import WorkbenchError
+        self._read_datasets(select)
 
-        sel = self.query_one("#dataset", Select)
-        current = select or (sel.value if isinstance(sel.value, str) else None)
+    @thread_worker("data-read", ask_before_quit=False)
+    def _read_datasets(self, select: str | None) -> None:
         try:
             with opened() as s:
-                rows = s.list_datasets()
-        except (ImportError, WorkbenchError, OSError) as exc:
-            self.query_one("#status", Static).update(Text(f"results store: {error_text(exc)}", style="red"))
-            rows = []
-        options = [(f"{field(d, 'name')} ({_objects(field(d, 'n_objects', 0) or 0)})", field(d, "name"))
-                   for d in rows]
+                rows = [(field(d, "name"), field(d, "n_objects", 0) or 0) for d in s.list_datasets()]
+            problem = None
+        except Exception as exc:  # noqa: BLE001 - an unreadable store is a message
+            rows, problem = [], f"results store: {error_text(exc)}"
+        self.post_message(DatasetsRead(rows, problem, select))
+
+    def on_datasets_read(self, message: DatasetsRead) -> None:
+        sel = self.query_one("#dataset", Select)
+        current = message.select or (sel.value if isinstance(sel.value, str) else None)
+        if message.problem:
+            self.query_one("#status", Static).update(Text(message.problem, style="red"))
+        options = [(f"{name} ({_objects(n)})", name) for name, n in message.rows]
         names = [v for _, v in options]
         with sel.prevent(Select.Changed):  # filled once below, not once per change
             sel.set_options(options or [(NO_DATASET_LABEL, NO_DATASET)])
             sel.value = current if current in names else (names[0] if names else NO_DATASET)
-        self._fill_objects()
+        if not message.problem:
+            self._fill_objects()
 
     @on(Select.Changed, "#dataset")
     def _dataset_changed(self) -> None:
         self._fill_objects()
 
     def _fill_objects(self) -> None:
-        from ..errors import WorkbenchError
-
         table = self.query_one("#objects", DataTable)
         table.clear()
         # the picture and its caption belong to the highlighted object of the dataset shown: cleared here, drawn
@@ -198,23 +215,38 @@ class DataScreen(WorkbenchScreen):
         if not isinstance(ds, str) or ds == NO_DATASET:
             status.update(f"no dataset yet: ctrl+b builds {PAPER_DATASET}")
             return
-        gname = self.app.gripper_name
+        self._read_objects(ds, self.app.gripper_name)
+
+    @thread_worker("data-read", ask_before_quit=False)
+    def _read_objects(self, dataset: str, gripper: str) -> None:
         try:
             with opened() as s:
-                objects = s.list_objects(ds)
-                results = {field(r, "object"): r for r in s.results(gripper=gname, dataset=ds)}
-        except (ImportError, WorkbenchError, OSError) as exc:
-            status.update(Text(error_text(exc), style="red"))
+                objects = [(field(o, "name"), field(o, "category", "") or "", field(o, "split", "") or "")
+                           for o in s.list_objects(dataset)]
+                results = {field(r, "object"): (field(r, "c_combined"), field(r, "n_attempts", 0) or 0,
+                                                field(r, "r2"))
+                           for r in s.results(gripper=gripper, dataset=dataset)}
+        except Exception as exc:  # noqa: BLE001 - an unreadable store is a message
+            self.post_message(DatasetObjects(dataset, gripper, problem=error_text(exc)))
             return
-        for o in objects:
-            name = field(o, "name")
-            r = results.get(name)
-            split = field(o, "split", "") or ""
-            table.add_row(clip(name, OBJECT_WIDTH), fmt(field(r, "c_combined") if r else None),
-                          str(field(r, "n_attempts", 0) or 0) if r else "", fmt(field(r, "r2") if r else None, ".3f"),
-                          clip(field(o, "category", "") or "", CATEGORY_WIDTH), SPLIT_SHORT.get(split, clip(split, 5)),
-                          key=name)
-        status.update(f"{_objects(len(objects))} · C for gripper {gname}")
+        self.post_message(DatasetObjects(dataset, gripper, objects, results))
+
+    def on_dataset_objects(self, message: DatasetObjects) -> None:
+        if message.dataset != self.query_one("#dataset", Select).value or message.gripper != self.app.gripper_name:
+            return  # another dataset or gripper was chosen meanwhile: its own read follows
+        status = self.query_one("#status", Static)
+        if message.problem:
+            status.update(Text(message.problem, style="red"))
+            return
+        table = self.query_one("#objects", DataTable)
+        table.clear()
+        for name, category, split in message.objects:
+            r = message.results.get(name)
+            table.add_row(clip(name, OBJECT_WIDTH), fmt(r[0] if r else None), str(r[1]) if r else "",
+                          fmt(r[2] if r else None, ".3f"), clip(category, CATEGORY_WIDTH),
+                          SPLIT_SHORT.get(split, clip(split, 5)), key=name)
+        status.update(self._build_note or f"{_objects(len(message.objects))} · C for gripper {message.gripper}")
+        self._build_note = None
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         if event.data_table.id == "objects" and event.row_key is not None:
@@ -327,8 +359,9 @@ class DataScreen(WorkbenchScreen):
             self.notify(message.problem, severity="error", timeout=8)
         else:
             self.notify(message.summary)
-            self._fill_datasets(select=PAPER_DATASET)
             status.update(message.summary)
+            self._build_note = message.summary  # stays on the status line once the new dataset is listed
+            self._fill_datasets(select=PAPER_DATASET)
 
     # ------------------------------------------------------------------ grippers
     def _fill_grippers(self) -> None:
@@ -414,7 +447,7 @@ class DataScreen(WorkbenchScreen):
         if copy:
             initial["name"] = f"{g.name}-copy"
             initial["a_tmax_mm2"] = ""  # recomputed from the diameter unless typed
-        tables = {t: dict(getattr(g, t)) for t in COPIED_TABLES if hasattr(g, t)}
+        tables = {t: dict(getattr(g, t)) for t in COPIED_TABLES}
 
         def check(values: dict) -> str | None:
             name = values["name"].strip()

@@ -13,6 +13,7 @@ import getpass
 import itertools
 from pathlib import Path
 
+from rich.cells import cell_len
 from rich.text import Text
 from textual import on
 from textual.app import ComposeResult
@@ -100,6 +101,7 @@ class RegisterScreen(WorkbenchScreen):
         self._shown: Shown = (None, None)
         self._asking = False  # the UnsavedDialog of a selection change is open
         self._switch_after_save = False  # a failed save puts the Selects back on what is shown
+        self.objects: list | None = None  # the object choices, once read: ("dataset/object", (dataset, object))
         self._reads = itertools.count(1)  # numbers the history reads (see `_post_history`)
         self._shown_read = 0  # the number of the read shown
 
@@ -215,6 +217,7 @@ class RegisterScreen(WorkbenchScreen):
         select = self.query_one("#object", Select)
         current = message.select or (select.value if isinstance(select.value, tuple) else None)
         select.set_options(message.options)
+        self.objects = message.options
         if current in [v for _, v in message.options]:
             select.value = current
         self._follow_selection(reload=True)
@@ -626,12 +629,17 @@ class RegisterScreen(WorkbenchScreen):
         columns = [("n", "#"), ("dp", "Δp bar"), ("f", "F N"), ("state", "saved at")]
         if wide:
             columns.append(("who", "by"))
-        for key, label in columns:
-            table.add_column(label, key=key)
+        rows = []
         for k, a in enumerate(self.draft.rows, 1):
             state = (Text(_short_time(a.timestamp) or "saved", style="green") if a.saved
                      else Text("new", style="bold yellow"))
-            table.add_row(*[str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator][:len(columns)])
+            rows.append([str(k), f"{a.dp_bar:g}", f"{a.force_n:g}", state, a.operator][:len(columns)])
+        # widths given, not measured later: a table as wide as its rows (wide: width auto) is laid out at once
+        for i, (key, label) in enumerate(columns):
+            width = max([cell_len(label)] + [cell_len(str(r[i])) for r in rows])
+            table.add_column(label, key=key, width=width)
+        for r in rows:
+            table.add_row(*r)
         if self.draft.rows:
             table.move_cursor(row=min(max(row, 0), len(self.draft) - 1))
         self._update_fit()
