@@ -31,7 +31,7 @@ class PathInput(Input):
             return False  # the app's screen binding gets it
         return super().check_consume_key(key, character)
 
-    async def _on_key(self, event: events.Key) -> None:
+    def on_key(self, event: events.Key) -> None:
         if event.character in SCREEN_KEYS and not self.typing:
             event.prevent_default()  # not typed (Input's own handler is skipped); it bubbles on to the app's keys
 
