@@ -37,8 +37,8 @@ async def test_the_operator_day(fresh_home, pocket, no_training, acs_validated):
         await pilot.press("ctrl+n")
         await wait_for_dialog(pilot, app, "FormDialog", "Input")
         await pilot.press("ctrl+s")
-        await wait_until(pilot, lambda: (register.query_one("#object", Select).value or ("", ""))[1] == "pocket",
-                         what="the part as an object")
+        await wait_until(pilot, lambda: register.query_one("#object", Select).value == ("lab", "pocket"),
+                         what="the part as an object")  # the choices are read again in a worker first
         await pilot.click("#dp")
         await pilot.press(*"0.4", "tab", *"200", "enter", *"0.3", "tab", *"150", "enter")
         await pilot.press("ctrl+s")
