@@ -41,7 +41,7 @@ def add_lab_object(shapes_dir):
 
 def stored(dataset="lab", name="square60", gripper="default"):
     with Store() as s:
-        return [(r["dp_bar"], r["force_n"], r["dp_reached_bar"], r["timestamp"], r["operator"])
+        return [(r.dp_bar, r.force_n, r.dp_reached_bar, r.timestamp, r.operator)
                 for r in s.attempts(name, gripper, dataset=dataset)]
 
 

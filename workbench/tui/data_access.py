@@ -21,8 +21,7 @@ def opened() -> Iterator:
 def object_choices() -> list[tuple[str, tuple[str, str]]]:
     """("dataset/object", (dataset, object)) of every object in the store, for a Select."""
     with opened() as s:
-        return [(f"{field(d, 'name')}/{field(o, 'name')}", (field(d, "name"), field(o, "name")))
-                for d in s.list_datasets() for o in s.list_objects(field(d, "name"))]
+        return [(f"{d.name}/{o.name}", (d.name, o.name)) for d in s.list_datasets() for o in s.list_objects(d.name)]
 
 
 def saved_attempts(dataset: str, object_name: str, gripper: str) -> list:
@@ -30,9 +29,7 @@ def saved_attempts(dataset: str, object_name: str, gripper: str) -> list:
     from .models.draft import Attempt
 
     with opened() as s:
-        return [Attempt(float(field(r, "dp_bar")), float(field(r, "force_n")), int(field(r, "id")),
-                        str(field(r, "timestamp", "") or ""), str(field(r, "operator", "") or ""),
-                        None if field(r, "dp_reached_bar") is None else float(field(r, "dp_reached_bar")))
+        return [Attempt(r.dp_bar, r.force_n, r.id, r.timestamp or "", r.operator or "", r.dp_reached_bar)
                 for r in s.attempts(object_name, gripper, dataset=dataset)]
 
 
@@ -42,26 +39,6 @@ def dataset_names() -> tuple[list[str], str | None]:
 
     try:
         with opened() as s:
-            return [_name(d) for d in s.list_datasets()], None
-    except ImportError:
-        return [], "the results store is not available"
+            return [d.name for d in s.list_datasets()], None
     except (WorkbenchError, OSError) as exc:
         return [], str(exc)
-
-
-def _name(item) -> str:
-    if isinstance(item, str):
-        return item
-    if isinstance(item, dict):
-        return item["name"]
-    return getattr(item, "name")
-
-
-def field(item, key: str, default=None):
-    """A field of a store row, whether it is a dict, a sqlite Row or an object."""
-    if isinstance(item, dict):
-        return item.get(key, default)
-    try:
-        return item[key]
-    except (KeyError, IndexError, TypeError):
-        return getattr(item, key, default)

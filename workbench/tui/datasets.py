@@ -13,7 +13,7 @@ from textual.message import Message
 from textual.widgets import Button, DataTable, Label, ProgressBar, Select, Static, TabbedContent, TabPane
 
 from .common import WorkProgress, WorkbenchScreen, error_text, fmt, thread_worker, worker_progress
-from .data_access import field, opened
+from .data_access import opened
 from .picture import GridPicture, display_grid, picture
 
 PAPER_DATASET = "paper-training"
@@ -180,7 +180,7 @@ class DataScreen(WorkbenchScreen):
     def _read_datasets(self, select: str | None) -> None:
         try:
             with opened() as s:
-                rows = [(field(d, "name"), field(d, "n_objects", 0) or 0) for d in s.list_datasets()]
+                rows = [(d.name, d.n_objects or 0) for d in s.list_datasets()]
             problem = None
         except Exception as exc:  # noqa: BLE001 - an unreadable store is a message
             rows, problem = [], f"results store: {error_text(exc)}"
@@ -221,10 +221,8 @@ class DataScreen(WorkbenchScreen):
     def _read_objects(self, dataset: str, gripper: str) -> None:
         try:
             with opened() as s:
-                objects = [(field(o, "name"), field(o, "category", "") or "", field(o, "split", "") or "")
-                           for o in s.list_objects(dataset)]
-                results = {field(r, "object"): (field(r, "c_combined"), field(r, "n_attempts", 0) or 0,
-                                                field(r, "r2"))
+                objects = [(o.name, o.category or "", o.split or "") for o in s.list_objects(dataset)]
+                results = {r.object: (r.c_combined, r.n_attempts or 0, r.r2)
                            for r in s.results(gripper=gripper, dataset=dataset)}
         except Exception as exc:  # noqa: BLE001 - an unreadable store is a message
             self.post_message(DatasetObjects(dataset, gripper, problem=error_text(exc)))
@@ -338,7 +336,7 @@ class DataScreen(WorkbenchScreen):
         except Exception as exc:  # noqa: BLE001 - shown on the screen
             self.post_message(BuildDone(problem=error_text(exc)))
         else:
-            n, built = field(result, "objects", None), field(result, "built", None)
+            n, built = result.get("objects"), result.get("built")
             self.post_message(BuildDone(f"{name}: {_objects(n) if isinstance(n, int) else f'{n} objects'}"
                                         + (f", {built} built" if built is not None else "")))
 
