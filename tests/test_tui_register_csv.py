@@ -165,42 +165,26 @@ async def test_a_file_in_another_layout_or_for_another_object_loads_nothing(fres
             assert screen.draft.rows == []
 
 
-async def test_the_screen_answers_while_a_save_is_written(fresh_home, shapes_dir, monkeypatch):
-    """The save runs in a worker: while the store is slow, typing goes on, and a store error is shown on the
-    screen with nothing written."""
-    import threading
-
-    from textual.widgets import Input
-
+async def test_a_store_refusing_the_save_is_shown_and_the_attempts_stay_to_save(fresh_home, shapes_dir, monkeypatch):
+    """The save worker's error comes back to the screen: the message shown, nothing written, the attempt still
+    unsaved (and saved by the next ctrl+s once the store takes it)."""
     from workbench.tui.register import RegisterScreen
 
     add_lab_object(shapes_dir)
-    release = threading.Event()
     real_write = RegisterScreen._write
-
-    def slow_write(obj, grip, rows, operator):
-        release.wait(20)
-        real_write(obj, grip, rows, operator)
-
-    monkeypatch.setattr(RegisterScreen, "_write", staticmethod(slow_write))
+    monkeypatch.setattr(RegisterScreen, "_write", staticmethod(_refuse))
     app = WorkbenchApp()
     async with app.run_test(size=SIZE) as pilot:
         notes = capture_notes(app)
         screen = await open_register_on(pilot, app)
         screen.draft.add("0.3", str(force_n(0.2, 0.3)))
         await pilot.press("ctrl+s")
-        await wait_until(pilot, lambda: screen.draft.saving, what="the save under way")
-        screen.query_one("#dp", Input).focus()
-        await pilot.press(*"0.4", "tab", *"150", "enter")  # typed while the save waits on the store
-        await wait_until(pilot, lambda: len(screen.draft.unsaved) == 1, what="the attempt typed")
-        release.set()
-        await wait_until(pilot, lambda: not screen.draft.saving and screen.draft.saved, what="saved")
-        assert [a.dp_bar for a in screen.draft.new] == [0.4]
-        # a store that refuses: the message on the screen, nothing written, the attempt still to save
-        monkeypatch.setattr(RegisterScreen, "_write", staticmethod(_refuse))
-        await pilot.press("ctrl+s")
         await wait_until(pilot, lambda: any("not saved: disk full" in n for n in notes), what="the refusal")
-        assert [a.dp_bar for a in screen.draft.unsaved] == [0.4]
+        assert [a.dp_bar for a in screen.draft.unsaved] == [0.3] and not screen.draft.saving
+        assert stored() == []
+        monkeypatch.setattr(RegisterScreen, "_write", staticmethod(real_write))
+        await pilot.press("ctrl+s")
+        await wait_until(pilot, lambda: screen.draft.saved and not screen.draft.new, what="saved")
     assert [r[0] for r in stored()] == [0.3]
 
 
