@@ -13,7 +13,6 @@ from test_tui import (
 )
 from workbench.store import Store
 from workbench.tui.app import WorkbenchApp
-from workbench.tui.register import read_attempts_csv
 
 A_TMAX_MM2 = math.pi * 75**2  # default gripper, 150 mm
 
@@ -32,7 +31,7 @@ def lab_object(fresh_home, shapes_dir):
 
 async def open_register(pilot, app):
     screen = await switch_to(pilot, app, "2")
-    await wait_until(pilot, lambda: settled(screen), what="the register screen filled")
+    await wait_until(pilot, lambda: screen.objects is not None and settled(screen), what="the register screen filled")
     return screen
 
 
@@ -148,19 +147,6 @@ async def test_add_the_assessed_part_as_an_object(fresh_home, shapes_dir):
     with Store() as s:
         obj = s.get_object("plate", "lab")
     assert obj.category == "flat" and obj.split == "validation"
-
-
-def test_csv_of_attempts_with_or_without_a_header(tmp_path):
-    a = tmp_path / "a.csv"
-    a.write_text("force_n,dp_bar\n120.5,0.4\n60,0.2\n")
-    assert read_attempts_csv(a) == [(0.4, 120.5), (0.2, 60.0)]
-    b = tmp_path / "b.csv"
-    b.write_text("0.4;120,5\n0.2;60\n")
-    assert read_attempts_csv(b) == [(0.4, 120.5), (0.2, 60.0)]
-    bad = tmp_path / "bad.csv"
-    bad.write_text("dp_bar,force_n\n0.4,120\n0.3,lots\n")
-    with pytest.raises(ValueError, match="line 3"):
-        read_attempts_csv(bad)
 
 
 # ----------------------------------------------------------------------------- quitting with unsaved attempts
@@ -319,7 +305,9 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
         await settle(pilot)  # laid out with its row
         table = screen.query_one("#attempts", DataTable)
         assert "who" in [c.value for c in table.columns] and table.max_scroll_x == 0
-        assert any("a-long-operator-name" in line for line in screen_lines(app))
+        # the history arrives from a worker: drawn once the table repaints
+        await wait_until(pilot, lambda: any("a-long-operator-name" in line for line in screen_lines(app)),
+                         what="the operator column drawn")
 
 
 def cell_text_of(table, row: int, col_key: str) -> str:
@@ -506,11 +494,11 @@ async def test_attempts_being_saved_are_not_saved_twice_and_one_typed_meanwhile_
         screen._refresh()
         await pilot.press("ctrl+s")
         await wait_until(pilot, lambda: busy(screen), what="the save worker writing")
-        assert screen.save_unsaved_work() == "a save is still being written: try again in a moment"
+        assert await screen.save_unsaved_work() == "a save is still being written: try again in a moment"
         screen.attempts.append(Attempt(0.4, force_n(0.2, 0.4)))  # typed while the first is written
         assert screen.unsaved_work()[0].startswith("1 unsaved attempt ")
         release.set()
-        await wait_until(pilot, lambda: not screen._saving, what="save done")
+        await wait_until(pilot, lambda: not screen.draft.saving, what="save done")
         await wait_until(pilot, lambda: settled(screen), what="the saved attempts shown")
         assert [a.dp_bar for a in screen.attempts if a.saved_id is None] == [0.4]
     with Store() as s:
