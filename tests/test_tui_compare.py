@@ -111,7 +111,18 @@ async def run_compare(pilot, app, gate: bool):
     screen.result = None
     await pilot.press("f5")
     await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="comparison")
+    await wait_until(pilot, lambda: scatter_drawn(screen), what="the comparison shown")
     return screen
+
+
+def scatter_drawn(screen, old=None) -> bool:
+    """The comparison's scatter (another one than `old`) is mounted and its legend written: the result is shown
+    (the screen shows it in steps after `result` is set)."""
+    from textual_plotext import PlotextPlot
+
+    plots = screen.query("#scatter").results(PlotextPlot)
+    legend = screen.query("#scatter-legend")
+    return any(p is not old for p in plots) and bool(legend) and bool(plain(legend.first()))
 
 
 async def test_compare_shows_rmse_per_category_and_marks_fp_fn(lab, tmp_path):
@@ -370,7 +381,8 @@ async def test_comparing_twice_replaces_the_scatter_and_its_legend_is_outside_th
         screen.result = None
         await pilot.press("f5")
         await wait_until(pilot, lambda: screen.result is not None, timeout=60, what="second comparison")
-        await settle(pilot)  # shown: the new scatter mounted in place of the old one
+        await wait_until(pilot, lambda: scatter_drawn(screen, old=first), what="the second comparison shown")
+        await settle(pilot)
         assert app.is_running
         plots = list(screen.query_one("#tab-scatter").query(PlotextPlot))
         assert len(plots) == 1 and plots[0] is not first

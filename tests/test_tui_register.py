@@ -31,7 +31,10 @@ def lab_object(fresh_home, shapes_dir):
 
 async def open_register(pilot, app):
     screen = await switch_to(pilot, app, "2")
-    await wait_until(pilot, lambda: screen.objects is not None and settled(screen), what="the register screen filled")
+    await wait_until(pilot, lambda: screen.objects is not None and settled(screen)
+                     and screen.query_one("#attempts").region.width > 0,
+                     what="the register screen filled and laid out")
+    await settle(pilot)  # its first resize handled (the wide layout adds a column)
     return screen
 
 
@@ -285,7 +288,8 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
     async with app.run_test(size=SIZE) as pilot:
         screen = await open_register(pilot, app)
         select = screen.query_one("#object", Select)
-        assert select.prompt in line_at(app, select)  # the prompt is shown whole
+        await wait_until(pilot, lambda: select.prompt in line_at(app, select), timeout=10,
+                         what="the prompt drawn whole")
         # each number field is followed by its unit once (no placeholder repeating it)
         row = line_at(app, screen.query_one("#dp").parent)
         assert row.count("bar") == 1 and row.split("Add")[0].count(" N ") == 1, row
@@ -296,18 +300,19 @@ async def test_register_fields_and_columns_fit_at_80_columns(lab_object):
         assert table.row_count == 1 and screen.attempts[0].saved_id
         assert table.max_scroll_x == 0  # every column fits: none is cut
         saved_at = cell_text_of(table, 0, "state")
-        assert len(saved_at) == 11 and any(saved_at in line for line in screen_lines(app))  # "12-15 02:30"
+        assert len(saved_at) == 11  # "12-15 02:30"
+        await wait_until(pilot, lambda: any(saved_at in line for line in screen_lines(app)), timeout=10,
+                         what=f"the saved time {saved_at} drawn whole")
         await footer_shows_every_binding(app, pilot)
     app = WorkbenchApp()
     async with app.run_test(size=(120, 30)) as pilot:  # wide: the operator ("by") column too, whole
         screen = await open_register(pilot, app)
         await choose_object(pilot, screen, lab_object)
-        await settle(pilot)  # laid out with its row
-        table = screen.query_one("#attempts", DataTable)
-        assert "who" in [c.value for c in table.columns] and table.max_scroll_x == 0
         # the history arrives from a worker: drawn once the table repaints
         await wait_until(pilot, lambda: any("a-long-operator-name" in line for line in screen_lines(app)),
-                         what="the operator column drawn")
+                         what="the operator column drawn whole")
+        table = screen.query_one("#attempts", DataTable)
+        assert "who" in [c.value for c in table.columns] and table.max_scroll_x == 0
 
 
 def cell_text_of(table, row: int, col_key: str) -> str:
