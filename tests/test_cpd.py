@@ -237,15 +237,14 @@ def test_cached_clouds_are_reused(geoms, fresh_home):
 
 
 def test_fast_search_agrees_with_slow_reference(training, geoms):
-    """Item 3 on small grids: for 4 queries from different families (each held out of the pool), the fast top-5
+    """Item 3 on small grids: for 3 queries from different families (each held out of the pool), the fast top-5
     shares >= 4 of 5 objects with the slow reference (CPD at 2 mm from every start rotation, on the whole pool) and
     C differs by < 0.02. Six start rotations (60 degrees) for both keep the reference's registrations quick.
-    The queries are the ones that catch a broken fast search (each reference pair costs ~0.35 s, so 8 queries
-    took 68 of them, these 42): a shortlist taking the farthest, the first or the last candidates fails every
-    one of them; fewer start rotations (the first only, or half of them) fail on the pyramid, one coarse rotation
-    instead of two on the concave cylinder; the steps sit close to the limits for both; the ramp has no
-    symmetry. The other families (plate, 120° edge, cone, corrugated) agreed exactly and caught nothing the four
-    do not."""
+    The queries are the ones that catch a broken fast search (each reference pair costs ~0.35 s CPU: 8 queries
+    took 68 pairs, these 33). A shortlist taking the farthest, the first or the last candidates fails each of them;
+    fewer start rotations (the first only, or half of them) fail on the pyramid; one coarse rotation instead of two
+    fails on the concave cylinder; the ramp has no symmetry to lean on. The other families tried (plate, 120°
+    edge, cone, corrugated, steps) caught none of these breakages that the three do not."""
     g = gripper()
     m = method(k=5, candidates=6, n_rotations=6, length_mm=5.0)  # the search is compared, at one length
     cp = m.cloud_params(g)
@@ -260,7 +259,7 @@ def test_fast_search_agrees_with_slow_reference(training, geoms):
             ref_rms[(a.key, b.key)] = register_reference(a, b, p).rms_mm
         return ref_rms[(a.key, b.key)]
 
-    queries = ["cyl_cave_40", "steps", "pyramid", "ramp_bump"]
+    queries = ["cyl_cave_40", "pyramid", "ramp_bump"]
     for q in queries:
         pool = training.without(q)
         fast = m.predict(cache.grid_for(geoms[q], m.grid_params()), g, m.fit(pool, g)).details["neighbours"]
