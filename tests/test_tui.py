@@ -554,13 +554,22 @@ async def test_file_browser_is_rooted_at_the_working_directory(shapes_dir, tmp_p
         await wait_until(pilot, lambda: table.row_count > 0, what="assessment started")
 
 
-async def test_an_unknown_gripper_falls_back_to_default_with_a_message():
+async def test_an_unknown_gripper_falls_back_to_default_with_a_message(monkeypatch):
+    # the messages as notified (the toast itself goes after 8 s: a loaded machine starting the app took longer)
+    notified = []
+    real_notify = WorkbenchApp.notify
+
+    def notify(self, message, *args, **kwargs):
+        notified.append((str(message), kwargs.get("severity")))
+        return real_notify(self, message, *args, **kwargs)
+
+    monkeypatch.setattr(WorkbenchApp, "notify", notify)
     app = WorkbenchApp(gripper_name="no-such-gripper")
     async with app.run_test(size=SIZE) as pilot:
-        await wait_until(pilot, lambda: any("no-such-gripper" in str(n.message) for n in app._notifications),
-                         what="the message")
+        await wait_until(pilot, lambda: any("no-such-gripper" in m for m, _ in notified), what="the message")
         assert app.gripper_name == "default"
-        assert any("no-such-gripper" in str(n.message) for n in app._notifications)
+        assert [s for m, s in notified if "no-such-gripper" in m] == ["error"]
+        await wait_until(pilot, lambda: app.screen.query("#gripper"), what="the assess screen")
         assert app.screen.query_one("#gripper").value == "default"
 
 
