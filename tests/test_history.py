@@ -115,8 +115,6 @@ def test_round_trip_assess_history_reopen_even_after_the_part_moved(parts, fresh
 
 
 async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monkeypatch):
-    import asyncio
-
     from textual.widgets import DataTable, Input
 
     from workbench import assess, history
@@ -126,11 +124,10 @@ async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monke
     real = assess.instantiate
     monkeypatch.setattr(assess, "instantiate", lambda names=None: real(names or ["acs", "permeability"]))
 
+    from test_tui import wait_until as wait_for
+
     async def wait_until(pilot, cond, what, timeout=60.0):
-        end = asyncio.get_running_loop().time() + timeout
-        while not cond():
-            assert asyncio.get_running_loop().time() < end, f"timed out waiting for {what}"
-            await pilot.pause(0.05)
+        await wait_for(pilot, cond, timeout=timeout, what=what)
 
     app = WorkbenchApp(file=str(parts / "sq100.stl"))
     async with app.run_test(size=(100, 30)) as pilot:
@@ -147,7 +144,8 @@ async def test_tui_records_a_run_and_history_reopens_it(parts, fresh_home, monke
         app.screen.action_run()
         await wait_until(pilot, lambda: len(history.assessments()) == 2, "the second run recorded")
         await pilot.press("f6")
-        await wait_until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history screen")
+        await wait_until(pilot, lambda: isinstance(app.screen, HistoryScreen) and app.screen.query("#assessments"),
+                         "the history screen")
         table = app.screen.query_one("#assessments", DataTable)
         await wait_until(pilot, lambda: table.row_count == 2, "two rows")
         table.move_cursor(row=1)  # newest first: the first assessment is the second row
