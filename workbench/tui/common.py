@@ -181,21 +181,23 @@ class WorkProgress(Message):
 
 def worker_progress(target, key: str, min_interval_s: float = 0.05) -> Callable[[int, int, str], None]:
     """A core `progress(done, total, message)` callback for the current thread worker: it posts WorkProgress to
-    `target` (at most every `min_interval_s`, always the last step) and raises Cancelled once the worker is
-    cancelled, which is how the core's long jobs stop cleanly."""
+    `target` (at most every `min_interval_s`, but always a step of 1 % or more and the last one) and raises
+    Cancelled once the worker is cancelled, which is how the core's long jobs stop cleanly."""
     from textual.worker import get_current_worker
 
     from ..progress import Cancelled
 
     worker = get_current_worker()
-    last = [0.0]
+    last = [0.0, None]  # when the last step was posted, and its `done`
 
     def progress(done: int, total: int, message: str = "") -> None:
         if worker.is_cancelled:
             raise Cancelled("cancelled")
         now = time.monotonic()
-        if now - last[0] >= min_interval_s or (total and done >= total):
-            last[0] = now
+        # a step of at least 1 % is always shown: dropped, it could stand for the whole of a long next step
+        stepped = last[1] is None or done - last[1] >= max(1, (total or 0) // 100)
+        if now - last[0] >= min_interval_s or stepped or (total and done >= total):
+            last[0], last[1] = now, done
             target.post_message(WorkProgress(key, done, total, message))
 
     return progress
