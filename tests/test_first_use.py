@@ -3,6 +3,7 @@ calibration answer while it runs, the methods fitted on it answer once it is don
 
 from __future__ import annotations
 
+import os
 import threading
 
 import trimesh
@@ -21,9 +22,12 @@ async def test_calibrated_methods_answer_while_the_first_use_build_runs(fresh_ho
     release, started = threading.Event(), threading.Event()
     built = threading.Lock()
 
+    main_pid = os.getpid()
+
     def slow_first_use(progress=None):  # the paper's 31 shapes take seconds: one object, behind a gate
-        started.set()
-        assert release.wait(60)
+        if os.getpid() == main_pid:  # the TUI's build; a method's worker process (forked, with a copy of the gate
+            started.set()  # that nobody sets) asks only once the TUI's build is done
+            assert release.wait(60)
         with built, Store() as s:
             if not s.list_datasets():
                 s.add_dataset("mine")
