@@ -73,13 +73,13 @@ async def test_a_second_scan_is_stitched_onto_the_cloud_on_screen_and_the_merged
         assert dialog.query_one("#save-path", Input).disabled  # one scan: nothing merged to save
         dialog.query_one("#scan-path", Input).value = str(d / "scan1.ply")
         await pilot.press("enter")
-        await wait_until(pilot, lambda: app.screen is screen and screen._scans is not None, timeout=120,
+        await wait_until(pilot, lambda: app.screen is screen and screen.scan_set is not None, timeout=120,
                          what="the stitch")
-        merged_path = screen._scans.merged_path
+        merged_path = screen.scan_set.merged_path
         await wait_until(pilot, lambda: done(screen) and screen._store.geom.source == merged_path, timeout=60,
                          what="the merged part assessed")
         # the registration undoes the known transform: scan1's points land where the part has them
-        reg = screen._scans.registrations[1]
+        reg = screen.scan_set.registrations[1]
         back = stitch.apply(reg.transform, stitch.apply(_transform(), scans["right"]))
         assert np.sqrt(((back - scans["right"]) ** 2).sum(axis=1).mean()) < 1.0
         assert reg.fitness >= stitch.MIN_FITNESS and reg.rmse_mm <= stitch.MAX_RMSE_MM
@@ -130,7 +130,7 @@ async def test_a_scan_that_does_not_register_is_refused_with_its_numbers_and_the
         await wait_until(pilot, lambda: "already one of this part's scans" in plain(status), what="the same scan")
         await pilot.press("escape")
         await wait_until(pilot, lambda: app.screen is screen, what="back on Assess")
-        assert screen._scans is None and screen._store is store and screen._predictions is predictions
+        assert screen.scan_set is None and screen._store is store and screen._predictions is predictions
         assert screen._run_id == run and screen.query_one("#path", Input).value == str(d / "scan0.ply")
 
 

@@ -195,7 +195,7 @@ def reopen(assessment_id: int, store=None) -> dict:
 
 
 # -- predicted vs measured -----------------------------------------------------------------------------------
-def _measured_map(st, gripper: str | None = None) -> dict:
+def measured_map(st, gripper: str | None = None) -> dict:
     """(geometry_hash, gripper) -> the measured row (the first registered object of that content)."""
     out: dict = {}
     for m in st.measured(gripper):
@@ -225,7 +225,7 @@ def scored(gripper: str | None = None, store=None, threshold_c: float | None = N
     from . import gripper as gripper_mod
 
     with using(store) as st:
-        measured = _measured_map(st, gripper)
+        measured = measured_map(st, gripper)
         rows = st.assessments(gripper=gripper)
     last: dict = {}
     for a in rows:  # oldest first: the last one per (hash, gripper) stays

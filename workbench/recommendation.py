@@ -50,7 +50,7 @@ def recommend(result: dict, gripper) -> dict | None:
     return rec
 
 
-def _phrases(details: dict) -> list[str]:
+def measured_phrases(details: dict) -> list[str]:
     """What a method measured, from the generic keys of its details (no method is known by name here)."""
     out = []
     gate = details.get(GATE)
@@ -89,7 +89,7 @@ def reason(name: str, result: dict, gripper, why: str | None = None) -> str:
         why = f"{name}: best leave-one-out interval (±{float(iv['q_c']):.2f})" if "q_c" in iv else name
     why = why.rstrip(".")
     details = _get(p, "details") or {}
-    said = _phrases(details)
+    said = measured_phrases(details)
     decision = _get(p, "decision")
     others = [q for n, q in preds.items() if n != name and _answered(q) and _get(q, "decision")]
     agree = sum(1 for q in others if _get(q, "decision") == decision)

@@ -284,7 +284,7 @@ def open_for(screen, geom, scans: ScanSet | None, part_path: str | None, units: 
     def done(result: ScanSet | None) -> None:
         if result is None:
             return
-        screen._scans = result
+        screen.scan_set = result
         screen.query_one("#path", Input).value = result.merged_path
         select = screen.query_one("#units", Select)
         if select.value not in (file_units, "mm"):

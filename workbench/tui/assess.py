@@ -172,7 +172,7 @@ class AssessScreen(WorkbenchScreen):
         self._order: list[str] = []
         self._methods: dict = {}
         self._layer_on = {key: True for key, _ in BASE_LAYERS} | {COVERAGE_LAYER[0]: False}
-        self._scans = None  # the scans the part on screen was stitched from (add_scan.ScanSet)
+        self.scan_set = None  # the scans the part on screen was stitched from (add_scan.ScanSet)
         self._shown_method: str | None = None
         self._shown = None  # (displayed grid, its masks, its coverage or None) of the method whose picture is shown
         self._options = None
@@ -332,7 +332,7 @@ class AssessScreen(WorkbenchScreen):
         from .add_scan import open_for
 
         geom = self._store.geom if self._store is not None and self._order else None
-        problem = open_for(self, geom, self._scans, self._last_part, self._units_at_run, FILE_UNITS)
+        problem = open_for(self, geom, self.scan_set, self._last_part, self._units_at_run, FILE_UNITS)
         if problem:
             self._problem(problem)
 
@@ -606,7 +606,7 @@ class AssessScreen(WorkbenchScreen):
         table = self.query_one("#methods", DataTable)
         before = table.cursor_row
         self._clear()
-        self._warnings = scan_notes(self._scans, self._last_part) + message.warnings
+        self._warnings = scan_notes(self.scan_set, self._last_part) + message.warnings
         self._show_warnings()
         self._order = [m.name for m in message.methods]
         self._methods = {m.name: m for m in message.methods}

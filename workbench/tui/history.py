@@ -87,7 +87,7 @@ class HistoryScreen(Screen):
 
             with opened() as st:
                 rows = st.assessments()
-                measured = history._measured_map(st)
+                measured = history.measured_map(st)
                 scored = history.scored(store=st)
             self.post_message(HistoryLoaded(rows, measured, scored))
         except Exception as exc:  # noqa: BLE001 - an unreadable store is a message

@@ -30,7 +30,7 @@ def details_text(p, gripper, layers: list[str], recommended: bool) -> Text:
              f"F {fmt(p.force_n, '.1f')} N at {p.dp_bar:g} bar   decision {p.decision or '–'}   "
              f"{fmt(p.graspable)} at the threshold {thr:g}\n")
     d = p.details or {}
-    said = rec._phrases(d)
+    said = rec.measured_phrases(d)
     if said:
         t.append("measured: " + "; ".join(said) + "\n")
     gate = d.get(GATE)
