@@ -200,3 +200,51 @@ def test_predict_reports_the_cancelled_method_and_the_others(test_methods, cli, 
     preds = json.loads(r.stdout)[0]["predictions"]
     assert preds["budget-sleeper"]["error"].startswith("cancelled: ran past 1 s")
     assert preds["budget-quick"]["c_combined"] == pytest.approx(0.3)
+
+
+class Trained(Method):
+    """Fitted on the training set: C = 0.1 per training object (so the answer says which set it saw)."""
+
+    name = "budget-trained"
+    description = "test: fitted on the store's training set"
+    needs_training = True
+
+    def fit(self, training, gripper, progress=None):
+        return {"n": len(training)}
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        return self.answer(0.1 * state["n"], gripper, dp_bar)
+
+
+def test_a_worker_fits_on_the_training_set_the_parent_read_and_never_opens_the_database(fresh_home, tmp_path,
+                                                                                          monkeypatch):
+    """A forked worker that opened SQLite could hang for good on a mutex another thread of the parent held at the
+    fork (the TUI's first-use build writes the database while methods start): the parent reads the training set
+    and sends it."""
+    import trimesh
+
+    from workbench.store import Store
+    from workbench.store import transactions
+
+    with Store() as s:
+        s.add_dataset("mine")
+        for name, side in (("a", 120), ("b", 130)):
+            trimesh.creation.box((side, side, 10)).export(tmp_path / f"{name}.stl")
+            s.add_object("mine", name, tmp_path / f"{name}.stl", category="flat", split="training")
+            s.set_c_combined(name, "default", 0.3, source="paper", dataset="mine")
+    parent, real_init = os.getpid(), transactions.Database.__init__
+
+    def parent_only(self, *args, **kwargs):
+        if os.getpid() != parent:
+            raise AssertionError("a method's worker opened the results database")
+        real_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(transactions.Database, "__init__", parent_only)
+    g = get_gripper("default")
+    pool = MethodPool(1, Budget(30, 0))
+    try:
+        pred, _ = pool.predict(Trained(), plate(), g, options=assess.Options(gate=False))
+    finally:
+        pool.close()
+    assert pred.error is None
+    assert pred.c_combined == pytest.approx(0.2)

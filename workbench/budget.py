@@ -117,7 +117,8 @@ def _restore_memory(old) -> None:
 
 def _worker_main(conn, parent_pid: int) -> None:
     """Answer tasks until the parent closes the pipe: (part key, geometry or None, grids, method, gripper, dp,
-    options, memory bytes) -> ("ok", Prediction, grid params used) or ("memory",)."""
+    options, memory bytes, scope, training set or None) -> ("ok", Prediction, grid params used) or ("memory",).
+    The training set comes from the parent, so a worker never opens the results database."""
     import signal
 
     from . import assess
@@ -137,7 +138,7 @@ def _worker_main(conn, parent_pid: int) -> None:
             os._exit(0)
         if task is None:
             os._exit(0)
-        key, geom, grids, method, gripper, dp_bar, options, memory_bytes, scope_id = task
+        key, geom, grids, method, gripper, dp_bar, options, memory_bytes, scope_id, training = task
         if geom is not None:
             parts[key] = (geom, dict(grids or {}))
             while len(parts) > PARTS_KEPT:
@@ -165,7 +166,8 @@ def _worker_main(conn, parent_pid: int) -> None:
         try:
             with assess.shared_in(scope):
                 pred = assess.predict_one(method, geom, gripper, dp_bar, get_grid=_guarded(get_grid),
-                                          options=options)
+                                          options=options,
+                                          training_provider=None if training is None else (lambda g: training))
             reply = ("ok", pred, used)
         except OverMemory:
             reply = ("memory",)
@@ -300,16 +302,27 @@ class MethodPool:
 
         options = options or assess.Options()
         key = cache.geometry_hash(geom)
+        dp = gripper.dp_max_bar if dp_bar is None else dp_bar
+        training = None
+        if method.needs_training and method.stored_state(gripper) is None:
+            # read here and sent along: a forked worker never opens the database, whose SQLite mutexes another
+            # thread of this process (a first-use build, a history write) may have held at the fork
+            try:
+                training = assess.default_training(gripper)
+            except Exception as exc:  # noqa: BLE001 - as predict_one reports a failing method
+                from .errors import WorkbenchError
+
+                msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
+                return Prediction(method.name, None, dp, None, None, error=msg), []
         w = self._acquire(cancelled)
         if w is None:
             return None
-        dp = gripper.dp_max_bar if dp_bar is None else dp_bar
         b = self.budget
         memory = int(b.memory_gib * GIB) if b.memory_gib else None
         fresh = not w.knows(key)
         try:
             w.conn.send((key, geom if fresh else None, grids if fresh else None, method, gripper, dp_bar, options,
-                         memory, scope))
+                         memory, scope, training))
         except (OSError, EOFError) as exc:  # the worker died between two calls
             self._release(w, False)
             return Prediction(method.name, None, dp, None, None, error=f"its worker ended: {exc}"), []

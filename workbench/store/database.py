@@ -7,6 +7,8 @@ registered value (as the paper's Appendix A gives them). Deleting every attempt 
 
 from __future__ import annotations
 
+import functools
+
 import json
 import math
 from dataclasses import dataclass
@@ -491,7 +493,7 @@ class Store(Database):
             seen.add(r.geometry_hash)
             path = self.root / r.geometry_file
             items.append(TrainingObject(r.object, r.category, float(r.c_combined), r.geometry_hash,
-                                        (lambda p=path: geometry.load(p)), split))
+                                        functools.partial(geometry.load, path), split))
         return TrainingSet(items, dataset or "all")
 
     def same_geometry(self, geometry_hash: str) -> list[Object]:
