@@ -162,6 +162,8 @@ def _worker_main(conn, parent_pid: int) -> None:
             gripper = scope["gripper"]
         method.fit = _guarded(method.fit)
         method.predict = _guarded(method.predict)
+        if training is not None:  # every training set asked for in this scope (a stacked method's bases too)
+            scope.setdefault("shared", {})[("training", id(gripper))] = (gripper, training)
         old = _limit_memory(memory_bytes)
         try:
             with assess.shared_in(scope):
@@ -183,11 +185,26 @@ def _worker_main(conn, parent_pid: int) -> None:
                        used))
 
 
+# modules a worker imports lazily: imported in the parent before a fork, so that no worker is forked while another
+# thread of the parent holds one of their import locks half way (the child would wait on it for good)
+_WORKER_IMPORTS = ("workbench.assess", "workbench.cache", "workbench.datasets", "workbench.training",
+                   "workbench.geometry", "workbench.openings", "workbench.leak", "workbench.intervals",
+                   "workbench.decisions", "workbench.methods", "workbench.store")
+
+
+def _import_what_workers_import() -> None:
+    import importlib
+
+    for name in _WORKER_IMPORTS:
+        importlib.import_module(name)
+
+
 # ------------------------------------------------------------------ the pool
 class _Worker:
     def __init__(self, ctx):
         import multiprocessing as mp
 
+        _import_what_workers_import()
         self.conn, child = mp.Pipe()
         self.process = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
                                    name="workbench-method")
