@@ -248,3 +248,18 @@ def test_a_worker_fits_on_the_training_set_the_parent_read_and_never_opens_the_d
         pool.close()
     assert pred.error is None
     assert pred.c_combined == pytest.approx(0.2)
+
+
+def test_warm_starts_every_worker_once_and_they_answer(test_methods):
+    g = get_gripper("default")
+    pool = MethodPool(2, Budget(30, 0))
+    try:
+        pool.warm()
+        pids = pool.pids()
+        assert len(pids) == 2 and all(not gone(p) for p in pids)
+        pool.warm()  # already warm: nothing new
+        assert pool.pids() == pids
+        pred, _ = pool.predict(Quick(), plate(), g, options=assess.Options(gate=False))
+        assert pred.c_combined == pytest.approx(0.3) and pred.details["pid"] in pids
+    finally:
+        pool.close()

@@ -393,6 +393,24 @@ class MethodPool:
                 self._release(w, False)
                 return
 
+    def warm(self) -> None:
+        """Start every worker now: before a job that writes the database from another thread (a first-use build),
+        so that no worker is forked while that thread holds one of SQLite's mutexes."""
+        while True:
+            with self._cond:
+                if self._closed or self._started >= self.workers:
+                    return
+                self._started += 1
+            try:
+                w = _Worker(self._ctx)
+            except BaseException:
+                with self._cond:
+                    self._started -= 1
+                raise
+            with self._cond:
+                self._idle.append(w)
+                self._cond.notify()
+
     def close(self) -> None:
         with self._cond:
             self._closed = True

@@ -522,6 +522,7 @@ class AssessScreen(WorkbenchScreen):
         first_use = any(m.needs_training and m.stored_state(g) is None for m in methods)
         if first_use:
             self._training_ready.clear()
+            pool.warm()  # its workers forked before the build thread writes the database
         # the methods with a stored calibration answer now (the first verdict needs no dataset); the ones to be
         # fitted wait in `_predict` for the first-use build, whose progress shows meanwhile
         self.post_message(PartLoaded(run, store, methods, g, dp_bar, list(noted), pool))
