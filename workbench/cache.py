@@ -202,3 +202,19 @@ def clear_memory(namespace: str | None = None) -> None:
     with _memory_lock:
         for mkey in [k for k in _memory if namespace is None or k[1] == namespace]:
             _memory_bytes -= _nbytes(_memory.pop(mkey))
+
+
+_DERIVED: dict[int, dict] = {}  # id(grid) -> {namespace: what a plugin derived from that grid}
+
+
+def grid_memo(grid, namespace: str) -> dict:
+    """A dict for what `namespace` (a plugin) derives from one grid object, kept while the grid lives: validate's
+    folds and a re-assessment ask the same part again, and the derived discs, counts or clouds stay (memory only;
+    the entry leaves with its grid)."""
+    import weakref
+
+    memos = _DERIVED.get(id(grid))
+    if memos is None:
+        memos = _DERIVED[id(grid)] = {}
+        weakref.finalize(grid, _DERIVED.pop, id(grid), None)
+    return memos.setdefault(namespace, {})

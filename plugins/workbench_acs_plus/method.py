@@ -5,11 +5,11 @@ acs settings ranked by the training set's own leave-one-out (PRESS) error. Every
 from __future__ import annotations
 
 import datetime as _dt
-import weakref
 from itertools import product
 
 import numpy as np
 
+from workbench.cache import grid_memo
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.methods import Method, Prediction
@@ -50,18 +50,6 @@ def _broadcast(counts: dict) -> dict:
         out["total"], out["total_porous"] = t, tp
     assert out["contact"].ndim == nd
     return out
-
-
-_MEMOS: dict[int, dict] = {}  # id(grid) -> its prepared discs and counts; an entry leaves with its grid
-
-
-def _memo_of(grid) -> dict:
-    """What predictions derived from one grid: leave-one-out asks the same part again with each fold's members."""
-    memo = _MEMOS.get(id(grid))
-    if memo is None:
-        memo = _MEMOS[id(grid)] = {}
-        weakref.finalize(grid, _MEMOS.pop, id(grid), None)
-    return memo
 
 
 class AcsPlus(Method):
@@ -206,7 +194,7 @@ class AcsPlus(Method):
 
     def member_features(self, prep, state, memo=None, prep_key=None) -> list[dict]:
         """Every member's features (all of features.FEATURES) from one prepared grid. `memo`: a dict kept with
-        the grid (`_memo_of`), where the counts of each (Z_grasp, width, Z_comb list) stay for the next state."""
+        the grid (`grid_memo`), where the counts of each (Z_grasp, width, Z_comb list) stay for the next state."""
         out, cache = [], {} if memo is None else memo
         zcs = sorted({float(v["z_comb_mm"]) for v in self.members(state)})
         settings = (tuple(zcs), float(state["porous_diameter_mm"]), int(state.get("connectivity", 8)),
@@ -230,8 +218,8 @@ class AcsPlus(Method):
     def predict(self, grid, gripper, state, dp_bar=None, prep=None):
         if not state or "coefficients" not in state:
             raise MethodError(f"{self.name}: no calibration (run `workbench calibrate --method {self.name}`)")
-        if prep is None:  # a whole grid: prepared once per member diameters, counts kept (`_memo_of`)
-            memo = _memo_of(grid)
+        if prep is None:  # a whole grid: prepared once per member diameters, counts kept (`grid_memo`)
+            memo = grid_memo(grid, "acs-plus")
             prep_key = (tuple(np.unique([float(m["diameter_mm"]) for m in self.members(state)])),
                         float(state["region_diameter_mm"]))
             if prep_key not in memo:

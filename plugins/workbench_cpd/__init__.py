@@ -11,10 +11,10 @@ score, the scale and the coarse-to-fine search.
 
 from __future__ import annotations
 
-import weakref
 
 import numpy as np
 
+from workbench.cache import grid_memo
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.hookspecs import hookimpl
@@ -28,16 +28,10 @@ from .selection import select_length
 DEFAULT_LENGTH_MM = 5.0  # the similarity length when it is not chosen by leave-one-out (see docs/methods.md, cpd)
 
 
-_QUERIES: dict[int, dict] = {}  # id(grid) -> {cloud params: its cloud}; an entry leaves with its grid
-
-
 def _query_cloud(grid, params: CloudParams):
     """The part's cloud, made once per grid and settings: leave-one-out asks the same part again against the pool
     of each fold, and the cloud keeps its k-d trees."""
-    memo = _QUERIES.get(id(grid))
-    if memo is None:
-        memo = _QUERIES[id(grid)] = {}
-        weakref.finalize(grid, _QUERIES.pop, id(grid), None)
+    memo = grid_memo(grid, "cpd-query")
     if params not in memo:
         memo[params] = make_cloud(grid, params)
     return memo[params]

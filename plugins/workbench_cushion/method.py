@@ -6,10 +6,10 @@ Settings searched on a small grid fixed by physical reasoning, ranked by PRESS i
 from __future__ import annotations
 
 import datetime as _dt
-import weakref
 
 import numpy as np
 
+from workbench.cache import grid_memo
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.methods import Method
@@ -33,17 +33,6 @@ FAST_SPACE = {
     "ridge": [0.001],
 }
 KEYS = ("rho_mm", "depth_mm", "tol_mm", "slope_max_deg")
-
-
-_MEMOS: dict[int, dict] = {}  # id(grid) -> what member_features derived from it; an entry leaves with its grid
-
-
-def _memo_of(grid) -> dict:
-    memo = _MEMOS.get(id(grid))
-    if memo is None:
-        memo = _MEMOS[id(grid)] = {}
-        weakref.finalize(grid, _MEMOS.pop, id(grid), None)
-    return memo
 
 
 class Cushion(Method):
@@ -161,12 +150,12 @@ class Cushion(Method):
 
     def member_features(self, grid, state) -> list[dict] | None:
         """Every member's features (all of reach.FEATURES), one closing per distinct rho; None: no surface.
-        Remembered per grid (`_memo_of`): leave-one-out asks the same part again with the members of each fold,
+        Remembered per grid (`grid_memo`): leave-one-out asks the same part again with the members of each fold,
         and the closing is most of a prediction."""
         members = self.members(state)
         disc_args = (float(state["diameter_mm"]), float(state["porous_diameter_mm"]),
                      2 * max(float(m["rho_mm"]) for m in members))
-        memo = _memo_of(grid)
+        memo = grid_memo(grid, "cushion")
         if disc_args not in memo:
             memo[disc_args] = reach.prepare(grid, *disc_args)
         disc = memo[disc_args]
