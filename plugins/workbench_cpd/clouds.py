@@ -33,16 +33,53 @@ class Cloud:
     _trees: dict = field(default_factory=dict, repr=False, compare=False)
 
     def tree(self, which: str = "points"):
-        """k-d tree of one of the point sets, built once. The scoring clouds' trees answer only distances (the
-        score, `registration.pose_rms`), which do not depend on how a tree is built: built unbalanced with
-        larger leaves, their queries take half the time. The others keep scipy's defaults, because the polish
-        uses which neighbour was found, and among equally near ones that depends on the tree."""
+        """scipy k-d tree of one of the point sets, built once: for the polish, which uses *which* neighbour was
+        found (among equally near ones that depends on the tree, so these keep scipy's defaults). Distances alone
+        come from `distance_tree`."""
         if which not in self._trees:
             from scipy.spatial import cKDTree
 
-            kw = {"leafsize": 32, "compact_nodes": False, "balanced_tree": False} if which == "points" else {}
-            self._trees[which] = cKDTree(getattr(self, f"{which}_mm"), **kw)
+            self._trees[which] = cKDTree(getattr(self, f"{which}_mm"))
         return self._trees[which]
+
+    def distance_tree(self, which: str = "points"):
+        """k-d tree for nearest-neighbour *distances* only (the score, `registration.pose_rms`), built once.
+        pykdtree: its queries take half the time of scipy's on these clouds (most of a registered pair's points
+        are far from the other surface, which makes every query search wide), and a distance does not depend
+        on the tree that found it: both compute the squared distance in the same order and take its square
+        root, so the distances are the same to the bit (checked on every pair of the paper set's matrix)."""
+        key = ("distance", which)
+        if key not in self._trees:
+            self._trees[key] = _pykdtree().KDTree(np.ascontiguousarray(getattr(self, f"{which}_mm"),
+                                                                       dtype=np.float64), leafsize=32)
+        return self._trees[key]
+
+    def __getstate__(self):  # a pickled cloud (a worker's state) leaves its trees behind: rebuilt when asked
+        state = self.__dict__.copy()
+        state["_trees"] = {}
+        return state
+
+
+def _pykdtree():
+    """pykdtree's module, its OpenMP pool pinned to one thread. The parallelism here is across pairs (threads,
+    worker processes); a second level would oversubscribe the cores, and an OpenMP pool that has started its
+    threads does not survive a fork (the workbench forks its workers). Its bundled OpenMP runtime reads
+    OMP_NUM_THREADS once, when it is loaded: set for that moment only, so no other library sees it."""
+    import sys
+
+    if "pykdtree.kdtree" not in sys.modules:
+        import os
+
+        before = os.environ.get("OMP_NUM_THREADS")
+        os.environ["OMP_NUM_THREADS"] = "1"
+        try:
+            import pykdtree.kdtree  # noqa: F401
+        finally:
+            if before is None:
+                del os.environ["OMP_NUM_THREADS"]
+            else:
+                os.environ["OMP_NUM_THREADS"] = before
+    return sys.modules["pykdtree.kdtree"]
 
 
 def voxel_downsample(points_mm: np.ndarray, d_mm: float) -> np.ndarray:

@@ -75,8 +75,8 @@ def pose_rms(src: Cloud, tgt: Cloud, m: np.ndarray, t: np.ndarray, which: str = 
     a, b = getattr(src, f"{which}_mm"), getattr(tgt, f"{which}_mm")
     if len(a) == 0 or len(b) == 0:
         return math.inf
-    d_ab = tgt.tree(which).query(a @ m + t)[0]
-    d_ba = src.tree(which).query((b - t) @ m.T)[0]
+    d_ab = tgt.distance_tree(which).query(a @ m + t)[0]
+    d_ba = src.distance_tree(which).query((b - t) @ m.T)[0]
     return math.sqrt(0.5 * (np.mean(d_ab**2) + np.mean(d_ba**2)))
 
 
@@ -163,8 +163,9 @@ def screen_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> float:
     return pose_rms(src, tgt, m, t, "coarse")
 
 
-def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
-    """Coarse-to-fine search (module docstring)."""
+def register_pair(src: Cloud, tgt: Cloud, p: CPDParams, parallel: bool = True) -> PairResult:
+    """Coarse-to-fine search (module docstring). parallel: rustcpd's own threads (`rigid_cpd`); its answers are
+    the same either way (checked on every pair of the paper set's matrix)."""
     t0 = time.perf_counter()
     if min(len(src.coarse_mm), len(tgt.coarse_mm)) < 3:
         return _empty()
@@ -173,7 +174,7 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
     best, n_reg = None, 0
     for i in np.argsort(cheap, kind="stable")[: p.coarse_rotations]:
         rz = rotation_z(angles[i])
-        r, t, s2, _ = rigid_cpd(tgt.coarse_mm, src.coarse_mm @ rz, p)
+        r, t, s2, _ = rigid_cpd(tgt.coarse_mm, src.coarse_mm @ rz, p, parallel=parallel)
         n_reg += 1
         m, t = _compose(rz, np.zeros(3), r, t)
         d = pose_rms(src, tgt, m, t, "refine")  # which pose: judged at 3 mm
@@ -183,7 +184,7 @@ def register_pair(src: Cloud, tgt: Cloud, p: CPDParams) -> PairResult:
     m, t = polish(src, tgt, m, t)
     rms = pose_rms(src, tgt, m, t)
     if p.refine:  # optional: CPD again on the refine clouds, from the coarse pose and variance
-        r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4))
+        r2, t2, _, _ = rigid_cpd(tgt.refine_mm, src.refine_mm @ m + t, p, sigma2=max(s2, 1e-4), parallel=parallel)
         n_reg += 1
         m2, tt2 = _compose(m, t, r2, t2)
         m2, tt2 = polish(src, tgt, m2, tt2)
