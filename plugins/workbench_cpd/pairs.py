@@ -20,8 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clouds import Cloud, CloudParams
-from .registration import CPDParams, PairResult, register_pair, screen_pair
+from .registration import CPDParams, PairResult, register_pair, screen_pair, start_angles
 
+# a batch of at least this many pairs (more than a new object's row of the paper set) is registered in worker
+# processes, which take up to a second or two to start (see `Engine._register_in_processes`)
+PROCESS_MIN_PAIRS = 48
 SCHEME = "coarse-to-fine-v3"  # bump when register_pair changes its answers
 # bump when what a cloud key names changes: v2, placement windows are keyed by their points, not the part's hash
 # (v1 caches may hold a window's result under the whole part's key, so they are left behind)
@@ -121,6 +124,32 @@ class Engine:
                     progress(done, len(jobs), message)
                 yield k, r
 
+    def _register_in_processes(self, jobs, progress=None, message=""):
+        """`_register` for a large batch (a matrix): in worker processes, rustcpd single-threaded in each.
+        In threads, the two registrations at a time share the GIL for their numpy and k-d tree parts and rustcpd's
+        thread pool for their EM: 1.8 cores busy of 2, and rustcpd's threads cost ~8 % more CPU than one thread
+        doing the same EM. The answers are the same (`register_pair` is a pure function, rustcpd's single- and
+        multi-threaded EM agree to the bit). Costliest pairs first, in chunks that shrink towards the end, so
+        that no worker is left with a long pair while the other waits; each chunk carries the clouds it needs,
+        and a worker makes each cloud (and its k-d trees) once."""
+        from workbench.executor import TaskError, get_executor
+
+        jobs = sorted(jobs, key=lambda job: -_pair_cost(*job[1], self.cpd_params))
+        chunks, done = _chunks(jobs, self.workers, self.cpd_params), 0
+        items = [(self.settings, self.cpd_params, [k for k, _ in chunk],
+                  {c.key: _cloud_arrays(c) for _, ab in chunk for c in ab}) for chunk in chunks]
+        with get_executor("local", self.workers, start="auto") as ex:
+            for _, res in ex.map_unordered(_register_chunk, items):
+                if isinstance(res, TaskError):
+                    raise RuntimeError(f"cpd: registering pairs in a worker failed: {res.error}")
+                for ka, kb, r in res:
+                    self.cache.put(self.settings, ka, kb, r)
+                    self.computed += 1
+                    done += 1
+                    if progress:
+                        progress(done, len(jobs), message)
+                    yield (ka, kb), r
+
     def scores(self, query: Cloud, pool: list[Cloud], progress=None) -> list[PairScore]:
         """Residual of the query against every cloud of the pool: from the cache, else registered (in parallel)."""
         pairs = [self.canonical(query, c) for c in pool]
@@ -176,7 +205,8 @@ class Engine:
         uniq = {(a.key, b.key): (a, b) for a, b in canon.values() if a.key != b.key}
         results = {k: v[0] for k, v in self.cache.get(self.settings, list(uniq)).items()}
         jobs = [(k, ab) for k, ab in uniq.items() if k not in results]  # one batch: both cores busy across rows
-        for k, r in self._register(jobs, progress, "registering pairs"):
+        register = self._register_in_processes if _processes_help(jobs, self.workers) else self._register
+        for k, r in register(jobs, progress, "registering pairs"):
             results[k] = r.rms_mm
         rms = np.zeros((n, n))
         for (i, j), (a, b) in canon.items():
@@ -185,3 +215,57 @@ class Engine:
         stats = {"pairs": len(canon), "computed": computed, "cached": len(canon) - computed,
                  "seconds": time.perf_counter() - t0}
         return rms, stats
+
+
+def _processes_help(jobs, workers: int) -> bool:
+    """Worker processes for a batch large enough to pay for starting them, unless this is already a daemonic
+    worker (which may not start processes of its own)."""
+    import multiprocessing as mp
+
+    return workers > 1 and len(jobs) >= PROCESS_MIN_PAIRS and not mp.current_process().daemon
+
+
+def _pair_cost(a: Cloud, b: Cloud, p: CPDParams) -> float:
+    """Relative cost of `register_pair`: the EM of each start rotation (coarse points x coarse points) and the
+    k-d tree work of the polish and the score (measured: ~8 EM point pairs cost as much as one scored point)."""
+    starts = min(p.coarse_rotations, len(start_angles(a, b, p.n_rotations)))
+    return starts * len(a.coarse_mm) * len(b.coarse_mm) + 8.0 * (len(a.points_mm) + len(b.points_mm))
+
+
+def _chunks(jobs, workers: int, p: CPDParams) -> list[list]:
+    """Jobs (costliest first) cut into chunks of a decreasing share of what is left: few hand-overs at the start,
+    single pairs at the end."""
+    costs = [_pair_cost(*ab, p) for _, ab in jobs]
+    left, chunks, i = float(sum(costs)), [], 0
+    while i < len(jobs):
+        target, size, acc = left / (4 * workers), 0, 0.0
+        while i + size < len(jobs) and (size == 0 or acc + costs[i + size] <= target):
+            acc += costs[i + size]
+            size += 1
+        chunks.append(jobs[i:i + size])
+        left -= acc
+        i += size
+    return chunks
+
+
+def _cloud_arrays(c: Cloud) -> tuple:
+    return c.points_mm, c.coarse_mm, c.refine_mm, c.screen_mm, c.symmetry
+
+
+_WORKER_CLOUDS: dict = {}  # in a worker process: (key, settings key) -> Cloud, with the k-d trees it built
+
+
+def _register_chunk(item) -> list[tuple[str, str, PairResult]]:
+    """In a worker process: register a chunk of canonical pairs (rustcpd single-threaded: one pair per core)."""
+    settings, cpd_params, keys, arrays = item
+    if len(_WORKER_CLOUDS) > 256:  # another settings' or dataset's clouds: start afresh
+        _WORKER_CLOUDS.clear()
+    for key, arr in arrays.items():
+        if (key, settings) not in _WORKER_CLOUDS:
+            _WORKER_CLOUDS[(key, settings)] = Cloud(key, *arr)
+    out = []
+    for ka, kb in keys:
+        r = register_pair(_WORKER_CLOUDS[(ka, settings)], _WORKER_CLOUDS[(kb, settings)], cpd_params,
+                          parallel=False)
+        out.append((ka, kb, r))
+    return out
