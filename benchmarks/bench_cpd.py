@@ -1,13 +1,15 @@
 """Speed and fidelity of the CPD similarity method on the paper's 31 training objects (full 1 mm grids).
 
     WORKBENCH_HOME=/tmp/bench-home .venv/bin/python benchmarks/bench_cpd.py [--stages fit,predict,matrix,agree]
-        [--queries 8] [--ref-pool 7] [--json OUT]
+        [--queries 8] [--ref-pool 7] [--json OUT] [--pairs-out PAIRS.json] [--pairs-compare OLD.json]
 
 Stages (each prints a table):
   fit      first fit (grids + clouds built and cached) and a second fit (everything from the cache)
   predict  one leave-one-out prediction per object against the other 30, each with an EMPTY pair cache:
            seconds per prediction (target < 5 s on 2 cores), the leave-one-out RMSE in N (paper: 33.6 N)
-  matrix   the full 31 x 31 similarity matrix from an empty pair cache (target <= 60 s wall, issue 15)
+  matrix   the full 31 x 31 similarity matrix from an empty pair cache (target <= 60 s wall, issue 15); CPU
+           seconds include the worker processes'. --pairs-out/--pairs-compare: every pair's result (residual,
+           start rotation, pose) written as exact hex floats / compared with another code version's
   agree    the fast search against the slow reference (CPD at 2 mm from all 12 start rotations, scale fixed,
            scored the same way) for queries from different shape families, each held out of its pool:
            shared objects of the two top-5 (target >= 4) and |C_fast - C_ref| (target < 0.02).
@@ -54,6 +56,8 @@ def main(argv=None):
     ap.add_argument("--ref-symmetry", action="store_true",
                     help="reference: register start rotations that symmetry makes equivalent once")
     ap.add_argument("--json", dest="json_out")
+    ap.add_argument("--pairs-out", help="matrix: write every pair's result (residual, start rotation, pose) here")
+    ap.add_argument("--pairs-compare", help="matrix: compare every pair's result with a --pairs-out of other code")
     args = ap.parse_args(argv)
     stages = set(args.stages.split(","))
     if not os.environ.get("WORKBENCH_HOME"):
@@ -118,14 +122,21 @@ def main(argv=None):
     if "matrix" in stages:
         state = m.fit(ts, g)
         m.pair_cache = fresh_cache("matrix")
-        t, c0 = time.perf_counter(), time.process_time()
+        pairs = capture_pairs(m.pair_cache)
+        t, c0, load0 = time.perf_counter(), cpu_with_workers(), os.getloadavg()[0]
         rms, stats = m.engine(g).matrix(state["clouds"])
-        dt, cpu = time.perf_counter() - t, time.process_time() - c0
+        dt, cpu = time.perf_counter() - t, cpu_with_workers() - c0
         m.pair_cache = None
         sim = similarity(rms, float(state["length_mm"]))
-        table("31 x 31 similarity matrix from an empty cache", ["pairs", "registered", "wall s", "cpu s", "target"],
-              [[stats["pairs"], stats["computed"], f"{dt:.1f}", f"{cpu:.1f}", "<= 60 (issue 15; < 600 before)"]])
+        table("31 x 31 similarity matrix from an empty cache",
+              ["pairs", "registered", "wall s", "cpu s (with workers)", "cpu / cores", "load", "target"],
+              [[stats["pairs"], stats["computed"], f"{dt:.1f}", f"{cpu:.1f}", f"{cpu / (os.cpu_count() or 1):.1f}",
+                f"{load0:.1f}-{os.getloadavg()[0]:.1f}", "<= 60 s wall (issue 15; < 600 before)"]])
         out["matrix"] = {"seconds": dt, "cpu_s": cpu, **stats, "names": state["names"], "similarity": sim.tolist()}
+        if args.pairs_out:  # every pair's residual and pose, to compare code versions to the bit
+            Path(args.pairs_out).write_text(json.dumps(pairs, indent=0, sort_keys=True))
+        if args.pairs_compare:
+            print(f"pair results against {args.pairs_compare}: {compare_pairs(pairs, args.pairs_compare)}")
 
     if "agree" in stages:
         names = [n for n in FAMILY_QUERIES if n in ts.names][: args.queries]
@@ -175,6 +186,37 @@ def main(argv=None):
     import shutil
 
     shutil.rmtree(tmp, ignore_errors=True)
+
+
+def cpu_with_workers() -> float:
+    """CPU seconds of this process and of its ended children (the matrix's worker processes)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def capture_pairs(cache) -> dict:
+    """Every pair result the matrix stores, pose included (the cache keeps only rms and rotation)."""
+    got, put = {}, cache.put
+
+    def keep(settings, a, b, r):
+        got[f"{a} {b}"] = [r.rms_mm.hex(), float(r.rotation_deg).hex(), [float(v).hex() for v in np.ravel(r.matrix)],
+                           [float(v).hex() for v in np.ravel(r.translation)], int(r.registrations)]
+        put(settings, a, b, r)
+
+    cache.put = keep
+    return got
+
+
+def compare_pairs(got: dict, path) -> str:
+    old = json.loads(Path(path).read_text())
+    if set(old) != set(got):
+        return f"not the same pairs ({len(set(old) ^ set(got))} differ)"
+    fields = ["rms", "rotation", "matrix", "translation", "registrations"]
+    bad = {f: sum(old[k][i] != got[k][i] for k in got) for i, f in enumerate(fields)}
+    return "identical to the bit" if not any(bad.values()) else \
+        "DIFFERENT: " + ", ".join(f"{f} in {n} pairs" for f, n in bad.items() if n)
 
 
 def clouds_grid(ts, name, m):

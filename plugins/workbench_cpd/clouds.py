@@ -33,9 +33,9 @@ class Cloud:
     _trees: dict = field(default_factory=dict, repr=False, compare=False)
 
     def tree(self, which: str = "points"):
-        """scipy k-d tree of one of the point sets, built once: for the polish, which uses *which* neighbour was
-        found (among equally near ones that depends on the tree, so these keep scipy's defaults). Distances alone
-        come from `distance_tree`."""
+        """scipy k-d tree of one of the point sets, built once: which of equally near neighbours the polish
+        pairs a point with is this tree's choice (`registration.nearest`), so it keeps scipy's defaults.
+        Distances, and neighbours that are nearest alone, come from `distance_tree`."""
         if which not in self._trees:
             from scipy.spatial import cKDTree
 

@@ -112,6 +112,19 @@ def cheap_distances(src: Cloud, tgt: Cloud, angles: list[float], which: str = "c
     return out
 
 
+def nearest(cloud: Cloud, which: str, q_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance to and index of each query point's nearest neighbour among the cloud's `which` points, exactly
+    as scipy's k-d tree (`Cloud.tree`) answers: the two nearest from the faster distance tree, and where they are
+    equally near (a tie, whose winner depends on the tree) scipy's choice. Otherwise the nearest is unique, and
+    any exact tree finds the same one."""
+    sq, idx = cloud.distance_tree(which).query(q_mm, k=2, sqr_dists=True)
+    d, j = np.sqrt(sq[:, 0]), idx[:, 0].astype(np.intp)
+    tie = sq[:, 0] == sq[:, 1]
+    if tie.any():
+        d[tie], j[tie] = cloud.tree(which).query(q_mm[tie])
+    return d, j
+
+
 def kabsch(p_mm: np.ndarray, q_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R and translation t (row vectors) minimising sum |p R + t - q|^2 over matched pairs."""
     pc, qc = p_mm.mean(axis=0), q_mm.mean(axis=0)
@@ -126,13 +139,12 @@ def polish(src: Cloud, tgt: Cloud, m: np.ndarray, t: np.ndarray, which: str = "r
     """Symmetric ICP from a CPD pose: nearest neighbours both ways, one rigid fit on all pairs, repeated.
     It walks down to the local minimum of the very residual that is scored, so the score no longer depends on the
     resolution CPD ran at (5 mm fast, 2 mm reference): CPD chooses the basin, the polish settles in it.
-    Both directions' neighbours come from the clouds' own trees (see `pose_rms`)."""
+    Both directions' neighbours come from the clouds' own trees (see `pose_rms`, `nearest`)."""
     src_mm, tgt_mm = getattr(src, f"{which}_mm"), getattr(tgt, f"{which}_mm")
-    src_tree, tgt_tree = src.tree(which), tgt.tree(which)
     last = math.inf
     for _ in range(max_iterations):
-        d1, j1 = tgt_tree.query(src_mm @ m + t)
-        d2, j2 = src_tree.query((tgt_mm - t) @ m.T)
+        d1, j1 = nearest(tgt, which, src_mm @ m + t)
+        d2, j2 = nearest(src, which, (tgt_mm - t) @ m.T)
         rms = math.sqrt(0.5 * (np.mean(d1**2) + np.mean(d2**2)))
         if last - rms < tol_mm:
             break
