@@ -100,3 +100,20 @@ def test_chunks_keep_every_job_once_in_order_and_shrink(clouds):
     chunks = _chunks(jobs, 2, p)
     assert [j for c in chunks for j in c] == jobs
     assert len(chunks[0]) >= len(chunks[-1]) == 1 and all(chunks)
+
+
+def test_pykdtree_runs_one_thread_and_leaves_the_environment_alone():
+    """Its OpenMP pool would start threads that a forked worker does not have (and oversubscribe the cores)."""
+    import subprocess
+    import sys
+
+    code = ("import os, numpy as np\n"
+            "threads = lambda: [l for l in open('/proc/self/status') if l.startswith('Threads:')][0].split()[1]\n"
+            "before = threads()\n"
+            "from workbench_cpd.clouds import _pykdtree\n"
+            "tree = _pykdtree().KDTree(np.random.default_rng(0).random((50000, 3)))\n"
+            "tree.query(np.random.default_rng(1).random((50000, 3)))\n"
+            "print(os.environ.get('OMP_NUM_THREADS'), threads() == before)\n")
+    env = {k: v for k, v in __import__("os").environ.items() if k != "OMP_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.split() == ["None", "True"]
