@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from workbench_cpd import pairs as pairs_mod
+from workbench_cpd import pairs as pairs_mod, registration
 from workbench_cpd.clouds import Cloud, rotation_z
 from workbench_cpd.pairs import Engine, PairCache, _chunks, _pair_cost
-from workbench_cpd.registration import pose_rms, register_pair
+from workbench_cpd.registration import pose_rms, register_pair, register_reference
 
 from test_cpd import cloud_of, geoms, gripper, method  # noqa: F401 - geoms is a fixture
 
@@ -31,8 +31,8 @@ def _same(r1, r2) -> bool:
 
 
 def _scipy_trees(monkeypatch):
-    """The distance trees as they were before pykdtree: scipy's, the scoring clouds' built unbalanced with
-    larger leaves, the others with scipy's defaults."""
+    """The trees as they were before pykdtree: scipy's, the scoring clouds' built unbalanced with larger leaves,
+    the others with scipy's defaults."""
     def distance_tree(self, which="points"):
         key = ("scipy", which)
         if key not in self._trees:
@@ -41,6 +41,8 @@ def _scipy_trees(monkeypatch):
         return self._trees[key]
 
     monkeypatch.setattr(Cloud, "distance_tree", distance_tree)
+    # and the polish's neighbours straight from scipy's tree
+    monkeypatch.setattr(registration, "nearest", lambda cloud, which, q: cloud.tree(which).query(q))
 
 
 def test_score_distances_are_scipys_to_the_bit(clouds, monkeypatch):
@@ -67,6 +69,11 @@ def test_pair_results_are_the_ones_before(clouds, monkeypatch):
             before = register_pair(a, b, p)
         assert _same(new, before)
         assert _same(register_pair(a, b, p, parallel=False), new)  # rustcpd one thread or its pool: the same
+    for a, b in list(itertools.combinations(clouds, 2))[1:4]:  # the slow reference polishes and scores alike
+        new = register_reference(a, b, p)
+        with monkeypatch.context() as mp:
+            _scipy_trees(mp)
+            assert _same(register_reference(a, b, p), new)
 
 
 def test_matrix_in_worker_processes_is_the_matrix_in_threads(clouds, tmp_path, monkeypatch):
