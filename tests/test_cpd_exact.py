@@ -124,3 +124,19 @@ def test_pykdtree_runs_one_thread_and_leaves_the_environment_alone():
     env = {k: v for k, v in __import__("os").environ.items() if k != "OMP_NUM_THREADS"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
     assert out.split() == ["None", "True"]
+
+
+def _helps_in_a_worker(n):
+    return pairs_mod._processes_help([None] * n, 2)
+
+
+def test_a_worker_process_registers_its_matrix_in_threads():
+    """No pool of pools: a matrix asked in a worker (validate's folds, a method pool) stays in that worker."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = pairs_mod.PROCESS_MIN_PAIRS
+    assert pairs_mod._processes_help([None] * n, 2) and not pairs_mod._processes_help([None] * (n - 1), 2)
+    assert not pairs_mod._processes_help([None] * n, 1)
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as ex:
+        assert ex.submit(_helps_in_a_worker, n).result() is False

@@ -218,11 +218,11 @@ class Engine:
 
 
 def _processes_help(jobs, workers: int) -> bool:
-    """Worker processes for a batch large enough to pay for starting them, unless this is already a daemonic
-    worker (which may not start processes of its own)."""
+    """Worker processes for a batch large enough to pay for starting them, unless this is already a worker
+    process (of validate's folds, a method pool): its siblings keep the other cores busy."""
     import multiprocessing as mp
 
-    return workers > 1 and len(jobs) >= PROCESS_MIN_PAIRS and not mp.current_process().daemon
+    return workers > 1 and len(jobs) >= PROCESS_MIN_PAIRS and mp.parent_process() is None
 
 
 def _pair_cost(a: Cloud, b: Cloud, p: CPDParams) -> float:
