@@ -27,12 +27,23 @@ class Quick(Method):
         return self.answer(0.3, gripper, dp_bar, {"pid": os.getpid()})
 
 
+class _Beat:
+    """The test's files, in a folder named by the environment: a worker started clean (workbench.budget) imports
+    this module anew, and gets the parent's environment, not what the test set in its own memory."""
+
+    def __get__(self, obj, cls) -> Path:
+        return Path(os.environ[BEAT_DIR]) / f"{cls.__name__.lower()}.beat"
+
+
+BEAT_DIR = "WORKBENCH_TEST_BEAT_DIR"
+
+
 class Sleeper(Method):
     """Works (a heartbeat file grows every 20 ms) far past any test's time budget."""
 
     name = "budget-sleeper"
     description = "test: works for a minute"
-    beat: Path | None = None
+    beat = _Beat()
 
     def predict(self, grid, gripper, state, dp_bar=None):
         Sleeper.beat.with_suffix(".pid").write_text(str(os.getpid()))
@@ -58,7 +69,7 @@ class Hog(Method):
 
     name = "budget-hog"
     description = "test: allocates 2 GiB"
-    beat: Path | None = None
+    beat = _Beat()
 
     def predict(self, grid, gripper, state, dp_bar=None):
         Hog.beat.with_suffix(".pid").write_text(str(os.getpid()))
@@ -74,9 +85,8 @@ class _Plugin:
 
 
 @pytest.fixture
-def test_methods(tmp_path):
-    Sleeper.beat = tmp_path / "sleeper.beat"
-    Hog.beat = tmp_path / "hog.beat"
+def test_methods(tmp_path, monkeypatch):
+    monkeypatch.setenv(BEAT_DIR, str(tmp_path))
     plugin = _Plugin()
     get_manager().register(plugin, name="test-budget")
     yield
@@ -88,6 +98,12 @@ def plate() -> Geometry:
 
     box = trimesh.creation.box((120.0, 120.0, 10.0))
     return Geometry(np.asarray(box.vertices, float), np.asarray(box.faces), source="plate")
+
+
+def _until(condition, timeout_s: float = 60.0) -> None:
+    end = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < end:
+        time.sleep(0.01)
 
 
 def gone(pid: int) -> bool:
@@ -150,7 +166,8 @@ def test_work_a_cancelled_run_left_is_killed_when_new_work_needs_its_worker(test
     g = get_gripper("default")
     stop = threading.Event()
     with MethodPool(1, Budget(time_s=None)) as pool:
-        threading.Timer(0.5, stop.set).start()
+        # cancelled (from another thread, as the TUI's) once the sleeper works: its worker may start clean
+        threading.Thread(target=lambda: _until(Sleeper.beat.exists) or stop.set(), daemon=True).start()
         assert pool.predict(Sleeper(), plate(), g, cancelled=stop.is_set) is None
         pid = int(Sleeper.beat.with_suffix(".pid").read_text())
         assert not gone(pid)  # nothing waits for its place yet: a short answer would keep the worker warm
@@ -263,3 +280,132 @@ def test_warm_starts_every_worker_once_and_they_answer(test_methods):
         assert pred.c_combined == pytest.approx(0.3) and pred.details["pid"] in pids
     finally:
         pool.close()
+
+
+# ------------------------------------------------------------------ workers that start clean
+def _no_geometry():
+    raise AssertionError("the test's training objects have no geometry")
+
+
+def _made_up_training(n: int):
+    from workbench.methods import TrainingObject, TrainingSet
+
+    return TrainingSet([TrainingObject(f"obj{i}", "flat", 0.3, f"hash{i}", _no_geometry) for i in range(n)], "test")
+
+
+class Stacked(Method):
+    """Combines a base method that needs training, as ensemble's bases (cpd) do: the base's state is fitted in
+    the worker during this method's call, on the training set the worker asks the parent for."""
+
+    name = "budget-stacked"
+    description = "test: C = 0.1 per training object of its base"
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        base = assess.state_for(Trained(), gripper)
+        return self.answer(0.1 * base["n"], gripper, dp_bar, {"pid": os.getpid()})
+
+
+@pytest.mark.parametrize("start", ["fork", "forkserver"])
+def test_a_stacked_methods_base_fits_in_the_worker_on_the_training_set_the_parent_reads(fresh_home, monkeypatch,
+                                                                                         start):
+    """Nothing in the worker opens the results database, not even for a base method's fit: the training set the
+    parent's `training.training_set` gives is the one the base is fitted on (3 objects here; the workspace has none),
+    and the database file was never made."""
+    from workbench import training
+    from workbench.store.transactions import DB_NAME
+
+    reads = []
+    monkeypatch.setattr(training, "training_set", lambda g, dataset=None: reads.append(1) or _made_up_training(3))
+    g = get_gripper("default")
+    with MethodPool(1, Budget(60, 0), start=start) as pool:
+        pred, _ = pool.predict(Stacked(), plate(), g, options=assess.Options(gate=False), scope="one")
+        again, _ = pool.predict(Stacked(), plate(), g, options=assess.Options(gate=False), scope="one")
+    assert pred.error is None and pred.c_combined == pytest.approx(0.3)
+    assert again.c_combined == pytest.approx(0.3) and pred.details["pid"] != os.getpid()
+    assert len(reads) == 1  # once per scope
+    assert not (fresh_home / DB_NAME).exists()
+
+
+def test_a_method_that_cannot_have_its_training_set_says_why(fresh_home, monkeypatch):
+    from workbench import training
+    from workbench.errors import WorkbenchError
+
+    def none(g, dataset=None):
+        raise WorkbenchError("no dataset here (the test's)")
+
+    monkeypatch.setattr(training, "training_set", none)
+    with MethodPool(1, Budget(60, 0), start="forkserver") as pool:
+        pred, _ = pool.predict(Stacked(), plate(), get_gripper("default"), options=assess.Options(gate=False))
+    assert pred.error == "no dataset here (the test's)"
+
+
+SLOW_MODULE = "budget_slow_import"
+
+
+class Importer(Method):
+    """Imports a module that, in the test's own process, another thread is half way through importing."""
+
+    name = "budget-importer"
+    description = "test: imports a module, C = its VALUE"
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        import importlib
+
+        return self.answer(importlib.import_module(SLOW_MODULE).VALUE, gripper, dp_bar, {"pid": os.getpid()})
+
+
+def test_a_worker_replaced_after_a_cancellation_while_another_thread_holds_an_import_lock_answers(
+        test_methods, tmp_path, monkeypatch):
+    """The TUI starts a worker whenever a cancelled run's worker is killed, while its other threads go on (a
+    history write, a build). Forked then, the new worker inherited the lock of a module another thread was half
+    way through importing, without that thread, and waited on it for good; started clean it answers."""
+    import importlib
+    import sys
+    import threading
+
+    go = tmp_path / "go"
+    (tmp_path / f"{SLOW_MODULE}.py").write_text(
+        "import os, time\nfrom pathlib import Path\n"
+        f"if os.getpid() == {os.getpid()}:  # only in the test's process: its import waits for the test\n"
+        f"    while not Path({str(go)!r}).exists():\n        time.sleep(0.01)\nVALUE = 0.4\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importer = threading.Thread(target=importlib.import_module, args=(SLOW_MODULE,), daemon=True)
+    importer.start()
+    try:
+        while SLOW_MODULE not in sys.modules:  # the other thread is inside the import, holding its lock
+            time.sleep(0.01)
+        g = get_gripper("default")
+        with MethodPool(1, Budget(time_s=20.0, memory_gib=None)) as pool:
+            t0 = time.monotonic()
+            assert pool.predict(Sleeper(), plate(), g, cancelled=lambda: time.monotonic() - t0 > 0.3) is None
+            pred, _ = pool.predict(Importer(), plate(), g, options=assess.Options(gate=False))
+            assert pool.replaced == 1  # the cancelled run's worker was killed for the new work's sake
+        assert pred.error is None, pred.error
+        assert pred.c_combined == pytest.approx(0.4)
+    finally:
+        go.touch()
+        importer.join(10)
+        sys.modules.pop(SLOW_MODULE, None)
+
+
+def test_workers_started_clean_end_with_the_process_that_asked_for_them(tmp_path):
+    """A killed TUI leaves no worker running on: a clean start's worker is the server's child, not the caller's,
+    so it watches the caller itself."""
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "caller.py"
+    script.write_text("import sys, time\nfrom workbench.budget import MethodPool\n"
+                      "if __name__ == '__main__':\n"
+                      "    pool = MethodPool(2, start='forkserver')\n    pool.warm()\n"
+                      "    print(*pool.pids(), flush=True)\n    time.sleep(120)\n")
+    caller = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        pids = [int(p) for p in caller.stdout.readline().split()]
+        assert len(pids) == 2 and not any(gone(p) for p in pids)
+    finally:
+        caller.send_signal(signal.SIGKILL)
+        caller.wait(10)
+    _until(lambda: all(gone(p) for p in pids), 15.0)
+    assert all(gone(p) for p in pids)

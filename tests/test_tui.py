@@ -3,6 +3,7 @@ permeability figures, layers), a bad file, help, screens, grippers (copy + edit,
 
 from __future__ import annotations
 
+import os
 import asyncio
 import threading
 import tomllib
@@ -185,14 +186,23 @@ class Gate(Method):
 
 
 class FileGate:
-    """An event the method's worker process sees (methods answer in forked workers, workbench.budget): a file that
-    exists while it is set. Unlike multiprocessing's Event, setting it never waits for a waiter the budget killed."""
+    """An event the method's worker process sees (methods answer in worker processes, workbench.budget): a file
+    that exists while it is set. Unlike multiprocessing's Event, setting it never waits for a waiter the budget
+    killed. Its folder is named by the environment: a worker started clean imports this module anew, with the
+    test process's environment."""
+
+    ENV = "WORKBENCH_TEST_TUI_GATE"
 
     def __init__(self):
         import tempfile
+
+        os.environ.setdefault(self.ENV, tempfile.mkdtemp(prefix="tui-gate-"))
+
+    @property
+    def path(self):
         from pathlib import Path
 
-        self.path = Path(tempfile.mkdtemp(prefix="tui-gate-")) / "open"
+        return Path(os.environ[self.ENV]) / "open"
 
     def set(self):
         self.path.touch()

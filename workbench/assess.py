@@ -136,14 +136,23 @@ _answers: contextvars.ContextVar[dict | None] = contextvars.ContextVar("workbenc
 _scopes = __import__("itertools").count()
 
 
+# where `default_training` reads a training set: None is the results database; a method pool's worker asks its
+# parent instead (workbench.budget: a worker never opens the database)
+_training_source: contextvars.ContextVar[Callable | None] = contextvars.ContextVar("workbench_training_source",
+                                                                                   default=None)
+
+
 @contextlib.contextmanager
-def shared_in(scope: dict):
+def shared_in(scope: dict, training_source: Callable | None = None):
     """Inside: what `sharing` and one assessment's raw answers share, kept in `scope` from call to call (a method
-    pool's worker answers one method of an assessment per call, workbench.budget)."""
+    pool's worker answers one method of an assessment per call, workbench.budget); `training_source(gripper)`, when
+    given, is where every training set asked for is read (once per scope and gripper)."""
     t1, t2 = _shared.set(scope.setdefault("shared", {})), _answers.set(scope.setdefault("answers", {}))
+    t3 = _training_source.set(training_source)
     try:
         yield
     finally:
+        _training_source.reset(t3)
         _answers.reset(t2)
         _shared.reset(t1)
 
@@ -170,7 +179,8 @@ def raw_answer(method, grids, gripper, state, dp_bar=None) -> Prediction:
 def default_training(gripper) -> TrainingSet:
     from . import training
 
-    return _once("training", gripper, lambda: training.training_set(gripper))
+    source = _training_source.get() or training.training_set
+    return _once("training", gripper, lambda: source(gripper))
 
 
 # fields that name or describe a gripper, or that a fit never reads (its conformal half-widths come after the fit)

@@ -6,10 +6,17 @@ killed (its work stops, its memory goes back to the machine) and reported as "ca
     with MethodPool(budget=Budget.from_settings()) as pool:
         pred, used = pool.predict(method, geom, gripper, dp_bar, options, grids)
 
-Workers are forked where the platform can (they start in milliseconds with the parent's plugins, fitted states
-and grids, nothing imported twice) and spawned elsewhere. A worker keeps what it fitted and the grids of the last
-parts it saw, so a new Δp or gripper answers from its memory; the parent sends a part's geometry and the grids it
-already holds once per worker. The memory budget is an address-space limit (RLIMIT_AS) set for each call above what
+How a worker starts: forked from a process with one thread (the CLI: it starts in milliseconds with the parent's
+plugins and imports); from a process with other threads (the TUI) it starts clean, forked by a server process that
+was itself started by exec and has the workbench and its plugins imported (multiprocessing's forkserver), because a
+fork copies the locks other threads hold at that instant (SQLite's mutexes, an import's lock) without the threads
+that would release them, and the worker waited on them for good. A clean worker gets the parent's environment,
+sys.path and working directory. Elsewhere (no fork) workers are spawned.
+
+A worker never opens the results database: a method that needs the training set (a stacked method's bases too)
+asks the parent for it during its call. A worker keeps what it fitted and the grids of the last parts it saw, so a
+new Δp or gripper answers from its memory; the parent sends a part's geometry once per worker and each grid it holds
+once per worker. The memory budget is an address-space limit (RLIMIT_AS) set for each call above what
 the worker holds when the call starts: an allocation past it fails at once (no machine swapping first), the worker
 says so and is replaced.
 
@@ -115,36 +122,75 @@ def _restore_memory(old) -> None:
         resource.setrlimit(resource.RLIMIT_AS, old)
 
 
-def _worker_main(conn, parent_pid: int) -> None:
-    """Answer tasks until the parent closes the pipe: (part key, geometry or None, grids, method, gripper, dp,
-    options, memory bytes, scope, training set or None) -> ("ok", Prediction, grid params used) or ("memory",).
-    The training set comes from the parent, so a worker never opens the results database."""
+def _die_with(caller_pid: int) -> None:
+    """In a worker started clean: end when the process that asked for it is gone. Its own parent is the clean
+    start's server, which lives on while any of its workers holds the server's lifeline (each does), so the
+    parent's pid alone would keep a killed TUI's workers running."""
+    from .executor import PARENT_POLL_S
+
+    def watch():
+        while True:
+            try:
+                os.kill(caller_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # alive, someone else's now only if its pid was reused
+                pass
+            time.sleep(PARENT_POLL_S)
+
+    threading.Thread(target=watch, name="die-with-caller", daemon=True).start()
+
+
+def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -> None:
+    """Answer tasks until the parent closes the pipe: (part key, geometry or None, grids it had not sent, method,
+    gripper, dp, options, memory bytes, scope) -> ("ok", Prediction, grid params used) or ("memory",). During a
+    call the worker may ask ("training", gripper) and gets ("training", TrainingSet) or ("error", message): the
+    training set is read in the parent, so a worker never opens the results database. `env`: the parent's
+    environment, for a worker started clean (its server's is the one it had when it started)."""
     import signal
 
     from . import assess
     from .executor import _die_with_parent
 
+    if env is not None:
+        os.environ.clear()
+        os.environ.update(env)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it cancels the work
     devnull = os.open(os.devnull, os.O_WRONLY)  # a forked TUI's terminal is not the worker's to write on
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)
-    _die_with_parent(parent_pid)
+    if caller_pid is None or caller_pid == os.getppid():
+        _die_with_parent(os.getppid())  # forked by the caller itself
+    else:
+        _die_with(caller_pid)
     parts: OrderedDict = OrderedDict()
     scope: dict = {}  # one assessment's (the caller's scope id): its gripper object, training set, raw answers
+
+    def training_from_parent(gripper):
+        conn.send(("training", gripper))
+        kind, value = conn.recv()
+        if kind == "error":
+            raise WorkbenchError(value)
+        return value
+
     while True:
         try:
             task = conn.recv()
         except (EOFError, OSError):
             os._exit(0)
+        except Exception as exc:  # noqa: BLE001 - e.g. a method class this process cannot import
+            conn.send(("unreadable", f"{type(exc).__name__}: {exc}"))
+            continue
         if task is None:
             os._exit(0)
-        key, geom, grids, method, gripper, dp_bar, options, memory_bytes, scope_id, training = task
+        key, geom, grids, method, gripper, dp_bar, options, memory_bytes, scope_id = task
         if geom is not None:
-            parts[key] = (geom, dict(grids or {}))
+            parts[key] = (geom, {})
             while len(parts) > PARTS_KEPT:
                 parts.popitem(last=False)
         parts.move_to_end(key)
         geom, kept = parts[key]
+        kept.update(grids or {})
         used: list = []
 
         def get_grid(params, geom=geom, kept=kept):
@@ -162,14 +208,13 @@ def _worker_main(conn, parent_pid: int) -> None:
             gripper = scope["gripper"]
         method.fit = _guarded(method.fit)
         method.predict = _guarded(method.predict)
-        if training is not None:  # every training set asked for in this scope (a stacked method's bases too)
-            scope.setdefault("shared", {})[("training", id(gripper))] = (gripper, training)
         old = _limit_memory(memory_bytes)
         try:
-            with assess.shared_in(scope):
+            # every training set asked for in this scope (a stacked method's bases too) comes from the parent,
+            # once per scope
+            with assess.shared_in(scope, training_from_parent):
                 pred = assess.predict_one(method, geom, gripper, dp_bar, get_grid=_guarded(get_grid),
-                                          options=options,
-                                          training_provider=None if training is None else (lambda g: training))
+                                          options=options)
             reply = ("ok", pred, used)
         except OverMemory:
             reply = ("memory",)
@@ -186,7 +231,8 @@ def _worker_main(conn, parent_pid: int) -> None:
 
 
 # modules a worker imports lazily: imported in the parent before a fork, so that no worker is forked while another
-# thread of the parent holds one of their import locks half way (the child would wait on it for good)
+# thread of the parent holds one of their import locks half way (the child would wait on it for good); a clean
+# start's server imports them (and the plugins) once, before any worker
 _WORKER_IMPORTS = ("workbench.assess", "workbench.cache", "workbench.datasets", "workbench.training",
                    "workbench.geometry", "workbench.openings", "workbench.leak", "workbench.intervals",
                    "workbench.decisions", "workbench.methods", "workbench.store")
@@ -199,34 +245,103 @@ def _import_what_workers_import() -> None:
         importlib.import_module(name)
 
 
+# ------------------------------------------------------------------ how a worker starts
+CLEAN_START = "forkserver"
+_clean_lock = threading.Lock()
+_clean_started = False
+
+
+def start_method(requested: str | None = None) -> str:
+    """How a worker started now starts: `requested` if given; else a fork when this process has no other thread
+    (nothing can hold a lock across the fork), else a clean start; a spawn where there is no fork."""
+    import multiprocessing as mp
+
+    if requested:
+        return requested
+    available = mp.get_all_start_methods()
+    if "fork" in available and threading.active_count() == 1:
+        return "fork"
+    return CLEAN_START if CLEAN_START in available else "spawn"
+
+
+def _preload_modules() -> list[str]:
+    """What the clean start's server imports before any worker: the modules a worker runs and every plugin
+    installed through its entry point (with the modules its methods live in)."""
+    import types
+
+    from .plugins import CORE_PLUGINS, get_manager
+
+    pm = get_manager()
+    names = [__name__, "workbench.plugins", *CORE_PLUGINS, *_WORKER_IMPORTS]
+    installed = {plugin.__name__ for plugin, _ in pm.pm.list_plugin_distinfo()
+                 if isinstance(plugin, types.ModuleType)}
+    names += sorted(installed)
+    names += sorted({cls.__module__ for cls in pm.methods().values()
+                     if cls.__module__.split(".")[0] in {n.split(".")[0] for n in installed}})
+    return list(dict.fromkeys(names))
+
+
+def prepare_clean_start() -> None:
+    """Start the clean start's server if it is not running: it is started by exec (so it holds no lock of this
+    process) and imports the workbench and its plugins, about a second of CPU, while the caller goes on; workers
+    forked from it later start in milliseconds. The TUI calls this as Assess opens."""
+    global _clean_started
+    import multiprocessing as mp
+
+    if CLEAN_START not in mp.get_all_start_methods():
+        return
+    from multiprocessing import forkserver
+
+    with _clean_lock:
+        if not _clean_started:
+            forkserver.set_forkserver_preload(_preload_modules())
+            _clean_started = True
+        forkserver.ensure_running()  # again if it ended (it is restarted, with the same imports)
+
+
 # ------------------------------------------------------------------ the pool
 class _Worker:
-    def __init__(self, ctx):
+    def __init__(self, start: str):
+        import gc
         import multiprocessing as mp
 
-        _import_what_workers_import()
+        clean = start != "fork"
+        if start == CLEAN_START:
+            prepare_clean_start()
+        elif not clean:
+            _import_what_workers_import()
+        self.start = start
         self.conn, child = mp.Pipe()
-        self.process = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
-                                   name="workbench-method")
-        import gc
-
-        # a forked worker's garbage collector would walk, and so copy page by page, the whole heap it shares with
-        # the parent: frozen, the shared objects are left alone there (the parent thaws its own at once)
-        gc.freeze()
-        try:
+        self.process = mp.get_context(start).Process(target=_worker_main, args=(child, dict(os.environ) if clean
+                                                                                   else None, os.getpid()),
+                                                     daemon=True, name="workbench-method")
+        if clean:
             self.process.start()
-        finally:
-            gc.unfreeze()
+        else:
+            # a forked worker's garbage collector would walk, and so copy page by page, the whole heap it shares
+            # with the parent: frozen, the shared objects are left alone there (the parent thaws its own at once)
+            gc.freeze()
+            try:
+                self.process.start()
+            finally:
+                gc.unfreeze()
         child.close()
-        self.parts: OrderedDict = OrderedDict()  # the part keys it holds, as the worker keeps them
+        self._pipe_lock = threading.Lock()
+        self._pipe_closed = False
+        self.parts: OrderedDict = OrderedDict()  # part key -> the grid params it holds, as the worker keeps them
         self.abandoned = False  # its caller was cancelled: the answer nobody waits for is let finish, unless
         self.wanted = False  # a caller needs its place (then it is killed)
 
     def knows(self, key) -> bool:
         return key in self.parts
 
-    def sent(self, key) -> None:
-        self.parts[key] = True
+    def unsent(self, key, grids: dict | None) -> dict:
+        """The grids it does not hold yet (each grid goes to a worker once)."""
+        held = self.parts.get(key, ())
+        return {p: g for p, g in (grids or {}).items() if p not in held}
+
+    def sent(self, key, params=()) -> None:
+        self.parts.setdefault(key, set()).update(params)
         self.parts.move_to_end(key)
         while len(self.parts) > PARTS_KEPT:
             self.parts.popitem(last=False)
@@ -237,31 +352,42 @@ class _Worker:
             self.process.kill()
             self.process.join(5)
         finally:
-            self.conn.close()
+            self.close_pipe()
+
+    def close_pipe(self) -> None:
+        """Once, whichever thread comes first (a drained call's and the pool's close may meet here): a second
+        os.close of its number could close a file another thread has opened since."""
+        with self._pipe_lock:
+            if not self._pipe_closed:
+                self._pipe_closed = True
+                self.conn.close()
 
 
 class MethodPool:
     """`workers` warm worker processes (started on first use) that answer `predict_one` under a Budget. Safe to
-    call from several threads at once (the TUI runs each method in its own): a call waits for a free worker."""
+    call from several threads at once (the TUI runs each method in its own): a call waits for a free worker.
+    `start`: how workers start ("fork", "forkserver", "spawn"); by default decided at each start (start_method)."""
 
     def __init__(self, workers: int = 1, budget: Budget | None = None, start: str | None = None):
-        import multiprocessing as mp
-
         self.workers = max(1, workers)
         self.budget = budget or Budget()
-        method = start or ("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        self._ctx = mp.get_context(method)
+        self._start = start
         self._idle: list[_Worker] = []
         self._busy: set = set()
         self._started = 0
         self._cond = threading.Condition()
         self._closed = False
         self.replaced = 0  # workers killed (past a budget, cancelled) and so started anew
+        self._training: OrderedDict = OrderedDict()  # (scope, gripper id) -> (gripper, training set) served
+        self._training_lock = threading.Lock()
 
     # the pids of the live workers (tests, benchmarks: their CPU time counts)
     def pids(self) -> list[int]:
         with self._cond:
             return [w.process.pid for w in [*self._idle, *self._busy]]
+
+    def _new_worker(self) -> _Worker:
+        return _Worker(start_method(self._start))
 
     def _acquire(self, cancelled) -> _Worker | None:
         since = time.monotonic()
@@ -284,7 +410,7 @@ class MethodPool:
                             w.wanted = True
                 self._cond.wait(POLL_S * 4)
         try:
-            w = _Worker(self._ctx)
+            w = self._new_worker()
         except BaseException:
             with self._cond:
                 self._started -= 1
@@ -309,37 +435,45 @@ class MethodPool:
         if alive and self._closed:
             w.kill()
 
+    def _serve_training(self, w: _Worker, asked, call_gripper, scope, provider) -> None:
+        """A worker's method asked for the training set: read here (once per scope and gripper) and sent."""
+        gripper = call_gripper if asked == call_gripper else asked
+        try:
+            with self._training_lock:
+                key = (scope, id(gripper))
+                if scope is None or key not in self._training:
+                    self._training[key] = (gripper, provider(gripper))
+                    while len(self._training) > 4:
+                        self._training.popitem(last=False)
+                training = self._training[key][1]
+            reply = ("training", training)
+        except Exception as exc:  # noqa: BLE001 - the method's error, as predict_one reports a failing method
+            reply = ("error", str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}")
+        w.conn.send(reply)
+
     def predict(self, method, geom, gripper, dp_bar=None, options=None, grids: dict | None = None,
-                cancelled=lambda: False, scope: str | None = None):
+                cancelled=lambda: False, scope: str | None = None, training=None):
         """`assess.predict_one` in a worker under the budget: (Prediction, the grid params it used), or None when
         `cancelled()` turned true first. Calls with one `scope` (an assessment's id) share the training set and
-        raw answers there as `assess.assess` shares them in one process."""
+        raw answers there as `assess.assess` shares them in one process. `training(gripper)` reads the training
+        set when the worker's method asks for it (default: assess.default_training); the time it takes is not
+        the method's."""
         from . import assess, cache
         from .methods import Prediction
 
         options = options or assess.Options()
+        provider = training or assess.default_training
         key = cache.geometry_hash(geom)
         dp = gripper.dp_max_bar if dp_bar is None else dp_bar
-        training = None
-        if method.needs_training and method.stored_state(gripper) is None:
-            # read here and sent along: a forked worker never opens the database, whose SQLite mutexes another
-            # thread of this process (a first-use build, a history write) may have held at the fork
-            try:
-                training = assess.default_training(gripper)
-            except Exception as exc:  # noqa: BLE001 - as predict_one reports a failing method
-                from .errors import WorkbenchError
-
-                msg = str(exc) if isinstance(exc, WorkbenchError) else f"{type(exc).__name__}: {exc}"
-                return Prediction(method.name, None, dp, None, None, error=msg), []
         w = self._acquire(cancelled)
         if w is None:
             return None
         b = self.budget
         memory = int(b.memory_gib * GIB) if b.memory_gib else None
         fresh = not w.knows(key)
+        new_grids = w.unsent(key, grids)
         try:
-            w.conn.send((key, geom if fresh else None, grids if fresh else None, method, gripper, dp_bar, options,
-                         memory, scope, training))
+            w.conn.send((key, geom if fresh else None, new_grids, method, gripper, dp_bar, options, memory, scope))
         except (OSError, EOFError) as exc:  # the worker died between two calls
             self._release(w, False)
             return Prediction(method.name, None, dp, None, None, error=f"its worker ended: {exc}"), []
@@ -347,47 +481,63 @@ class MethodPool:
             self._release(w, True)
             return Prediction(method.name, None, dp, None, None,
                               error=f"cannot be sent to a worker: {type(exc).__name__}: {exc}"), []
-        w.sent(key)
+        w.sent(key, new_grids)
         t0 = time.monotonic()
         while True:
-            if w.conn.poll(POLL_S):
-                try:
-                    reply = w.conn.recv()
-                except (EOFError, OSError):
-                    w.process.join(1)
-                    code = w.process.exitcode
-                    self._release(w, False)
-                    why = f"signal {-code}" if code is not None and code < 0 else f"exit status {code}"
-                    return Prediction(method.name, None, dp, None, None,
-                                      error=f"cancelled: its worker ended ({why})"), []
+            try:
+                reply = w.conn.recv() if w.conn.poll(POLL_S) else None
+                if reply is not None and reply[0] == "training":
+                    t1 = time.monotonic()
+                    self._serve_training(w, reply[1], gripper, scope, provider)
+                    t0 += time.monotonic() - t1
+                    continue
+            except (EOFError, OSError):  # it died (or the pool closed under this call)
+                w.process.join(1)
+                code = w.process.exitcode
+                self._release(w, False)
+                why = f"signal {-code}" if code is not None and code < 0 else f"exit status {code}"
+                return Prediction(method.name, None, dp, None, None,
+                                  error=f"cancelled: its worker ended ({why})"), []
+            if reply is not None:
                 if reply[0] == "memory":
                     self._release(w, False)  # an allocation failed inside it: a fresh worker is the safe one
                     return _cancelled(method.name, dp, b.memory_text(), time.monotonic() - t0), []
+                if reply[0] == "unreadable":
+                    self._release(w, True)
+                    return Prediction(method.name, None, dp, None, None,
+                                      error=f"cannot be read in a worker: {reply[1]}"), []
+                w.sent(key, reply[2])  # the grids it built for itself
                 self._release(w, True)
                 return reply[1], reply[2]
             if cancelled():
                 # a new run (another Δp, the gate box) need not lose this warm worker: it finishes in the
                 # background and is killed only if new work waits for its place, or at the deadline
                 w.abandoned = True
-                threading.Thread(target=self._drain, args=(w, t0), name="workbench-drain", daemon=True).start()
+                threading.Thread(target=self._drain, args=(w, t0, key, gripper, scope, provider),
+                                 name="workbench-drain", daemon=True).start()
                 return None
             if b.time_s is not None and time.monotonic() - t0 > b.time_s:
                 self._release(w, False)
                 return _cancelled(method.name, dp, b.time_text(), time.monotonic() - t0), []
 
-    def _drain(self, w: _Worker, t0: float) -> None:
+    def _drain(self, w: _Worker, t0: float, key, gripper, scope, provider) -> None:
         """Wait for an abandoned call's answer (thrown away) and give the worker back; kill it when its place is
         wanted, past the deadline, or once the pool closes."""
         b = self.budget
         while True:
-            if w.conn.poll(POLL_S):
-                try:
-                    reply = w.conn.recv()
-                except (EOFError, OSError):
-                    self._release(w, False)
-                    return
+            try:
+                reply = w.conn.recv() if w.conn.poll(POLL_S) else None
+                if reply is not None and reply[0] == "training":
+                    self._serve_training(w, reply[1], gripper, scope, provider)
+                    continue
+            except (EOFError, OSError):
+                self._release(w, False)
+                return
+            if reply is not None:
                 w.abandoned = w.wanted = False
-                self._release(w, reply[0] == "ok")
+                if reply[0] == "ok":
+                    w.sent(key, reply[2])
+                self._release(w, reply[0] in ("ok", "unreadable"))
                 return
             if w.wanted or self._closed or (b.time_s is not None and time.monotonic() - t0 > b.time_s):
                 self._release(w, False)
@@ -395,14 +545,14 @@ class MethodPool:
 
     def warm(self) -> None:
         """Start every worker now: before a job that writes the database from another thread (a first-use build),
-        so that no worker is forked while that thread holds one of SQLite's mutexes."""
+        so that the first answers need not wait for a worker to start."""
         while True:
             with self._cond:
                 if self._closed or self._started >= self.workers:
                     return
                 self._started += 1
             try:
-                w = _Worker(self._ctx)
+                w = self._new_worker()
             except BaseException:
                 with self._cond:
                     self._started -= 1
@@ -419,7 +569,9 @@ class MethodPool:
             self._cond.notify_all()
         for w in idle + busy:
             try:
-                w.conn.send(None)
+                with w._pipe_lock:
+                    if not w._pipe_closed:
+                        w.conn.send(None)
             except (OSError, EOFError, ValueError):
                 pass
         for w in idle + busy:
@@ -427,7 +579,7 @@ class MethodPool:
             if w.process.is_alive():
                 w.kill()
             else:
-                w.conn.close()
+                w.close_pipe()
 
     def __enter__(self):
         return self

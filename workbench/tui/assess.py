@@ -242,6 +242,11 @@ class AssessScreen(WorkbenchScreen):
                 yield Legend(id="legend")
 
     def on_mount(self) -> None:
+        from ..budget import prepare_clean_start
+
+        # the methods' workers start clean (this process has threads), forked by a server whose imports take about a
+        # second: it starts now, while the operator picks a part
+        prepare_clean_start()
         self._started = 0.0
         self.set_interval(1.0, self._tick_pending)
         self.active_gripper_changed()
@@ -562,7 +567,8 @@ class AssessScreen(WorkbenchScreen):
         # in a worker process under the budget (predict_one there turns any failure into this method's error and
         # times everything, a first fit included); a new run cancels this one and so kills its worker
         answer = pool.predict(method, store.geom, g, dp_bar, self._options, store.ready(),
-                              cancelled=lambda: worker.is_cancelled, scope=f"tui-{id(self)}-{run}")
+                              cancelled=lambda: worker.is_cancelled, scope=f"tui-{id(self)}-{run}",
+                              training=self._training_after_build)
         if answer is None or worker.is_cancelled:
             return
         pred, used = answer
@@ -570,6 +576,14 @@ class AssessScreen(WorkbenchScreen):
         for params in used:  # the grids it answered on, from the disk cache its worker filled, for the picture
             view(params)
         self.post_message(MethodDone(run, method.name, pred, view.first()))
+
+    def _training_after_build(self, g):
+        """The training set a worker's method asks for (a stacked method's bases too), once a first-use build
+        that is under way has written it."""
+        from .. import assess
+
+        self._training_ready.wait()
+        return assess.default_training(g)
 
     @thread_worker("place", ask_before_quit=False)
     def _place(self, run: int, method, store: GridStore, g, dp_bar: float, step_mm: float) -> None:
