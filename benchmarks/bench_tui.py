@@ -8,6 +8,9 @@ workspace under 5 s; re-assessing a part whose grid is cached under 0.3 s.
 2. assess a part with every registered method in a fresh workspace (first use: the paper-training dataset is built
    and methods that need training are fitted), then assess it again in a new app (the part is read again, its
    grids come from the disk cache, fitted states from memory) and with a new Δp (grids from memory).
+
+Wall seconds, and CPU seconds (cpu_s) of the app, its method workers and the server that starts them: on a shared
+machine the wall is the machine's load, the CPU is the work.
 """
 
 from __future__ import annotations
@@ -48,8 +51,29 @@ def cli_only_s(home: Path) -> float:
     return time.perf_counter() - t0
 
 
+def _cpu_of(pid: int | None) -> float:
+    """CPU seconds (user + system) of a live process so far; 0 once it has gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, TypeError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def cpu_now(screen) -> float:
+    """CPU seconds of this process, its method workers and the server that starts them clean (workbench.budget)."""
+    from multiprocessing import forkserver
+
+    pool = getattr(screen, "_pool", None)
+    pids = pool.pids() if pool is not None else []
+    server = getattr(forkserver._forkserver, "_forkserver_pid", None)
+    return time.process_time() + sum(_cpu_of(p) for p in [*pids, server])
+
+
 async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, object, dict]:
-    """Seconds from pressing F5 to every method's row filled; (seconds, app, predictions)."""
+    """Seconds from pressing F5 to every method's row filled; (seconds, app, predictions). The screen gets the
+    CPU seconds of each (`cpu_s`, `dp_again_cpu_s`): of the app, its method workers and their server (a worker that
+    ended meanwhile, replaced, is not counted)."""
     from textual.widgets import DataTable, Input
 
     from workbench.tui.app import WorkbenchApp
@@ -61,6 +85,7 @@ async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, 
         if dp:
             screen.query_one("#dp", Input).value = dp
         table = screen.query_one("#methods", DataTable)
+        c0 = cpu_now(screen)
         t0 = time.perf_counter()
         await pilot.press("f5")
         screen.first_verdict_s = None  # the first method to answer with a C (and so a verdict)
@@ -69,16 +94,19 @@ async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, 
                 screen.first_verdict_s = time.perf_counter() - t0
             await pilot.pause(0.01)
         elapsed = time.perf_counter() - t0
+        screen.cpu_s = cpu_now(screen) - c0
         if screen.first_verdict_s is None:
             screen.first_verdict_s = elapsed
         if dp is None:  # the same app again with another Δp: grids from memory
             screen.query_one("#dp", Input).value = "0.3"
+            c1 = cpu_now(screen)
             t1 = time.perf_counter()
             await pilot.press("f5")
             while not (len(screen._predictions) == len(screen._order)
                        and all(p.dp_bar == 0.3 for p in screen._predictions.values())):
                 await pilot.pause(0.01)
             screen.dp_again_s = time.perf_counter() - t1
+            screen.dp_again_cpu_s = cpu_now(screen) - c1
         return elapsed, screen, dict(screen._predictions)
 
 
@@ -94,9 +122,9 @@ def main() -> None:
         launch = [first_screen_s(home) for _ in range(args.repeat)]
         cli = [cli_only_s(home) for _ in range(args.repeat)]
         rows.append({"what": "launch → first screen (pty 80×24)", "median_s": statistics.median(launch),
-                     "best_s": min(launch), "target_s": 2.0})
+                     "best_s": min(launch), "cpu_s": "-", "target_s": 2.0})
         rows.append({"what": "  of which `workbench --version` (CLI + plugins)", "median_s": statistics.median(cli),
-                     "best_s": min(cli), "target_s": "-"})
+                     "best_s": min(cli), "cpu_s": "-", "target_s": "-"})
         if not args.skip_assess:
             import trimesh
 
@@ -105,22 +133,26 @@ def main() -> None:
             trimesh.creation.box((200, 200, 10)).export(part)
             first, screen, preds = asyncio.run(assess_s(part))
             rows.append({"what": "first verdict, fresh workspace (a calibrated method's C)",
-                         "median_s": screen.first_verdict_s, "best_s": screen.first_verdict_s, "target_s": 5.0})
+                         "median_s": screen.first_verdict_s, "best_s": screen.first_verdict_s, "cpu_s": "-",
+                         "target_s": 5.0})
             rows.append({"what": f"first assess, {len(preds)} methods (first use: dataset + fits)",
-                         "median_s": first, "best_s": first, "target_s": "-"})
-            again = []
-            dp_again = []
+                         "median_s": first, "best_s": first, "cpu_s": screen.cpu_s, "target_s": "-"})
+            again, dp_again, again_cpu, dp_cpu = [], [], [], []
             for _ in range(args.repeat):
                 s, screen, preds = asyncio.run(assess_s(part))
                 again.append(s)
                 dp_again.append(screen.dp_again_s)
+                again_cpu.append(screen.cpu_s)
+                dp_cpu.append(screen.dp_again_cpu_s)
             rows.append({"what": "re-assess, new app (grids from disk cache)", "median_s": statistics.median(again),
-                         "best_s": min(again), "target_s": 0.3})
+                         "best_s": min(again), "cpu_s": statistics.median(again_cpu), "target_s": 0.3})
             rows.append({"what": "re-assess, new Δp (grids in memory)", "median_s": statistics.median(dp_again),
-                         "best_s": min(dp_again), "target_s": 0.3})
+                         "best_s": min(dp_again), "cpu_s": statistics.median(dp_cpu), "target_s": 0.3})
             for name, p in preds.items():
-                rows.append({"what": f"  {name}", "median_s": p.seconds, "best_s": p.seconds,
+                rows.append({"what": f"  {name}", "median_s": p.seconds, "best_s": p.seconds, "cpu_s": "-",
                              "target_s": "error: " + p.error[:40] if p.error else "-"})
+        rows.append({"what": f"load average at the end: {os.getloadavg()[0]:.1f}", "median_s": "-", "best_s": "-",
+                     "cpu_s": "-", "target_s": "-"})
     report("bench_tui", rows)
 
 

@@ -238,10 +238,15 @@ _WORKER_IMPORTS = ("workbench.assess", "workbench.cache", "workbench.datasets", 
                    "workbench.decisions", "workbench.methods", "workbench.store")
 
 
+# and what a worker's first answer would import (measured: about 0.4 s of CPU): once, in the clean start's server,
+# or in the parent before a fork (which needs them for the part's own grid and openings anyway)
+_FIRST_ANSWER_IMPORTS = ("workbench.fits_cache", "workbench.guards", "workbench.poses", "scipy.ndimage", "shapely")
+
+
 def _import_what_workers_import() -> None:
     import importlib
 
-    for name in _WORKER_IMPORTS:
+    for name in (*_WORKER_IMPORTS, *_FIRST_ANSWER_IMPORTS):
         importlib.import_module(name)
 
 
@@ -272,7 +277,7 @@ def _preload_modules() -> list[str]:
     from .plugins import CORE_PLUGINS, get_manager
 
     pm = get_manager()
-    names = [__name__, "workbench.plugins", *CORE_PLUGINS, *_WORKER_IMPORTS]
+    names = [__name__, "workbench.plugins", *CORE_PLUGINS, *_WORKER_IMPORTS, *_FIRST_ANSWER_IMPORTS]
     installed = {plugin.__name__ for plugin, _ in pm.pm.list_plugin_distinfo()
                  if isinstance(plugin, types.ModuleType)}
     names += sorted(installed)

@@ -88,6 +88,9 @@ def predict(files, gripper_name, methods, dp_bar, units, approach, body, toleran
         return
     results, failed = [], 0
     with MethodPool(1, budget) as pool:  # one warm worker for all the files: what it fitted stays fitted
+        # started before a file is read: a CAD reader leaves threads behind, after which a worker starts clean
+        # (workbench.budget, about a second more); now this process has one thread and forks it in milliseconds
+        pool.warm()
         failed = _predict_files(files, g, meths, dp_bar, read, as_json, options, rec, strict, load, mass_kg, safety,
                                 pool, results)
     _finish(rec)

@@ -169,6 +169,7 @@ class AssessScreen(WorkbenchScreen):
         self._gripper = None
         self._predictions: dict = {}
         self._grids: dict = {}
+        self._open_memo: dict = {}  # S_a_permeability of the grids on screen (_permeability)
         self._order: list[str] = []
         self._methods: dict = {}
         self._layer_on = {key: True for key, _ in BASE_LAYERS} | {COVERAGE_LAYER[0]: False}
@@ -421,7 +422,9 @@ class AssessScreen(WorkbenchScreen):
         self._gripper = g
         self._detail(Text(f"loading {path} …", style="dim"))
         self._options = self._verdict_options()
-        self._load(self._run_id, path, None if units == FILE_UNITS else units, approach, g, dp_bar, pool)
+        units_read = None if units == FILE_UNITS else units
+        if not self._loaded_again(self._run_id, path, units_read, approach, g, dp_bar, pool):
+            self._load(self._run_id, path, units_read, approach, g, dp_bar, pool)
         if isinstance(self.focused, Input):
             self._park_focus()
         else:
@@ -479,6 +482,7 @@ class AssessScreen(WorkbenchScreen):
         """Nothing of a previous part stays on screen under a new path."""
         self.query_one("#methods", DataTable).clear()
         self._predictions, self._grids, self._order, self._methods = {}, {}, [], {}
+        self._open_memo: dict = {}  # S_a_permeability of the grids on screen (_permeability)
         self._shown_method, self._shown, self._rec = None, None, None
         self._placement, self._map_on = None, False
         self.query_one("#layers").display = True
@@ -509,9 +513,8 @@ class AssessScreen(WorkbenchScreen):
         from ..grid import GridParams
 
         try:
+            key = _part_key(path, units, approach)
             p = Path(path).expanduser()
-            st = p.stat() if p.exists() else None
-            key = (str(p.resolve()), units, approach, st.st_mtime_ns if st else None, st.st_size if st else None)
             if self._store is not None and key == self._store_key:
                 store, noted = self._store, self._store_noted
             else:
@@ -527,7 +530,7 @@ class AssessScreen(WorkbenchScreen):
         first_use = any(m.needs_training and m.stored_state(g) is None for m in methods)
         if first_use:
             self._training_ready.clear()
-            pool.warm()  # its workers forked before the build thread writes the database
+            pool.warm()  # every worker started at once: the first answers need not wait for one to start
         # the methods with a stored calibration answer now (the first verdict needs no dataset); the ones to be
         # fitted wait in `_predict` for the first-use build, whose progress shows meanwhile
         self.post_message(PartLoaded(run, store, methods, g, dp_bar, list(noted), pool))
@@ -536,6 +539,34 @@ class AssessScreen(WorkbenchScreen):
                 self._first_use_dataset()
             finally:
                 self._training_ready.set()
+
+    def _loaded_again(self, run: int, path: str, units: str, approach: str, g, dp_bar: float, pool) -> bool:
+        """The part on screen, unchanged on disk (another Δp, gripper or rule): its methods start here and now,
+        without a load thread and a message in between (the screen's own work for a new run, its focus and
+        footer, then overlaps the methods' answers). False when the part must be loaded (`_load`)."""
+        from .. import assess
+
+        try:
+            if self._store is None or _part_key(path, units, approach) != self._store_key:
+                return False
+            methods = assess.instantiate()
+        except Exception:  # noqa: BLE001 - `_load` says what is wrong
+            return False
+        fitted = any(m.needs_training and m.stored_state(g) is None for m in methods)
+        if fitted:
+            self._training_ready.clear()  # before any method starts: the ones to be fitted wait for the check
+        self.on_part_loaded(PartLoaded(run, self._store, methods, g, dp_bar, list(self._store_noted), pool))
+        if fitted:
+            self._dataset_check()
+        return True
+
+    @thread_worker("assess", ask_before_quit=False)
+    def _dataset_check(self) -> None:
+        """`_load`'s first-use build check for a part loaded again (nothing to do once the dataset is built)."""
+        try:
+            self._first_use_dataset()
+        finally:
+            self._training_ready.set()
 
     def _first_use_dataset(self) -> None:
         """The first-use build (`datasets.ensure_training_data`, as the CLI's), before a method is fitted, so its
@@ -660,7 +691,7 @@ class AssessScreen(WorkbenchScreen):
         self._predictions[message.name] = p
         self._grids[message.name] = message.grid
         table = self.query_one("#methods", DataTable)
-        s_d, s_p = self._permeability(p, message.grid, g)
+        s_d, s_p = self._permeability(p, message.grid, g, self._open_memo)
         if p.error:
             grasp = Text("error", style="bold red")
         elif p.graspable is None:
@@ -895,16 +926,24 @@ class AssessScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ the picture of one method's grid
     @staticmethod
-    def _permeability(p, grid, g):
+    def _permeability(p, grid, g, memo: dict | None = None):
         """S_a_permeability at the gripper and porous diameters: the method's own figures when it gives them, else
-        those of the grid it predicted on."""
+        those of the grid it predicted on (in `memo`, by grid and diameter: most methods share a grid)."""
+        memo = {} if memo is None else memo
+
+        def on_grid(diameter_mm):
+            key = (id(grid), diameter_mm)
+            if key not in memo:  # the grid is held with its value, so its id is not reused meanwhile
+                memo[key] = (grid, grid.s_a_permeability(diameter_mm))
+            return memo[key][1]
+
         d = p.details or {}
         s_d, s_p = d.get("s_a_permeability"), d.get("s_a_permeability_porous")
         if grid is not None:
             if not isinstance(s_d, (int, float)):
-                s_d = grid.s_a_permeability(g.diameter_mm)  # Eq. 2 at the gripper diameter
+                s_d = on_grid(g.diameter_mm)  # Eq. 2 at the gripper diameter
             if not isinstance(s_p, (int, float)):
-                s_p = grid.s_a_permeability(g.porous_diameter_mm)  # Eq. 2 at the porous-area diameter
+                s_p = on_grid(g.porous_diameter_mm)  # Eq. 2 at the porous-area diameter
         return (s_d if isinstance(s_d, (int, float)) else None, s_p if isinstance(s_p, (int, float)) else None)
 
     def _highlighted(self) -> str | None:
@@ -984,6 +1023,13 @@ class AssessScreen(WorkbenchScreen):
         rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks, cover)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)
+
+
+def _part_key(path: str, units, approach: str) -> tuple:
+    """What makes a part the same part: its file (path, modification time, size), the units and the approach."""
+    p = Path(path).expanduser()
+    st = p.stat() if p.exists() else None
+    return (str(p.resolve()), units, approach, st.st_mtime_ns if st else None, st.st_size if st else None)
 
 
 def _decision_cell(p) -> Text:
