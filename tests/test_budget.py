@@ -409,3 +409,23 @@ def test_workers_started_clean_end_with_the_process_that_asked_for_them(tmp_path
         caller.wait(10)
     _until(lambda: all(gone(p) for p in pids), 15.0)
     assert all(gone(p) for p in pids)
+
+
+def test_a_worker_forks_only_from_a_process_without_other_threads(monkeypatch):
+    """Forked beside a thread that may hold a lock (anything but the workbench's own pid watch), a worker starts
+    clean instead; alone, or beside a batch worker's watch on its parent, it forks (milliseconds). The threads
+    are this process's as the pool sees them (a test runner may have threads of its own)."""
+    import threading
+
+    from workbench import budget
+
+    me = threading.current_thread()
+    watch = threading.Thread(target=lambda: None, name="die-with-parent")
+    other = threading.Thread(target=lambda: None, name="a-build")
+    assert budget.start_method("spawn") == "spawn"
+    monkeypatch.setattr(budget.threading, "enumerate", lambda: [me])
+    assert budget.start_method() == "fork"
+    monkeypatch.setattr(budget.threading, "enumerate", lambda: [me, watch])
+    assert budget.start_method() == "fork"
+    monkeypatch.setattr(budget.threading, "enumerate", lambda: [me, watch, other])
+    assert budget.start_method() == budget.CLEAN_START

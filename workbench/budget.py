@@ -264,9 +264,16 @@ def start_method(requested: str | None = None) -> str:
     if requested:
         return requested
     available = mp.get_all_start_methods()
-    if "fork" in available and threading.active_count() == 1:
+    me = threading.current_thread()
+    others = [t for t in threading.enumerate() if t is not me and t.name not in _LOCK_FREE_THREADS]
+    if "fork" in available and not others:
         return "fork"
     return CLEAN_START if CLEAN_START in available else "spawn"
+
+
+# threads of the workbench's own that only sleep and look at a pid (a batch worker's watch on its parent): a fork
+# beside them inherits no lock a worker could need
+_LOCK_FREE_THREADS = {"die-with-parent", "die-with-caller"}
 
 
 def _preload_modules() -> list[str]:

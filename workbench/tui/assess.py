@@ -188,6 +188,7 @@ class AssessScreen(WorkbenchScreen):
         self._store_noted: list[str] = []
         self._place_command = ""
         self._run_args = None
+        self._gripper_read = None  # (what it was read from, the Gripper): _gripper_named
         self._pool = None  # workbench.budget.MethodPool, started with the first run
         # (widget, table cursor row) where a run put the focus; the Part path gets it back when the run ends
         # unless the operator has moved on since
@@ -390,7 +391,6 @@ class AssessScreen(WorkbenchScreen):
 
     def action_run(self) -> None:
         from ..errors import WorkbenchError
-        from ..gripper import get
 
         path_field = self.query_one("#path", PathInput)
         path = path_field.value.strip()
@@ -399,7 +399,7 @@ class AssessScreen(WorkbenchScreen):
             return
         name = self.query_one("#gripper", Select).value
         try:
-            g = get(name)
+            g = self._gripper_named(name)
             dp_bar = parse_float(self.query_one("#dp", Input).value, "Δp", 0.0, g.dp_max_bar)
             self._mass()
             pool = self._method_pool()
@@ -429,6 +429,16 @@ class AssessScreen(WorkbenchScreen):
             self._park_focus()
         else:
             self._focus_parked = None
+
+    def _gripper_named(self, name: str):
+        """`gripper.get(name)`, read again only when a gripper file changed (reading every file took about 10 ms of
+        a re-run's main thread); the same object run after run also keeps what a worker shares by it."""
+        from .. import gripper as gripper_mod
+
+        key = (name, gripper_mod.get, _gripper_files())
+        if self._gripper_read is None or self._gripper_read[0] != key:
+            self._gripper_read = (key, gripper_mod.get(name))
+        return self._gripper_read[1]
 
     def _park_focus(self) -> None:
         """While a run goes on the focus waits on the results table (arrows browse the rows as they come)."""
@@ -1023,6 +1033,21 @@ class AssessScreen(WorkbenchScreen):
         rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks, cover)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)
+
+
+def _gripper_files() -> tuple:
+    """The gripper files as they are on disk (shipped and the workspace's): names, modification times, sizes."""
+    from .. import gripper as gripper_mod
+
+    out = []
+    for d in (gripper_mod.SHIPPED_DIR, gripper_mod.user_dir()):
+        for p in sorted(d.glob("*.toml")):
+            try:
+                st = p.stat()
+            except OSError:
+                continue
+            out.append((str(p), st.st_mtime_ns, st.st_size))
+    return tuple(out)
 
 
 def _part_key(path: str, units, approach: str) -> tuple:
