@@ -188,6 +188,16 @@ def cached_array(namespace: str, key: str, check: Callable | None = None):
     return value
 
 
+def recall(namespace: str, key: str):
+    """A value kept in memory only (`remember`), or None; the disk is not asked."""
+    return _recall((_home_name(), namespace, key))
+
+
+def remember(namespace: str, key: str, value) -> None:
+    """Keep a value derived from cached arrays in memory only, under the same size bound and `clear_memory`."""
+    _remember((_home_name(), namespace, key), value)
+
+
 def put_array(namespace: str, key: str, value) -> None:
     """Keep a value computed elsewhere (a worker process) as `get_or_build` would have."""
     if not isinstance(value, dict):

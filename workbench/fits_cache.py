@@ -27,7 +27,8 @@ import sys
 import time
 from pathlib import Path
 
-MIN_SECONDS = 0.2  # fits faster than this are not stored (a mean, a list of cached clouds)
+MIN_SECONDS = 0.01  # fits faster than this are not stored (a mean, a list of cached clouds); a state of a few kB
+# reads back in under a millisecond, and acs-plus's 15-90 ms refits were most of a comparison run again
 MAX_BYTES = 8 * 1024 * 1024  # nor states larger than this (cpd's clouds: tens of MB, rebuilt from npz in 0.1 s)
 VERSION = 1  # bump when what a stored file holds changes
 

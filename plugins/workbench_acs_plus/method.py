@@ -9,6 +9,7 @@ from itertools import product
 
 import numpy as np
 
+from workbench import cache
 from workbench.cache import grid_memo
 from workbench.errors import MethodError
 from workbench.grid import GridParams
@@ -50,6 +51,27 @@ def _broadcast(counts: dict) -> dict:
         out["total"], out["total_porous"] = t, tp
     assert out["contact"].ndim == nd
     return out
+
+
+ROWS = "acs_plus_features"  # the core memory cache's namespace for each object's feature row
+
+
+def _training_features(training, space, pairs, names, progress=None, workers=None) -> np.ndarray:
+    """X (n, set, pair, z_comb, diameter, feature) of the training objects. Each object's row is a function of its
+    geometry and the space alone (the features are element-wise ratios of its counts), so it is kept in memory
+    and a leave-one-out fold stacks the rows of its objects instead of gathering 2,480 count blocks again."""
+    suffix = cache.array_key([space.grid_params(dg, zs).key() for dg, zs in space.grid_settings],
+                             [space.block_key(*pair) for pair in pairs], list(names))
+    keys = [cache.array_key(o.geometry_hash, suffix) for o in training]
+    rows = [cache.recall(ROWS, k) for k in keys]
+    todo = [i for i, r in enumerate(rows) if r is None]
+    if todo:
+        counts = _broadcast(table.training_counts([training[i] for i in todo], space, pairs, progress, workers))
+        X = np.stack([features.feature_values(counts, f, graded=True) for f in names], axis=-1)
+        for j, i in enumerate(todo):
+            rows[i] = X[j].copy()
+            cache.remember(ROWS, keys[i], rows[i])
+    return np.stack(rows)
 
 
 class AcsPlus(Method):
@@ -120,8 +142,7 @@ class AcsPlus(Method):
         space = self.space(gripper)
         pairs = list(product(space.z_grasp_mm, space.width_mm))
         workers = int(self.params["workers"]) or None
-        counts = _broadcast(table.training_counts(training, space, pairs, progress, workers))
-        X = np.stack([features.feature_values(counts, f, graded=True) for f in names], axis=-1)
+        X = _training_features(training, space, pairs, names, progress, workers)
         n = X.shape[0]
         shape = X.shape[1:-1]  # (set, pair, z_comb, diameter)
         Xb = X.reshape(n, -1, len(names)).transpose(1, 0, 2)
@@ -132,8 +153,7 @@ class AcsPlus(Method):
             raise MethodError(f"{self.name}: select must be 'press' or 'rmse'")
         coefs, scores, presses, rmses = [], [], [], []
         lams = [float(v) for v in self.params["ridge"]]
-        for lam in lams:
-            coef, press, rmse = regress.ridge_press(Xb, C, lam)
+        for coef, press, rmse in regress.ridge_press_each(Xb, C, lams):
             coefs.append(coef), presses.append(press), rmses.append(rmse)
             scores.append(press if select == "press" else rmse)
         coefs, scores, presses, rmses = map(np.stack, (coefs, scores, presses, rmses))  # (n_lambda, B, ...)
