@@ -139,9 +139,26 @@ class ScaleModel:
         d = np.sort(np.sqrt(((z[:, None, :] - zt[None, :, :]) ** 2).sum(-1)), axis=1)[:, :self.k]
         return float(d.mean() / self.typical_d)
 
+    def sigma_each(self, exclude_self: bool = False) -> np.ndarray:
+        """`[sigma(x_i, exclude=i if exclude_self else None)[0] for every training x_i]` as one array operation
+        (the same figures: each row is reduced and sorted as its own call does); one call per row where the rows
+        would not all keep the same k."""
+        z = self._z(self.x)
+        d = np.sqrt(((z[:, None, :] - z[None, :, :]) ** 2).sum(-1))
+        if exclude_self:
+            np.fill_diagonal(d, np.inf)
+        finite = np.isfinite(d).sum(axis=1)
+        if not (finite == finite[0]).all():
+            return np.array([self.sigma(xi, exclude=i if exclude_self else None)[0] for i, xi in enumerate(self.x)])
+        k = min(self.k, int(finite[0]) or 1)
+        idx = np.argsort(d, axis=1)[:, :k]
+        near_r = self.abs_r[idx].mean(axis=1)
+        near_d = np.take_along_axis(d, idx, axis=1).mean(axis=1)
+        return np.maximum(near_r * (1.0 + self.novelty * near_d / self.typical_d), self.floor)
+
     def jackknife_scores(self) -> np.ndarray:
         """|r_i| / sigma_{-i}(x_i): each object's score with a scale model that never saw it."""
-        return np.array([self.abs_r[i] / self.sigma(self.x[i], exclude=i)[0] for i in range(len(self.abs_r))])
+        return self.abs_r / self.sigma_each(exclude_self=True)
 
     def to_dict(self) -> dict:
         return {"features": list(FEATURES), "x": self.x.tolist(), "abs_r": self.abs_r.tolist(), "k": self.k,
@@ -167,7 +184,7 @@ def fit_normalised(x, residuals, level: float = 0.9) -> dict | None:
         for nov in SCALE_NOVELTY:
             model = ScaleModel(xs, rs, k, nov)
             q = conformal_q(model.jackknife_scores(), level)
-            width = q * float(np.mean([model.sigma(xi)[0] for xi in xs]))
+            width = q * float(np.mean(model.sigma_each()))
             if best is None or width < best[0] - 1e-12:
                 best = (width, q, model)
     _, q, model = best

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench import lazy
+from workbench.cache import grid_memo
 from workbench.grid import HeightGrid
 
 ndimage = lazy.module("scipy.ndimage")  # imported on first use: every command loads this plugin
@@ -87,15 +88,30 @@ SEGMENT_REGIONS = ("disc", "part")
 
 
 def prepare(grid: HeightGrid, diameters: np.ndarray, region_diameter_mm: float | None = None,
-            segment_region: str = "disc") -> Prepared:
+            segment_region: str = "disc", keep: bool = False) -> Prepared:
     """Cut the grid to a window holding the disc of the largest diameter (padded by two cells so that every cell
     inside keeps its neighbours) and count the lattice cells by radius once.
 
     `segment_region` "disc": only cells inside that disc are segmented (the gripper cannot touch beyond it);
     "part": the whole part is segmented first and the contact cut to the disc afterwards (the paper's order of
-    steps V-VII), so a higher segment outside the disc can take the contact away from the cells inside it."""
+    steps V-VII), so a higher segment outside the disc can take the contact away from the cells inside it.
+    `keep`: the window (cut, radii, roughness) stays with the grid (`grid_memo`) for the next call with other
+    diameters: validate asks each part again with every fold's calibrated diameter."""
     diameters = np.asarray(diameters, float)
     region_d = float(diameters.max() if region_diameter_mm is None else region_diameter_mm)
+    memo = grid_memo(grid, "acs-contact") if keep else {}
+    key = (region_d, segment_region)
+    if key not in memo:
+        memo[key] = _window(grid, region_d, segment_region)
+    g, r, region, segmentable, rough, h = memo[key]
+    bin_index = np.searchsorted(diameters / 2 + EPS_MM, r[region], side="left")
+    total = np.cumsum(np.bincount(bin_index, minlength=len(diameters) + 1)[: len(diameters)])
+    return Prepared(h, rough, segmentable, region, r, diameters, bin_index, total, g)
+
+
+def _window(grid: HeightGrid, region_d: float, segment_region: str) -> tuple:
+    """What `prepare` makes of a grid that does not depend on the diameters: (cut grid, radii, region, segmentable,
+    roughness, heights with NaN where permeable)."""
     centre = grid.reference_centre_mm()
     d = grid.d_grid_mm
     window_d = region_d + 4 * d
@@ -110,9 +126,7 @@ def prepare(grid: HeightGrid, diameters: np.ndarray, region_diameter_mm: float |
     segmentable = region if segment_region == "disc" else g.inside_mask
     rough = roughness_mm(g.height_mm)
     h = np.where(g.permeable, np.nan, g.height_mm)
-    bin_index = np.searchsorted(diameters / 2 + EPS_MM, r[region], side="left")
-    total = np.cumsum(np.bincount(bin_index, minlength=len(diameters) + 1)[: len(diameters)])
-    return Prepared(h, rough, segmentable, region, r, diameters, bin_index, total, g)
+    return g, r, region, segmentable, rough, h
 
 
 def segments(prep: Prepared, z_grasp_mm: float, connectivity: int = 8):

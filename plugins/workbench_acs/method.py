@@ -8,6 +8,7 @@ import datetime as _dt
 import numpy as np
 
 from workbench import lazy
+from workbench.cache import grid_memo
 from workbench.errors import MethodError
 from workbench.grid import GridParams
 from workbench.methods import Method, Prediction
@@ -164,10 +165,17 @@ class Acs(Method):
         region = float(state.get("region_diameter_mm", gripper.diameter_mm))
         connectivity = int(state.get("connectivity", 8))
         combine = str(state.get("combine", "top"))
-        prep = contact.prepare(grid, np.array([d]), region, str(state.get("segment_region", "disc")))
-        s = float(contact.s_a_extended_table(prep, [zg], [zc], connectivity, combine)[0, 0, 0])
+        seg_region = str(state.get("segment_region", "disc"))
+        # S_a_extended of these settings stays with the grid: validate's folds mostly calibrate the same ones
+        memo = grid_memo(grid, "acs")
+        key = (zg, zc, d, region, seg_region, connectivity, combine)
+        if key not in memo:
+            prep = contact.prepare(grid, np.array([d]), region, seg_region, keep=True)
+            memo[key] = (float(contact.s_a_extended_table(prep, [zg], [zc], connectivity, combine)[0, 0, 0]),
+                         int(prep.total_by_diameter[0]))
+        s, n_total = memo[key]
         c = float(fits.predict_c(s, state["coefficients"]))
-        details = {"s_a_extended": s, "n_total": int(prep.total_by_diameter[0]), "fit": state.get("fit", "linear"),
+        details = {"s_a_extended": s, "n_total": n_total, "fit": state.get("fit", "linear"),
                    "d_grid_mm": grid.d_grid_mm, "z_stat": float(state["z_stat"]), "z_grasp_mm": zg,
                    "z_comb_mm": zc, "diameter_mm": d, "coefficients": list(state["coefficients"])}
         return self.answer(c, gripper, dp_bar, details)

@@ -210,7 +210,7 @@ class AcsPlus(Method):
 
     def prepare(self, grid, state):
         diameters = np.unique([float(m["diameter_mm"]) for m in self.members(state)])
-        return contact.prepare(grid, diameters, float(state["region_diameter_mm"]), "disc")
+        return contact.prepare(grid, diameters, float(state["region_diameter_mm"]), "disc", keep=True)
 
     def member_features(self, prep, state, memo=None, prep_key=None) -> list[dict]:
         """Every member's features (all of features.FEATURES) from one prepared grid. `memo`: a dict kept with
