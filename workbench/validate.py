@@ -202,7 +202,7 @@ class _FeatureCache:
         return intervals.feature_vector(c_pred, self.of(obj))
 
 
-PREFIT_MIN_SECONDS = 0.5  # an in-sample fit quicker than this (or from the fit cache): folds are fitted in turn
+PREFIT_MIN_SECONDS = 2.0  # folds whose fits, each as long as the in-sample fit, add up to less: fitted in turn
 PREFIT_MAX_BYTES = 2 << 20  # states larger than this (cpd's clouds) cost more to send back than to fit here
 
 
@@ -249,14 +249,16 @@ def _fold_sets(train: TrainingSet, state, interval_folds: int) -> list[TrainingS
 
 def _prefit(method, gripper, train, state, seconds: float, interval_folds: int, progress=None):
     """The method with its leave-one-out fits (folds and interval folds) made ahead on the core executor's
-    workers, every core busy instead of one; the folds that the fit cache holds, or all of them when a fit is
-    cheap, its state large, the machine has one core or a set does not pickle, are left to be fitted in turn.
+    workers, every core busy instead of one; the folds that the fit cache holds, or all of them when together they
+    are cheap (a mean; not acs-pockets' 186 fits of 15 ms), the state large, the machine has one core or a set
+    does not pickle, are left to be fitted in turn.
     The states are those `method.fit` makes (a fit is a pure function of its inputs)."""
     import os
     import pickle
 
     workers = min(os.cpu_count() or 1, 8)
-    if workers < 2 or seconds < PREFIT_MIN_SECONDS or not getattr(method, "stores_state", False):
+    most = len(train) * (1 + max(interval_folds or 0, 0))  # folds and interval folds, at most
+    if workers < 2 or seconds * most < PREFIT_MIN_SECONDS or not getattr(method, "stores_state", False):
         return method
     try:
         if len(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)) > PREFIT_MAX_BYTES:
@@ -266,7 +268,7 @@ def _prefit(method, gripper, train, state, seconds: float, interval_folds: int, 
         pickle.dumps((task, sets[:1]))
     except Exception:  # noqa: BLE001 - a method or an object that does not pickle: fitted in turn
         return method
-    if len(sets) < 2:
+    if len(sets) < 2 or seconds * len(sets) < PREFIT_MIN_SECONDS:
         return method
     from .executor import TaskError, get_executor
 
