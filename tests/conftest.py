@@ -17,6 +17,68 @@ def _workspace(tmp_path_factory):
     yield home
 
 
+def _handled(app, timeout_s: float = 1.0):
+    """Until the app and every widget it has mounted have handled every message queued to them and every message
+    those posted (each message pump's queue empty and its task back waiting on it, not inside a handler), at most
+    `timeout_s`: a key has been handled. Textual's pilot waits for the process's CPU to go quiet instead, at least
+    20 ms twice per key, and a whole second twice per key while a worker thread computes (typing a path cost 3 s;
+    the suite's keys about a minute of its wall time)."""
+    import asyncio
+
+    async def wait():
+        loop = asyncio.get_running_loop()
+        end, quiet = loop.time() + timeout_s, 0
+        while quiet < 2 and loop.time() < end:
+            await asyncio.sleep(0)
+            quiet = quiet + 1 if all(_waiting(p) for p in [app, *list(app._registry)]) else 0
+
+    return wait()
+
+
+def _waiting(pump) -> bool:
+    """A Textual message pump with nothing queued and its task waiting for the next message (or not running)."""
+    queue, task = pump._message_queue, pump._task
+    if queue.values or pump._next_callbacks:
+        return False
+    return task is None or task.done() or bool(queue.ready_event._waiters)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _keys_wait_for_their_handling():
+    """Pilot's key presses (textual.App._press_keys) wait until each key is handled (`_handled`), not for CPU idle.
+    The keys still go through the app as a terminal's do (an events.Key to the app, bindings, the focused widget);
+    what a key starts in a worker is waited for by the tests' own `wait_until`."""
+    import unicodedata
+
+    from textual import app as textual_app
+    from textual import events
+    from textual.keys import REPLACED_KEYS, _character_to_key, _get_unicode_name_from_key
+
+    real = textual_app.App._press_keys
+
+    async def press_keys(self, keys):
+        for key in keys:
+            if key.startswith("wait:"):
+                await real(self, [key])
+                continue
+            if len(key) == 1 and not key.isalnum():
+                key = _character_to_key(key)
+            try:
+                char = unicodedata.lookup(_get_unicode_name_from_key(REPLACED_KEYS.get(key, key)))
+            except KeyError:
+                char = key if len(key) == 1 else None
+            event = events.Key(key, char)
+            event.set_sender(self)
+            self.post_message(event)
+            await _handled(self)
+            await self._animator.wait_until_complete()
+            await _handled(self)
+
+    textual_app.App._press_keys = press_keys
+    yield
+    textual_app.App._press_keys = real
+
+
 @pytest.fixture
 def fresh_home(tmp_path, monkeypatch):
     """A workspace of its own for one test."""

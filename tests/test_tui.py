@@ -363,8 +363,10 @@ async def test_assess_plate_is_fully_covered_and_reassessing_reuses_grids(shapes
         store = screen._store
         # a new Δp: the part and its grids are reused, not read again
         screen.query_one("#dp", Input).value = "0.2"
+        before = screen._predictions  # the last run's rows, on screen until the new run's replace them
         await pilot.press("f5")
-        await wait_until(pilot, lambda: cell_text(table, "permeability", "grasp") != "", what="re-assess")
+        await wait_until(pilot, lambda: screen._predictions is not before
+                         and cell_text(table, "permeability", "grasp") != "", what="re-assess")
         assert screen._store is store
         assert screen._predictions["permeability"].dp_bar == 0.2
 

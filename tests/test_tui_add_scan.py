@@ -72,12 +72,13 @@ async def test_a_second_scan_is_stitched_onto_the_cloud_on_screen_and_the_merged
         assert "scan0.ply: the part on screen" in plain(dialog.query_one("#scan-list"))
         assert dialog.query_one("#save-path", Input).disabled  # one scan: nothing merged to save
         dialog.query_one("#scan-path", Input).value = str(d / "scan1.ply")
+        scan0_rows = screen._predictions  # shown (and done) until the merged part's rows replace them
         await pilot.press("enter")
         await wait_until(pilot, lambda: app.screen is screen and screen.scan_set is not None, timeout=120,
                          what="the stitch")
         merged_path = screen.scan_set.merged_path
-        await wait_until(pilot, lambda: done(screen) and screen._store.geom.source == merged_path, timeout=60,
-                         what="the merged part assessed")
+        await wait_until(pilot, lambda: screen._predictions is not scan0_rows and done(screen)
+                         and screen._store.geom.source == merged_path, timeout=60, what="the merged part assessed")
         # the registration undoes the known transform: scan1's points land where the part has them
         reg = screen.scan_set.registrations[1]
         back = stitch.apply(reg.transform, stitch.apply(_transform(), scans["right"]))

@@ -32,6 +32,14 @@ def done(screen) -> bool:
     return bool(screen._order) and len(screen._predictions) == len(screen._order)
 
 
+def next_run_done(screen):
+    """A condition: a run started after this call has shown its part and every method of it answered. The last
+    part's rows stay on screen (and count as `done`) while the next part loads; they are replaced, a new dict,
+    when it is shown."""
+    before = screen._predictions
+    return lambda: screen._predictions is not before and done(screen)
+
+
 async def assessed(pilot, app, what="the run"):
     await wait_until(pilot, lambda: done(app.screen), what=what)
     return app.screen
@@ -132,17 +140,20 @@ async def test_units_are_per_part_unless_pinned_and_a_change_reassesses(shapes_d
         assert screen._store.geom.extent_mm[0] == pytest.approx(80)
         # the next part is read in its own units (the file's; mm for an STL), not the last part's: a 300 mm plate
         # read in the last part's inches was "5161 × 7742 mm: too large"
+        shown = next_run_done(screen)
         await pilot.press("ctrl+l", *str(small), "enter")
-        await wait_until(pilot, lambda: done(screen) and screen._last_part.endswith("small.stl"), what="next part")
+        await wait_until(pilot, lambda: shown() and screen._last_part.endswith("small.stl"), what="next part")
         assert units.value == "file" and screen._store.geom.extent_mm[0] == pytest.approx(10)
         # changing the units re-reads the part on screen at once
+        shown = next_run_done(screen)
         units.value = "cm"
-        await wait_until(pilot, lambda: done(screen) and screen._store.geom.extent_mm[0] == pytest.approx(100),
+        await wait_until(pilot, lambda: shown() and screen._store.geom.extent_mm[0] == pytest.approx(100),
                          timeout=60, what="re-assessed in cm")
         # pinned, the units stay for the next part
         screen.query_one("#pin-units").value = True
+        shown = next_run_done(screen)
         await pilot.press("ctrl+l", *str(tiny), "enter")
-        await wait_until(pilot, lambda: done(screen) and screen._last_part.endswith("tiny.stl"), timeout=60,
+        await wait_until(pilot, lambda: shown() and screen._last_part.endswith("tiny.stl"), timeout=60,
                          what="pinned")
         assert units.value == "cm" and screen._store.geom.extent_mm[0] == pytest.approx(80)
 

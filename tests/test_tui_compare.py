@@ -399,12 +399,18 @@ async def test_comparing_twice_replaces_the_scatter_and_its_legend_is_outside_th
         assert plot.size.height >= 10  # the plot keeps the pane, the legend takes a line under it
 
 
-async def test_compare_progress_says_which_method_and_fold(lab):
+async def test_compare_progress_says_which_method_and_fold(lab, monkeypatch):
     """The status named only the running fit's counter ("slowfit: searching 12/40"), over and over for every fold
     of every method: it now says the method (k of n), the leave-one-out fold and the fit's counter, with the time
     it has run, and the bar moves within a fold."""
     from textual.widgets import ProgressBar, Select, Static
 
+    from workbench import validate
+
+    # the folds fitted in turn, as this status shows them: a 0.4 s fit that a loaded machine stretches past
+    # PREFIT_MIN_SECONDS had its folds fitted ahead in worker processes ("fold fits 2/16"), and this test waited
+    # for a fold's line that never came
+    monkeypatch.setattr(validate, "PREFIT_MIN_SECONDS", float("inf"))
     install_methods(SlowFit)  # permeability first, then slowfit: 2 methods, 4 training objects, no validation
     SlowFit.steps = 40  # 0.4 s a fit, 5 fits
     app = WorkbenchApp()

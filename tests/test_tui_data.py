@@ -111,10 +111,13 @@ async def test_without_datasets_the_list_says_how_to_build_one_and_drops_that_on
         assert plain(status) == "no dataset yet: ctrl+b builds paper-training"
         assert screen.query_one("#object-picture").rgb is None
         await pilot.press("ctrl+b")
-        await wait_until(pilot, lambda: plain(status) == "paper-training: 1 object, 1 built", what="build")
+        objects = screen.query_one("#objects", DataTable)
+        # the build's summary is on the status line before the new dataset's objects are read and listed
+        await wait_until(pilot, lambda: plain(status) == "paper-training: 1 object, 1 built" and objects.row_count,
+                         what="the build and the new dataset's objects")
         assert options(sel) == ["paper-training (1 object)"]
         assert sel.value == "paper-training"
-        assert [r.value for r in screen.query_one("#objects", DataTable).rows] == ["Flat surface"]
+        assert [r.value for r in objects.rows] == ["Flat surface"]
         await choose(pilot, sel, 0)
         assert sel.value == "paper-training"
 
