@@ -17,6 +17,10 @@ def _workspace(tmp_path_factory):
     yield home
 
 
+HANDLED_SPINS = 20
+HANDLED_POLL_S = 0.002
+
+
 def _handled(app, timeout_s: float = 1.0):
     """Until the app and every widget it has mounted have handled every message queued to them and every message
     those posted (each message pump's queue empty and its task back waiting on it, not inside a handler), at most
@@ -27,9 +31,12 @@ def _handled(app, timeout_s: float = 1.0):
 
     async def wait():
         loop = asyncio.get_running_loop()
-        end, quiet = loop.time() + timeout_s, 0
+        end, quiet, looks = loop.time() + timeout_s, 0, 0
         while quiet < 2 and loop.time() < end:
-            await asyncio.sleep(0)
+            # a key's own messages are handled within a few turns of the loop; past those, a handler waits on a
+            # thread or a timer: look again after HANDLED_POLL_S, not at once (a spinning loop takes a core)
+            await asyncio.sleep(0 if looks < HANDLED_SPINS else HANDLED_POLL_S)
+            looks += 1
             quiet = quiet + 1 if all(_waiting(p) for p in [app, *list(app._registry)]) else 0
 
     return wait()
@@ -77,6 +84,48 @@ def _keys_wait_for_their_handling():
     textual_app.App._press_keys = press_keys
     yield
     textual_app.App._press_keys = real
+
+
+# Worker processes of the core's executor are forked only while this process runs one thread (`LocalExecutor`,
+# start="auto"), else spawned, each importing the workbench again: a calibration or a refit took 2-3 x the CPU
+# in a test that ran after a CAD read (whose kernel process pool keeps two threads) or after a TUI test (whose
+# abandoned jobs run on in the app's thread pool). A CLI process starts with one thread; so does each test here.
+JOB_THREADS = "workbench-job"  # workbench.tui.app's thread pool
+JOB_JOIN_S = 60.0
+
+
+@pytest.fixture(autouse=True)
+def _jobs_of_the_test_end_with_it():
+    """After each test: the TUI's jobs it left running in the background have ended (their CPU is the test's,
+    not the next test's, and no thread of theirs turns the next test's worker processes from forked to spawned)."""
+    import threading
+
+    yield
+    for t in threading.enumerate():
+        if t.name.startswith(JOB_THREADS):
+            t.join(JOB_JOIN_S)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _process_pools_end_with_the_module():
+    """After each test module: the CAD kernel's process (kept for the process's life, loaded once) is stopped, its
+    pool's threads with it, so a module reading CAD files keeps it warm from test to test; and Dask's offload
+    thread (made on first use, kept for good) is replaced by an unstarted one."""
+    import sys
+
+    yield
+    kernel = sys.modules.get("workbench.cadkernel")
+    pool = getattr(kernel, "_pool", None)
+    if pool is not None:
+        kernel.drop(kill=False)
+        pool.shutdown(wait=True)
+    dask_utils = sys.modules.get("distributed.utils")
+    offload = getattr(dask_utils, "_offload_executor", None)
+    if offload is not None and getattr(offload, "_threads", None):
+        from concurrent.futures import ThreadPoolExecutor
+
+        offload.shutdown(wait=True)
+        dask_utils._offload_executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="Dask-Offload")
 
 
 @pytest.fixture

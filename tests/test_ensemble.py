@@ -10,7 +10,38 @@ from workbench import gripper as gripper_mod
 from workbench.plugins import get_manager
 
 
-def test_ensemble_fits_weights_out_of_fold_and_predicts(fresh_home):
+@pytest.fixture(scope="module")
+def _acs_fitted_home(tmp_path_factory):
+    """A workspace in which the ensemble was fitted once on the 7 synthetic plates: acs's S_a_extended tables and
+    its fold fits are in its caches (the slow part, in worker processes), the ensemble's own weights are not."""
+    import os
+    import shutil
+
+    home = tmp_path_factory.mktemp("ensemble-home")
+    before = os.environ["WORKBENCH_HOME"]
+    os.environ["WORKBENCH_HOME"] = str(home)
+    try:
+        get_manager().methods()["ensemble"](base=["acs"], folds=3, base_fast=True).fit(
+            synthetic_training(7), gripper_mod.get("default"))
+    finally:
+        os.environ["WORKBENCH_HOME"] = before
+    shutil.rmtree(home / "cache" / "ensemble")
+    return home
+
+
+@pytest.fixture
+def acs_fitted_home(_acs_fitted_home, tmp_path, monkeypatch):
+    """A workspace of the test's own, a copy of `_acs_fitted_home`: the ensemble fits its weights itself, on acs
+    fits that come from the caches (the fit cache's own tests check a cached fit is the fit)."""
+    import shutil
+
+    home = tmp_path / "home"
+    shutil.copytree(_acs_fitted_home, home)
+    monkeypatch.setenv("WORKBENCH_HOME", str(home))
+    return home
+
+
+def test_ensemble_fits_weights_out_of_fold_and_predicts(acs_fitted_home):
     train = synthetic_training(7)
     g = gripper_mod.get("default")
     ens = get_manager().methods()["ensemble"](base=["acs"], folds=3, base_fast=True)
@@ -30,8 +61,9 @@ def test_ensemble_fits_weights_out_of_fold_and_predicts(fresh_home):
     assert set(p.details["base_c"]) == {"acs"}
 
 
-def test_weights_are_cached_per_training_set(fresh_home):
-    train = synthetic_training(6)
+def test_weights_are_cached_per_training_set(acs_fitted_home):
+    fresh_home = acs_fitted_home
+    train = synthetic_training(7)
     g = gripper_mod.get("default")
     ens = get_manager().methods()["ensemble"](base=["acs"], folds=3, base_fast=True)
     a = ens.fit(train, g)
