@@ -17,6 +17,117 @@ def _workspace(tmp_path_factory):
     yield home
 
 
+HANDLED_SPINS = 20
+HANDLED_POLL_S = 0.002
+
+
+def _handled(app, timeout_s: float = 1.0):
+    """Until the app and every widget it has mounted have handled every message queued to them and every message
+    those posted (each message pump's queue empty and its task back waiting on it, not inside a handler), at most
+    `timeout_s`: a key has been handled. Textual's pilot waits for the process's CPU to go quiet instead, at least
+    20 ms twice per key, and a whole second twice per key while a worker thread computes (typing a path cost 3 s;
+    the suite's keys about a minute of its wall time)."""
+    import asyncio
+
+    async def wait():
+        loop = asyncio.get_running_loop()
+        end, quiet, looks = loop.time() + timeout_s, 0, 0
+        while quiet < 2 and loop.time() < end:
+            # a key's own messages are handled within a few turns of the loop; past those, a handler waits on a
+            # thread or a timer: look again after HANDLED_POLL_S, not at once (a spinning loop takes a core)
+            await asyncio.sleep(0 if looks < HANDLED_SPINS else HANDLED_POLL_S)
+            looks += 1
+            quiet = quiet + 1 if all(_waiting(p) for p in [app, *list(app._registry)]) else 0
+
+    return wait()
+
+
+def _waiting(pump) -> bool:
+    """A Textual message pump with nothing queued and its task waiting for the next message (or not running)."""
+    queue, task = pump._message_queue, pump._task
+    if queue.values or pump._next_callbacks:
+        return False
+    return task is None or task.done() or bool(queue.ready_event._waiters)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _keys_wait_for_their_handling():
+    """Pilot's key presses (textual.App._press_keys) wait until each key is handled (`_handled`), not for CPU idle.
+    The keys still go through the app as a terminal's do (an events.Key to the app, bindings, the focused widget);
+    what a key starts in a worker is waited for by the tests' own `wait_until`."""
+    import unicodedata
+
+    from textual import app as textual_app
+    from textual import events
+    from textual.keys import REPLACED_KEYS, _character_to_key, _get_unicode_name_from_key
+
+    real = textual_app.App._press_keys
+
+    async def press_keys(self, keys):
+        for key in keys:
+            if key.startswith("wait:"):
+                await real(self, [key])
+                continue
+            if len(key) == 1 and not key.isalnum():
+                key = _character_to_key(key)
+            try:
+                char = unicodedata.lookup(_get_unicode_name_from_key(REPLACED_KEYS.get(key, key)))
+            except KeyError:
+                char = key if len(key) == 1 else None
+            event = events.Key(key, char)
+            event.set_sender(self)
+            self.post_message(event)
+            await _handled(self)
+            await self._animator.wait_until_complete()
+            await _handled(self)
+
+    textual_app.App._press_keys = press_keys
+    yield
+    textual_app.App._press_keys = real
+
+
+# Worker processes of the core's executor are forked only while this process runs one thread (`LocalExecutor`,
+# start="auto"), else spawned, each importing the workbench again: a calibration or a refit took 2-3 x the CPU
+# in a test that ran after a CAD read (whose kernel process pool keeps two threads) or after a TUI test (whose
+# abandoned jobs run on in the app's thread pool). A CLI process starts with one thread; so does each test here.
+JOB_THREADS = "workbench-job"  # workbench.tui.app's thread pool
+JOB_JOIN_S = 60.0
+
+
+@pytest.fixture(autouse=True)
+def _jobs_of_the_test_end_with_it():
+    """After each test: the TUI's jobs it left running in the background have ended (their CPU is the test's,
+    not the next test's, and no thread of theirs turns the next test's worker processes from forked to spawned)."""
+    import threading
+
+    yield
+    for t in threading.enumerate():
+        if t.name.startswith(JOB_THREADS):
+            t.join(JOB_JOIN_S)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _process_pools_end_with_the_module():
+    """After each test module: the CAD kernel's process (kept for the process's life, loaded once) is stopped, its
+    pool's threads with it, so a module reading CAD files keeps it warm from test to test; and Dask's offload
+    thread (made on first use, kept for good) is replaced by an unstarted one."""
+    import sys
+
+    yield
+    kernel = sys.modules.get("workbench.cadkernel")
+    pool = getattr(kernel, "_pool", None)
+    if pool is not None:
+        kernel.drop(kill=False)
+        pool.shutdown(wait=True)
+    dask_utils = sys.modules.get("distributed.utils")
+    offload = getattr(dask_utils, "_offload_executor", None)
+    if offload is not None and getattr(offload, "_threads", None):
+        from concurrent.futures import ThreadPoolExecutor
+
+        offload.shutdown(wait=True)
+        dask_utils._offload_executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="Dask-Offload")
+
+
 @pytest.fixture
 def fresh_home(tmp_path, monkeypatch):
     """A workspace of its own for one test."""
