@@ -62,6 +62,15 @@ def _keys_wait_for_their_handling():
     from textual.keys import REPLACED_KEYS, _character_to_key, _get_unicode_name_from_key
 
     real = textual_app.App._press_keys
+    try:  # the message pump's internals `_waiting` reads; another Textual may lack them: then its own press runs
+        from textual.message_pump import MessagePump
+
+        probe = MessagePump()
+        _waiting(probe)
+        probe._next_callbacks  # noqa: B018
+    except (AttributeError, TypeError):
+        yield
+        return
 
     async def press_keys(self, keys):
         for key in keys:
