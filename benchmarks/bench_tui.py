@@ -1,5 +1,7 @@
 """The TUI's speed targets (issues 6 and 15): the first screen under 2 s after launch; the first verdict in a fresh
 workspace under 5 s; re-assessing a part whose grid is cached under 0.3 s.
+Each is timed from F5, sent as a terminal sends it, to every method's row filled and the next frame composed
+(Pilot's own key press would add its wait for the whole process to go quiet).
 
     .venv/bin/python benchmarks/bench_tui.py [--repeat 3] [--skip-assess]
 
@@ -70,8 +72,43 @@ def cpu_now(screen) -> float:
     return time.process_time() + sum(_cpu_of(p) for p in [*pids, server])
 
 
+def _f5(app) -> None:
+    """F5 as a terminal sends it: a key event into the app's driver, handled by its bindings as a real key is.
+    (Pilot's `press` also waits until the whole process has gone quiet, 40 ms at least and up to seconds while the
+    methods' results come in: a test harness's wait, not the operator's.)"""
+    from textual import events
+
+    key = events.Key("f5", None)
+    key.set_sender(app)
+    app._driver.send_message(key)
+
+
+async def _answered(app, done, timeout_s: float = 60.0) -> None:
+    """Until `done()` holds (every row filled) and the screen's next frame after that has been composed (what a
+    terminal would be sent: the test driver is headless, so nothing is written)."""
+    frames = []
+    real_display = app._display
+
+    def display(screen, renderable) -> None:
+        frames.append(time.perf_counter())
+        real_display(screen, renderable)
+
+    app._display = display
+    try:
+        end = time.perf_counter() + timeout_s
+        while not done():
+            if time.perf_counter() > end:
+                raise TimeoutError("the methods did not all answer")
+            await asyncio.sleep(0.002)
+        filled = time.perf_counter()
+        while not (frames and frames[-1] > filled) and time.perf_counter() < filled + 0.5:
+            await asyncio.sleep(0.002)
+    finally:
+        app._display = real_display
+
+
 async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, object, dict]:
-    """Seconds from pressing F5 to every method's row filled; (seconds, app, predictions). The screen gets the
+    """Seconds from F5 to every method's row filled and drawn; (seconds, app, predictions). The screen gets the
     CPU seconds of each (`cpu_s`, `dp_again_cpu_s`): of the app, its method workers and their server (a worker that
     ended meanwhile, replaced, is not counted)."""
     from textual.widgets import DataTable, Input
@@ -85,26 +122,30 @@ async def assess_s(part: Path, dp: str | None = None, app=None) -> tuple[float, 
         if dp:
             screen.query_one("#dp", Input).value = dp
         table = screen.query_one("#methods", DataTable)
+        await pilot.pause()
         c0 = cpu_now(screen)
         t0 = time.perf_counter()
-        await pilot.press("f5")
+        _f5(app)
         screen.first_verdict_s = None  # the first method to answer with a C (and so a verdict)
-        while not (table.row_count and len(screen._predictions) == len(screen._order)):
+
+        def all_rows() -> bool:
             if screen.first_verdict_s is None and any(p.c_combined is not None for p in screen._predictions.values()):
                 screen.first_verdict_s = time.perf_counter() - t0
-            await pilot.pause(0.01)
+            return bool(table.row_count and screen._order and len(screen._predictions) == len(screen._order))
+
+        await _answered(app, all_rows, timeout_s=600.0)
         elapsed = time.perf_counter() - t0
         screen.cpu_s = cpu_now(screen) - c0
         if screen.first_verdict_s is None:
             screen.first_verdict_s = elapsed
         if dp is None:  # the same app again with another Δp: grids from memory
             screen.query_one("#dp", Input).value = "0.3"
+            await pilot.pause()
             c1 = cpu_now(screen)
             t1 = time.perf_counter()
-            await pilot.press("f5")
-            while not (len(screen._predictions) == len(screen._order)
-                       and all(p.dp_bar == 0.3 for p in screen._predictions.values())):
-                await pilot.pause(0.01)
+            _f5(app)
+            await _answered(app, lambda: len(screen._predictions) == len(screen._order)
+                            and all(p.dp_bar == 0.3 for p in screen._predictions.values()))
             screen.dp_again_s = time.perf_counter() - t1
             screen.dp_again_cpu_s = cpu_now(screen) - c1
         return elapsed, screen, dict(screen._predictions)
