@@ -117,7 +117,7 @@ def test_a_cancelled_refit_writes_nothing(tiny_dataset, monkeypatch):  # noqa: F
 async def test_register_save_offers_the_refit_and_yes_refits_in_the_background(tiny_dataset, monkeypatch):  # noqa: F811
     from textual.widgets import Static
 
-    from test_tui import SIZE, plain, wait_until
+    from test_tui import SIZE, plain, wait_for_dialog, wait_until
     from test_tui_register import choose_object, open_register
     from workbench.tui import refit_dialog
     from workbench.tui.app import WorkbenchApp
@@ -135,8 +135,8 @@ async def test_register_save_offers_the_refit_and_yes_refits_in_the_background(t
         await pilot.click("#dp")
         await pilot.press(*"0.4", "enter", *"120", "enter", *"0.2", "enter", *"60", "enter")
         await pilot.press("ctrl+s")
-        await wait_until(pilot, lambda: isinstance(app.screen, refit_dialog.RefitDialog), what="the refit prompt")
-        dialog = app.screen
+        # the dialog composed and laid out, not only pushed (a fast key reached it before its widgets existed)
+        dialog = await wait_for_dialog(pilot, app, "RefitDialog", "#refit-text")
         text = plain(dialog.query_one("#refit-text", Static))
         assert "1 new result since the last fit" in text and "plate88" in text and "acs" in text
         await pilot.press("y")
@@ -150,7 +150,7 @@ async def test_register_save_offers_the_refit_and_yes_refits_in_the_background(t
 
 
 async def test_later_is_not_asked_again_until_more_results_come(tiny_dataset, monkeypatch):  # noqa: F811
-    from test_tui import SIZE, wait_until
+    from test_tui import SIZE, wait_for_dialog, wait_until
     from workbench.tui import refit_dialog
     from workbench.tui.app import WorkbenchApp
 
@@ -160,7 +160,7 @@ async def test_later_is_not_asked_again_until_more_results_come(tiny_dataset, mo
     async with app.run_test(size=SIZE) as pilot:
         first = app.screen
         refit_dialog.offer_refit(app, "default")
-        await wait_until(pilot, lambda: isinstance(app.screen, refit_dialog.RefitDialog), what="the prompt")
+        await wait_for_dialog(pilot, app, "RefitDialog", "#refit-no")
         await pilot.press("n")
         await wait_until(pilot, lambda: app.screen is first, what="declined")
         assert refit_dialog.offers_of(app).declined == {"default": 1}

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from test_coverage import GAP_CELLS, gap_plate
 from test_scans import _asymmetric_part, _view
-from test_tui import SIZE, no_training, plain, wait_until  # noqa: F401
+from test_tui import SIZE, no_training, plain, wait_for_dialog, wait_until  # noqa: F401
 from workbench import stitch
 from workbench.tui.app import WorkbenchApp
 
@@ -55,7 +55,7 @@ async def open_dialog(pilot, app, screen):
     screen.query_one("#methods").focus()
     await pilot.press("a")
     await wait_until(pilot, lambda: isinstance(app.screen, AddScanDialog), what="the add-scan dialog")
-    return app.screen
+    return await wait_for_dialog(pilot, app, "AddScanDialog", "#scan-path")  # composed, not only pushed
 
 
 async def test_a_second_scan_is_stitched_onto_the_cloud_on_screen_and_the_merged_part_assessed_and_saved(

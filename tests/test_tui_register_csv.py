@@ -9,7 +9,7 @@ import math
 
 from click.testing import CliRunner
 
-from test_tui import SIZE, wait_until
+from test_tui import SIZE, wait_for_dialog, wait_until
 from workbench.store import Store
 from workbench.tui.app import WorkbenchApp
 
@@ -76,6 +76,7 @@ async def answer_path(pilot, app, path) -> None:
     from workbench.tui.dialogs import PathDialog
 
     await wait_until(pilot, lambda: isinstance(app.screen, PathDialog), what="the path dialog")
+    await wait_for_dialog(pilot, app, "PathDialog", "#path-input")  # composed, not only pushed
     app.screen.query_one("#path-input", Input).value = str(path)
     await pilot.press("enter")
 
