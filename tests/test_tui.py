@@ -142,7 +142,15 @@ async def footer_shows_every_binding(app, pilot) -> None:
                 f"{app.get_key_display(active.binding)} {active.binding.description}")
     assert offered
     footer = app.screen.query_one(Footer)
-    await wait_until(pilot, lambda: screen_lines(app)[footer.region.y].strip(), what="the footer drawn")
+
+    def every_one() -> bool:
+        line = screen_lines(app)[footer.region.y]
+        return all(any(item in line for item in items) for items in offered.values())
+
+    try:  # the footer recomposes after a focus move: until it shows them all, or the assertion below says what is cut
+        await wait_until(pilot, every_one, timeout=10, what="every binding in the footer")
+    except AssertionError:
+        pass
     text = screen_lines(app)[footer.region.y]
     for items in offered.values():
         assert any(item in text for item in items), f"none of {items} in footer {text!r}"
