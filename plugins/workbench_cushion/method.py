@@ -103,11 +103,9 @@ class Cushion(Method):
         lams = [float(v) for v in self.params["ridge"]]
         if not lams:
             raise MethodError(f"{self.name}: ridge must list at least one lambda")
-        coefs, presses = [], []
-        for lam in lams:
-            coef, press, _ = regress.ridge_press(Xb, C, lam)
-            coefs.append(coef), presses.append(press)
-        coefs, presses = np.stack(coefs), np.stack(presses)  # (n_lambda, B, ...)
+        fits = regress.ridge_press_each(Xb, C, lams)  # the centring and Gram matrices made once for every lambda
+        coefs = np.stack([coef for coef, _, _ in fits])  # (n_lambda, B, ...)
+        presses = np.stack([press for _, press, _ in fits])
         order = np.argsort(presses.ravel(), kind="stable")  # ties: the first in the search order
         newtons_per_c = gripper.force_n(1.0)
         members = []

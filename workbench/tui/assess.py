@@ -169,7 +169,6 @@ class AssessScreen(WorkbenchScreen):
         self._gripper = None
         self._predictions: dict = {}
         self._grids: dict = {}
-        self._open_memo: dict = {}  # S_a_permeability of the grids on screen (_permeability)
         self._order: list[str] = []
         self._methods: dict = {}
         self._layer_on = {key: True for key, _ in BASE_LAYERS} | {COVERAGE_LAYER[0]: False}
@@ -492,7 +491,6 @@ class AssessScreen(WorkbenchScreen):
         """Nothing of a previous part stays on screen under a new path."""
         self.query_one("#methods", DataTable).clear()
         self._predictions, self._grids, self._order, self._methods = {}, {}, [], {}
-        self._open_memo: dict = {}  # S_a_permeability of the grids on screen (_permeability)
         self._shown_method, self._shown, self._rec = None, None, None
         self._placement, self._map_on = None, False
         self.query_one("#layers").display = True
@@ -701,7 +699,7 @@ class AssessScreen(WorkbenchScreen):
         self._predictions[message.name] = p
         self._grids[message.name] = message.grid
         table = self.query_one("#methods", DataTable)
-        s_d, s_p = self._permeability(p, message.grid, g, self._open_memo)
+        s_d, s_p = self._permeability(p, message.grid, g)
         if p.error:
             grasp = Text("error", style="bold red")
         elif p.graspable is None:
@@ -936,16 +934,16 @@ class AssessScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ the picture of one method's grid
     @staticmethod
-    def _permeability(p, grid, g, memo: dict | None = None):
+    def _permeability(p, grid, g):
         """S_a_permeability at the gripper and porous diameters: the method's own figures when it gives them, else
-        those of the grid it predicted on (in `memo`, by grid and diameter: most methods share a grid)."""
-        memo = {} if memo is None else memo
+        those of the grid it predicted on (kept with the grid: most methods share one)."""
+        from ..cache import grid_memo
 
         def on_grid(diameter_mm):
-            key = (id(grid), diameter_mm)
-            if key not in memo:  # the grid is held with its value, so its id is not reused meanwhile
-                memo[key] = (grid, grid.s_a_permeability(diameter_mm))
-            return memo[key][1]
+            memo = grid_memo(grid, "tui-permeability")
+            if diameter_mm not in memo:
+                memo[diameter_mm] = grid.s_a_permeability(diameter_mm)
+            return memo[diameter_mm]
 
         d = p.details or {}
         s_d, s_p = d.get("s_a_permeability"), d.get("s_a_permeability_porous")
