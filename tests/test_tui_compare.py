@@ -231,7 +231,8 @@ async def test_calibration_accepted_is_written_to_the_gripper(lab):
         await pilot.press("f5")
         await wait_until(pilot, lambda: screen.result is not None, what="calibration")
         assert not screen.query_one("#accept", Button).disabled
-        assert screen.query_one("#curve", PlotextPlot)
+        # the curve is mounted after the result is set: waited for, as a race with the mount failed once
+        await wait_until(pilot, lambda: screen.query("#curve").results(PlotextPlot), what="the calibration curve")
         await pilot.press("ctrl+s")
         await wait_until(pilot, lambda: "accepted:" in plain(screen.query_one("#status")), what="accepted")
     data = tomllib.loads((lab / "grippers" / "default.toml").read_text())
