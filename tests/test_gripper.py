@@ -50,6 +50,19 @@ def test_workspace_gripper_overrides_shipped(fresh_home):
     assert gripper.get("default").methods["dummy"] == {"a": 1.0}
 
 
+def test_a_gripper_read_again_is_its_own_object_and_a_saved_or_edited_file_is_read_anew(fresh_home):
+    a = gripper.get("default")
+    a.methods["scratch"] = {"x": 1.0}  # a caller changing its copy changes no one else's
+    assert "scratch" not in gripper.get("default").methods and gripper.get("default") is not a
+    a.description = "saved"
+    gripper.save(a)
+    assert gripper.get("default").methods["scratch"] == {"x": 1.0}
+    path = fresh_home / "grippers" / "default.toml"
+    text = path.read_text()
+    path.write_text(text.replace('description = "saved"', 'description = "SAVED"'))  # in place, same size
+    assert gripper.get("default").description == "SAVED"
+
+
 @pytest.mark.parametrize("bad", [{"diameter_mm": -1}, {"porous_diameter_mm": 200}, {"threshold_c": 2},
                                  {"dp_max_bar": 0}, {"colour": "red"}, {"name": "a b"}])
 def test_invalid_gripper_rejected(bad):

@@ -8,6 +8,7 @@ stored without writing into the installed package.
 from __future__ import annotations
 
 import math
+import pickle
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -113,8 +114,33 @@ class Gripper:
             raise ConfigError(f"{path}: {exc}") from None
 
 
+# path -> (the file's identity when read, the Gripper it made, pickled): a 55 kB gripper file takes ~9 ms to parse
+# and a screen or command reads every file several times; each caller still gets its own object to change
+_read: dict[str, tuple[tuple, bytes]] = {}
+
+
+def _identity(path: Path) -> tuple | None:
+    """What says the file is the one read before: inode (a save is an atomic rename, so a new one), time, size."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns, st.st_size)
+
+
 def load_file(path: str | Path) -> Gripper:
     path = Path(path)
+    seen = _identity(path)
+    kept = _read.get(str(path))
+    if seen is not None and kept is not None and kept[0] == seen:
+        return pickle.loads(kept[1])
+    g = _parse_file(path)
+    if seen is not None:
+        _read[str(path)] = (seen, pickle.dumps(g))
+    return g
+
+
+def _parse_file(path: Path) -> Gripper:
     try:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -149,6 +175,12 @@ def available(errors: list | None = None) -> dict[str, Gripper]:
                 continue
             found[g.name] = g
     return found
+
+
+def files_state() -> tuple:
+    """Every gripper file as it is on disk now (shipped and the workspace's): equal while none was added, removed or
+    changed (what a screen keeps a read gripper by)."""
+    return tuple((str(p), _identity(p)) for d in (SHIPPED_DIR, user_dir()) for p in sorted(d.glob("*.toml")))
 
 
 def get(name: str = "default") -> Gripper:

@@ -430,11 +430,11 @@ class AssessScreen(WorkbenchScreen):
             self._focus_parked = None
 
     def _gripper_named(self, name: str):
-        """`gripper.get(name)`, read again only when a gripper file changed (reading every file took about 10 ms of
-        a re-run's main thread); the same object run after run also keeps what a worker shares by it."""
+        """`gripper.get(name)`, the same object run after run while no gripper file changed: a worker keeps what
+        one assessment shares (its training set, raw answers) by that object."""
         from .. import gripper as gripper_mod
 
-        key = (name, gripper_mod.get, _gripper_files())
+        key = (name, gripper_mod.get, gripper_mod.files_state())
         if self._gripper_read is None or self._gripper_read[0] != key:
             self._gripper_read = (key, gripper_mod.get(name))
         return self._gripper_read[1]
@@ -1031,21 +1031,6 @@ class AssessScreen(WorkbenchScreen):
         rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks, cover)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)
-
-
-def _gripper_files() -> tuple:
-    """The gripper files as they are on disk (shipped and the workspace's): names, modification times, sizes."""
-    from .. import gripper as gripper_mod
-
-    out = []
-    for d in (gripper_mod.SHIPPED_DIR, gripper_mod.user_dir()):
-        for p in sorted(d.glob("*.toml")):
-            try:
-                st = p.stat()
-            except OSError:
-                continue
-            out.append((str(p), st.st_mtime_ns, st.st_size))
-    return tuple(out)
 
 
 def _part_key(path: str, units, approach: str) -> tuple:
