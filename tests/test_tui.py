@@ -668,12 +668,34 @@ async def test_the_focus_stays_where_the_operator_moved_it_during_a_run(shapes_d
         await type_path(pilot, shapes_dir / "plate.stl")
         table = screen.query_one("#methods", DataTable)
         await wait_until(pilot, lambda: table.row_count == len(get_manager().methods()), what="the rows")
-        assert app.focused is table
+        # the gated method still runs past PARK_AFTER_S: the focus waits on the results
+        await wait_until(pilot, lambda: app.focused is table, what="the focus on the results during a long run")
         await pilot.press("down")  # browsing the rows while the gated method still runs
         Gate.gate.set()
         await wait_until(pilot, lambda: len(screen._predictions) == len(screen._order), what="every method")
         await settle(pilot)  # the run's end has handed the focus on, if it does
         assert app.focused is table and table.cursor_row == 1
+
+
+async def test_a_run_that_answers_quickly_leaves_the_focus_in_the_field(shapes_dir, no_training, monkeypatch):
+    """Parking the focus on the results and back rebuilt the footer twice per run, most of a re-assessment's own
+    work on the screen: a run that answers before PARK_AFTER_S never moves it."""
+    from textual.widgets import Input
+
+    from workbench.tui.assess import AssessScreen
+
+    monkeypatch.setattr(AssessScreen, "PARK_AFTER_S", 30.0)  # "quickly", whatever the machine's load
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        path = screen.query_one("#path", Input)
+        seen = []
+        screen.watch(screen, "focused", lambda widget: seen.append(widget), init=False)
+        await type_path(pilot, shapes_dir / "plate.stl")
+        await wait_until(pilot, lambda: screen._order and len(screen._predictions) == len(screen._order),
+                         what="every method")
+        await settle(pilot)
+        assert app.focused is path and all(w is path for w in seen), seen
 
 
 @pytest.mark.parametrize("size", [SIZE, (120, 40)])

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from functools import partial
 from pathlib import Path
 
 from rich.text import Text
@@ -141,6 +142,7 @@ class AssessScreen(WorkbenchScreen):
     CSS_PATH = "assess.tcss"
     # worker processes the methods share: a slow method holds one, the others go on in the rest
     POOL_WORKERS = max(2, min(4, os.cpu_count() or 2))
+    PARK_AFTER_S = 0.2  # a run still going after this long moves the focus from the field to the results
     # short footer descriptions (80 columns hold them all); help shows the tooltip
     BINDINGS = [
         Binding("ctrl+o", "browse", "Open", tooltip="Open file", id="assess.open"),
@@ -192,6 +194,7 @@ class AssessScreen(WorkbenchScreen):
         # (widget, table cursor row) where a run put the focus; the Part path gets it back when the run ends
         # unless the operator has moved on since
         self._focus_parked = None
+        self._running = False  # a run is under way (from F5 until every method answered or the part failed)
 
     # ------------------------------------------------------------------ layout
     def compose_body(self) -> ComposeResult:
@@ -424,10 +427,17 @@ class AssessScreen(WorkbenchScreen):
         units_read = None if units == FILE_UNITS else units
         if not self._loaded_again(self._run_id, path, units_read, approach, g, dp_bar, pool):
             self._load(self._run_id, path, units_read, approach, g, dp_bar, pool)
+        self._focus_parked = None
+        self._running = True
         if isinstance(self.focused, Input):
+            # a run that answers at once leaves the focus in the field (moving it to the table and back rebuilt the
+            # footer twice, the largest part of a re-assessment's own work on the screen); a longer one parks it
+            # on the results, to browse them as they come
+            self.set_timer(self.PARK_AFTER_S, partial(self._park_if_running, self._run_id, self.focused))
+
+    def _park_if_running(self, run: int, field) -> None:
+        if run == self._run_id and self._running and self.focused is field:
             self._park_focus()
-        else:
-            self._focus_parked = None
 
     def _gripper_named(self, name: str):
         """`gripper.get(name)`, the same object run after run while no gripper file changed: a worker keeps what
@@ -448,6 +458,7 @@ class AssessScreen(WorkbenchScreen):
     def _run_ended(self) -> None:
         """The run answered or failed: the focus goes back to the Part path, where a new path is typed (outside a
         text field its letters would be hotkeys), unless the operator moved the focus or the cursor meanwhile."""
+        self._running = False
         parked, self._focus_parked = self._focus_parked, None
         if parked is None or self.has_class("-zoom"):
             return
