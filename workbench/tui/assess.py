@@ -534,30 +534,21 @@ class AssessScreen(WorkbenchScreen):
         try:
             key = _part_key(path, units, approach)
             p = Path(path).expanduser()
-            if self._store is not None and key == self._store_key:
-                store, noted = self._store, self._store_noted
-            else:
-                geom, noted = geometry.load_noting(p, units, approach=approach)
-                store = GridStore(geom)
-                check_part(geom, str(p))  # the CLI's size guard, before any method
-                store.get(GridParams())  # the gate's grid, before any method: a grid too large is refused here
+            geom, noted = geometry.load_noting(p, units, approach=approach)
+            store = GridStore(geom)
+            check_part(geom, str(p))  # the CLI's size guard, before any method
+            store.get(GridParams())  # the gate's grid, before any method: a grid too large is refused here
             methods = assess.instantiate()
         except Exception as exc:  # noqa: BLE001 - a bad file is a message, never a crash
             self.post_message(PartFailed(run, error_text(exc)))
             return
         self._store, self._store_key, self._store_noted = store, key, noted
-        first_use = any(m.needs_training and m.stored_state(g) is None for m in methods)
-        if first_use:
-            self._training_ready.clear()
-            pool.warm()  # every worker started at once: the first answers need not wait for one to start
+        checks = self._training_waits(methods, g)
         # the methods with a stored calibration answer now (the first verdict needs no dataset); the ones to be
         # fitted wait in `_predict` for the first-use build, whose progress shows meanwhile
         self.post_message(PartLoaded(run, store, methods, g, dp_bar, list(noted), pool))
-        if first_use:
-            try:
-                self._first_use_dataset()
-            finally:
-                self._training_ready.set()
+        if checks:
+            self._check_training_data(pool)
 
     def _loaded_again(self, run: int, path: str, units: str, approach: str, g, dp_bar: float, pool) -> bool:
         """The part on screen, unchanged on disk (another Δp, gripper or rule): its methods start here and now,
@@ -571,18 +562,30 @@ class AssessScreen(WorkbenchScreen):
             methods = assess.instantiate()
         except Exception:  # noqa: BLE001 - `_load` says what is wrong
             return False
-        fitted = any(m.needs_training and m.stored_state(g) is None for m in methods)
-        if fitted:
-            self._training_ready.clear()  # before any method starts: the ones to be fitted wait for the check
+        checks = self._training_waits(methods, g)
         self.on_part_loaded(PartLoaded(run, self._store, methods, g, dp_bar, list(self._store_noted), pool))
-        if fitted:
-            self._dataset_check()
+        if checks:
+            self._dataset_check(pool)
         return True
 
     @thread_worker("assess", ask_before_quit=False)
-    def _dataset_check(self) -> None:
-        """`_load`'s first-use build check for a part loaded again (nothing to do once the dataset is built)."""
+    def _dataset_check(self, pool) -> None:
+        """`_check_training_data` for a part loaded again (`_load` runs it in its own thread)."""
+        self._check_training_data(pool)
+
+    def _training_waits(self, methods, g) -> bool:
+        """Whether a method is to be fitted (no stored state for `g`): then its run waits for the first-use check,
+        cleared here, before any method starts."""
+        waits = any(m.needs_training and m.stored_state(g) is None for m in methods)
+        if waits:
+            self._training_ready.clear()
+        return waits
+
+    def _check_training_data(self, pool) -> None:
+        """In a worker thread: every method worker started at once (the first answers need not wait for one to
+        start), then the first-use build if the workspace has no training data; the methods waiting go on."""
         try:
+            pool.warm()
             self._first_use_dataset()
         finally:
             self._training_ready.set()
@@ -612,8 +615,9 @@ class AssessScreen(WorkbenchScreen):
         from textual.worker import get_current_worker
 
         worker = get_current_worker()
-        if method.needs_training and method.stored_state(g) is None:
-            self._training_ready.wait()
+        # a method to be fitted waits here for the first-use build, before it holds a method worker
+        if method.needs_training and method.stored_state(g) is None and not self._training_built(worker):
+            return
         # in a worker process under the budget (predict_one there turns any failure into this method's error and
         # times everything, a first fit included); a new run cancels this one and so kills its worker
         answer = pool.predict(method, store.geom, g, dp_bar, self._options, store.ready(),
@@ -629,11 +633,28 @@ class AssessScreen(WorkbenchScreen):
 
     def _training_after_build(self, g):
         """The training set a worker's method asks for (a stacked method's bases too), once a first-use build
-        that is under way has written it."""
-        from .. import assess
+        that is under way has written it. Asked while that method holds a worker: a new run (F5) still cancels
+        the wait; a call whose answer is thrown away (drained after a cancel) does not wait at all."""
+        from textual.worker import NoActiveWorker, get_current_worker
 
-        self._training_ready.wait()
+        from .. import assess
+        from ..errors import WorkbenchError
+
+        try:
+            worker = get_current_worker()
+        except NoActiveWorker:
+            worker = None
+        if not self._training_built(worker):
+            raise WorkbenchError("cancelled while the training dataset was being built")
         return assess.default_training(g)
+
+    def _training_built(self, worker) -> bool:
+        """Wait for the first-use build to end: True once it has, False if `worker` (None: no wait) is cancelled
+        first."""
+        while not self._training_ready.wait(0.0 if worker is None else 0.05):
+            if worker is None or worker.is_cancelled:
+                return False
+        return True
 
     @thread_worker("place", ask_before_quit=False)
     def _place(self, run: int, method, store: GridStore, g, dp_bar: float, step_mm: float) -> None:
