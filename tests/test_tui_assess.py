@@ -317,3 +317,13 @@ async def test_the_placement_maps_legend_fits_on_an_80_by_24_screen(pocket, no_t
         assert legend.region.bottom <= SIZE[1] - 1  # above the footer
         await pilot.press("m")  # back to the part: its layers again
         assert screen.query_one("#layers").display
+
+
+async def test_the_method_workers_start_while_the_operator_picks_a_part(fresh_home):
+    """A new app's first assessment waited for its method workers to start: they start as the screen opens."""
+    app = WorkbenchApp()
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        await wait_until(pilot, lambda: screen._pool is not None and len(screen._pool.pids()) == screen.POOL_WORKERS,
+                         what="every method worker up before any run")
+        assert screen._run_id == 0

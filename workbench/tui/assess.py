@@ -142,7 +142,7 @@ class AssessScreen(WorkbenchScreen):
     CSS_PATH = "assess.tcss"
     # worker processes the methods share: a slow method holds one, the others go on in the rest
     POOL_WORKERS = max(2, min(4, os.cpu_count() or 2))
-    PARK_AFTER_S = 0.2  # a run still going after this long moves the focus from the field to the results
+    PARK_AFTER_S = 0.5  # a run still going after this long moves the focus from the field to the results
     # short footer descriptions (80 columns hold them all); help shows the tooltip
     BINDINGS = [
         Binding("ctrl+o", "browse", "Open", tooltip="Open file", id="assess.open"),
@@ -251,6 +251,9 @@ class AssessScreen(WorkbenchScreen):
         # the methods' workers start clean (this process has threads), forked by a server whose imports take about a
         # second: it starts now, while the operator picks a part
         prepare_clean_start()
+        # and the methods' workers start from it as soon as it is up, so the first assessment does not wait for
+        # them (a part's first answers came 0.1-0.2 s later in a new app than on a new Δp)
+        self._start_workers(self._method_pool())
         self._started = 0.0
         self.set_interval(1.0, self._tick_pending)
         self.active_gripper_changed()
@@ -390,6 +393,15 @@ class AssessScreen(WorkbenchScreen):
             if old is not None:
                 old.close()
         return self._pool
+
+    @thread_worker("pool", ask_before_quit=False)
+    def _start_workers(self, pool) -> None:
+        from ..errors import WorkbenchError
+
+        try:
+            pool.warm()
+        except (WorkbenchError, OSError):  # closed meanwhile (the screen left, the budget changed), or no process
+            pass  # could start: the first run starts its workers itself, and says why if it cannot
 
     def action_run(self) -> None:
         from ..errors import WorkbenchError
