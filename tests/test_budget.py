@@ -282,6 +282,59 @@ def test_warm_starts_every_worker_once_and_they_answer(test_methods):
         pool.close()
 
 
+class CountedFit(Method):
+    """Fitted on the training set, each fit a line in the test's file (which process fitted, on how many)."""
+
+    name = "budget-counted"
+    description = "test: C = 0.1 per training object, fits counted"
+    needs_training = True
+    beat = _Beat()
+
+    def fit(self, training, gripper, progress=None):
+        with open(CountedFit.beat, "a") as fh:
+            fh.write(f"{os.getpid()} {len(training)}\n")
+        return {"n": len(training)}
+
+    def predict(self, grid, gripper, state, dp_bar=None):
+        return self.answer(0.1 * state["n"], gripper, dp_bar, {"pid": os.getpid()})
+
+
+@pytest.mark.parametrize("start", ["fork", "forkserver"])
+def test_workers_prepared_as_they_start_have_their_states_before_any_part(fresh_home, monkeypatch, tmp_path, start):
+    """A new worker's first answers worked out every state (cpd's clouds, a stacked method's bases) on the
+    operator's clock: warmed with `prepare`, each worker fits once as it starts, on the training set the parent
+    reads, and its answers fit nothing again; a state that cannot be had then is left to the method's own call."""
+    monkeypatch.setenv(BEAT_DIR, str(tmp_path))
+    reads = []
+
+    def training(g):
+        reads.append(1)
+        return _made_up_training(4)
+
+    def no_training(g):
+        from workbench.errors import WorkbenchError
+
+        raise WorkbenchError("the training dataset is not built yet")
+
+    g = get_gripper("default")
+    with MethodPool(2, Budget(60, 0), start=start) as pool:
+        pool.warm(([CountedFit(), Quick()], g), training=training)
+        fits = CountedFit.beat.read_text().split("\n")[:-1]
+        assert sorted(int(line.split()[0]) for line in fits) == sorted(pool.pids())  # each worker, once, at start
+        assert all(line.split()[1] == "4" for line in fits) and len(reads) == 2
+        for scope in ("a", "b"):
+            pred, _ = pool.predict(CountedFit(), plate(), g, options=assess.Options(gate=False), scope=scope,
+                                   training=training)
+            assert pred.error is None and pred.c_combined == pytest.approx(0.4)
+        assert CountedFit.beat.read_text().split("\n")[:-1] == fits  # no fit again
+    CountedFit.beat.unlink()
+    with MethodPool(1, Budget(60, 0), start=start) as pool:
+        pool.warm(([CountedFit()], g), training=no_training)  # nothing to fit on yet: started, not prepared
+        assert len(pool.pids()) == 1 and not CountedFit.beat.exists()
+        pred, _ = pool.predict(CountedFit(), plate(), g, options=assess.Options(gate=False), training=training)
+        assert pred.c_combined == pytest.approx(0.4) and CountedFit.beat.exists()
+
+
 # ------------------------------------------------------------------ workers that start clean
 def _no_geometry():
     raise AssertionError("the test's training objects have no geometry")

@@ -161,6 +161,35 @@ def test_fit_and_predict_on_grids_and_the_cache(fresh_home):
     assert empty.c_combined == 0.0 and empty.graspable is False
 
 
+def test_a_part_read_again_gets_its_envelopes_from_the_cache_and_the_same_answer(fresh_home, monkeypatch):
+    """A new app or command reads the part again (a new grid object): its ball closings come from the workspace's
+    cache, the answer to the bit the same; a grid that is not a whole part's (a cut) is closed anew."""
+    import trimesh
+
+    from workbench import assess
+    from workbench.geometry import Geometry
+    from workbench.grid import GridParams
+
+    box = trimesh.creation.box((140.0, 120.0, 20.0))
+    geom = Geometry(np.asarray(box.vertices, float), np.asarray(box.faces), source="box")
+    g = gripper_mod.get("default")
+    m = Cushion()
+    state = assess.state_for(m, g)
+    closings = []
+    real = reach.envelope_mm
+    monkeypatch.setattr(reach, "envelope_mm", lambda *a: closings.append(1) or real(*a))
+    params = m.grid_params(g, state)
+    first = m.predict(cache.grid_for(geom, params), g, state)
+    n = len(closings)
+    assert n >= 1
+    cache.clear_memory("cushion-envelope")
+    again = m.predict(cache.grid_for(geom, params), g, state)  # another grid object, read from the disk cache
+    assert len(closings) == n and again.c_combined == first.c_combined
+    cut = cache.grid_for(geom, params).cut(150.0, np.zeros(2))
+    m.predict(cut, g, state)
+    assert len(closings) > n
+
+
 def test_the_seal_gap_option_keeps_a_shallow_channel_open():
     x, _ = _xy()
     h = np.where(np.abs(x) <= 2.0, 8.5, 10.0)  # 6 mm wide, 1.5 mm deep groove across the part

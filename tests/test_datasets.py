@@ -130,12 +130,19 @@ def test_first_use_builds_the_shipped_dataset(fresh_home, monkeypatch, tmp_path)
     monkeypatch.setattr(datasets, "SHIPPED_DIR", shipped)
     from workbench import gripper, training
 
+    assert datasets.first_use_needed()
+    with pytest.raises(WorkbenchError, match="not built yet"):  # work done ahead of need never builds unseen
+        datasets.training_set(gripper.get("default"), build=False)
+    with Store() as st:
+        assert st.list_datasets() == []
     calls = []
     ts = training.training_set(gripper.get("default"), progress=lambda d, t, m: calls.append((d, t)))
     assert sorted(ts.names) == ["Flat surface", "Small flat surface 70 mm"]
     assert calls[-1] == (2, 2)
     with Store() as st:
         assert [d.name for d in st.list_datasets()] == ["paper-training"]
+    assert not datasets.first_use_needed()
+    assert datasets.training_set(gripper.get("default"), build=False).names == ts.names
 
 
 def test_recipe_change_rebuilds_only_that_object(fresh_home, monkeypatch, tmp_path):

@@ -183,6 +183,9 @@ def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -
             continue
         if task is None:
             os._exit(0)
+        if task[0] == PREPARE:
+            conn.send(_prepare_states(*task[1:], training_from_parent))
+            continue
         key, geom, grids, method, gripper, dp_bar, options, memory_bytes, scope_id = task
         if geom is not None:
             parts[key] = (geom, {})
@@ -228,6 +231,33 @@ def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -
             conn.send(("ok", Prediction(method.name, None, dp_bar, None, None,
                                         error=f"its answer cannot leave the worker: {type(exc).__name__}: {exc}"),
                        used))
+
+
+PREPARE = "prepare"  # a task's first item: work out states before any part (a part's key is a hash, never this)
+
+
+def _prepare_states(methods, gripper, memory_bytes, training_source) -> tuple:
+    """In a worker: each method's state for `gripper` (`assess.state_for`: a stored calibration, a fit from the
+    fits cache, cpd's cached clouds), kept in this process as its first answers would keep them. A method that
+    cannot is left to its own call, which says why."""
+    from . import assess
+
+    old = _limit_memory(memory_bytes)
+    try:
+        with assess.shared_in({}, training_source):
+            for method in methods:
+                method.fit = _guarded(method.fit)
+                try:
+                    assess.state_for(method, gripper)
+                except OverMemory:
+                    raise
+                except Exception:  # noqa: BLE001 - the method's own call reports it
+                    pass
+        return ("prepared",)
+    except OverMemory:
+        return ("memory",)
+    finally:
+        _restore_memory(old)
 
 
 # modules a worker imports lazily: imported in the parent before a fork, so that no worker is forked while another
@@ -497,12 +527,8 @@ class MethodPool:
         t0 = time.monotonic()
         while True:
             try:
-                reply = w.conn.recv() if w.conn.poll(POLL_S) else None
-                if reply is not None and reply[0] == "training":
-                    t1 = time.monotonic()
-                    self._serve_training(w, reply[1], gripper, scope, provider)
-                    t0 += time.monotonic() - t1
-                    continue
+                reply, served_s = self._next_reply(w, gripper, scope, provider)
+                t0 += served_s  # reading the training set is not the method's time
             except (EOFError, OSError):  # it died (or the pool closed under this call)
                 w.process.join(1)
                 code = w.process.exitcode
@@ -538,10 +564,7 @@ class MethodPool:
         b = self.budget
         while True:
             try:
-                reply = w.conn.recv() if w.conn.poll(POLL_S) else None
-                if reply is not None and reply[0] == "training":
-                    self._serve_training(w, reply[1], gripper, scope, provider)
-                    continue
+                reply, _ = self._next_reply(w, gripper, scope, provider)
             except (EOFError, OSError):
                 self._release(w, False)
                 return
@@ -555,9 +578,24 @@ class MethodPool:
                 self._release(w, False)
                 return
 
-    def warm(self) -> None:
+    def _next_reply(self, w: _Worker, gripper, scope, provider) -> tuple:
+        """(the worker's reply, or None when none came within POLL_S; seconds spent serving the training set it
+        asked for meanwhile). Raises EOFError/OSError when it died."""
+        if not w.conn.poll(POLL_S):
+            return None, 0.0
+        reply = w.conn.recv()
+        if reply[0] != "training":
+            return reply, 0.0
+        t0 = time.monotonic()
+        self._serve_training(w, reply[1], gripper, scope, provider)
+        return None, time.monotonic() - t0
+
+    def warm(self, prepare: tuple | None = None, training=None) -> None:
         """Start every worker now: before a job that writes the database from another thread (a first-use build),
-        so that the first answers need not wait for a worker to start."""
+        so that the first answers need not wait for a worker to start. `prepare`: (methods, gripper): each worker
+        started then works out those methods' states for the gripper first (under the budget), so a first answer
+        in it does not (cpd's clouds and the bases of a stacked method took 0.1 s of a new worker's first answers);
+        `training(gripper)` reads the training set a state asks for (default: assess.default_training)."""
         while True:
             with self._cond:
                 if self._closed or self._started >= self.workers:
@@ -570,8 +608,32 @@ class MethodPool:
                     self._started -= 1
                 raise
             with self._cond:
-                self._idle.append(w)
-                self._cond.notify()
+                self._busy.add(w)
+            self._release(w, prepare is None or self._prepare(w, *prepare, training))
+
+    def _prepare(self, w: _Worker, methods, gripper, training) -> bool:
+        """`_prepare_states` in worker `w`: True when it is done and the worker fine, False when it died or ran past
+        the budget (it is then replaced like any worker)."""
+        from . import assess
+
+        b = self.budget
+        memory = int(b.memory_gib * GIB) if b.memory_gib else None
+        provider = training or assess.default_training
+        try:
+            w.conn.send((PREPARE, methods, gripper, memory))
+        except Exception:  # noqa: BLE001 - an unpicklable method, a closed pipe: the worker answers unprepared
+            return w.process.is_alive()
+        t0 = time.monotonic()
+        while True:
+            try:
+                reply, served_s = self._next_reply(w, gripper, None, provider)
+                t0 += served_s
+            except (EOFError, OSError):
+                return False
+            if reply is not None:
+                return reply[0] == "prepared"
+            if self._closed or (b.time_s is not None and time.monotonic() - t0 > b.time_s):
+                return False
 
     def close(self) -> None:
         with self._cond:

@@ -243,6 +243,12 @@ def ensure_training_data(progress=None) -> dict | None:
                 return _build(PAPER_DATASET, st, bar)
 
 
+def first_use_needed() -> bool:
+    """Whether the next training set asked for would first build (or finish) the shipped dataset."""
+    with Store() as st:
+        return _first_use_needed(st)
+
+
 def _first_use_needed(st: Store) -> bool:
     if not st.list_datasets():
         return True
@@ -252,11 +258,15 @@ def _first_use_needed(st: Store) -> bool:
     return state is not None and not state["complete"]
 
 
-def training_set(gripper, dataset: str | None = None, progress=None) -> TrainingSet:
+def training_set(gripper, dataset: str | None = None, progress=None, build: bool = True) -> TrainingSet:
     """Objects of split 'training' with a C_combined for the gripper, never from a partly built dataset: the
-    first use builds (or finishes) paper-training; any other partial build is refused with what to run."""
-    ensure_training_data(progress)
+    first use builds (or finishes) paper-training; any other partial build is refused with what to run.
+    `build=False`: a first use is refused too (work done ahead of need must not start a build unseen)."""
+    if build:
+        ensure_training_data(progress)
     with Store() as st:
+        if not build and _first_use_needed(st):
+            raise WorkbenchError("the training dataset is not built yet")
         bad = [s for s in partial_builds(st) if dataset is None or s["dataset"] == dataset]
         if bad:
             with build_lock():  # a build under way elsewhere: wait for it, then look again

@@ -9,6 +9,7 @@ import datetime as _dt
 
 import numpy as np
 
+from workbench import cache
 from workbench.cache import grid_memo
 from workbench.errors import MethodError
 from workbench.grid import GridParams
@@ -164,7 +165,7 @@ class Cushion(Method):
         for m in members:
             rho = float(m["rho_mm"])
             if (disc_args, rho) not in memo:
-                memo[disc_args, rho] = reach.envelope_mm(disc.surface_mm, rho, disc.d_grid_mm)
+                memo[disc_args, rho] = _envelope(grid, disc, disc_args, rho)
             key = (disc_args, rho, float(m["depth_mm"]), float(m["tol_mm"]), float(m["slope_max_deg"]), seal_gap)
             if key not in memo:
                 memo[key] = reach.candidate_features(disc, memo[disc_args, rho], *key[2:])
@@ -186,3 +187,19 @@ class Cushion(Method):
         details = {**values[0], "features": list(state["features"]), "coefficients": list(state["coefficients"]),
                    "n_members": len(members), "c_members": cs, **settings}
         return self.answer(float(np.mean(cs)), gripper, dp_bar, details)
+
+
+def _envelope(grid, disc, disc_args: tuple, rho_mm: float):
+    """`reach.envelope_mm` of a whole part's grid, kept in the workspace's array cache under what the grid holds
+    (its part and grid parameters): the closing is most of a prediction, and a part read again (a new app, a
+    command run again) is a new grid object to `grid_memo`. Any other grid (a cut, a placement window) is closed
+    anew."""
+    def build():
+        return reach.envelope_mm(disc.surface_mm, rho_mm, disc.d_grid_mm)
+
+    source, params = grid.meta.get("source_hash"), grid.meta.get("params")
+    if not source or not params or grid.inside is not None:
+        return build()
+    key = cache.array_key(source, params, grid.d_grid_mm, *disc_args, rho_mm)
+    return cache.get_or_build("cushion-envelope", key, build,
+                              check=lambda env: env.shape == disc.surface_mm.shape)

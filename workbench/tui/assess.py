@@ -253,7 +253,7 @@ class AssessScreen(WorkbenchScreen):
         prepare_clean_start()
         # and the methods' workers start from it as soon as it is up, so the first assessment does not wait for
         # them (a part's first answers came 0.1-0.2 s later in a new app than on a new Δp)
-        self._start_workers(self._method_pool())
+        self._start_workers(self._method_pool(), self.app.gripper_name)
         self._started = 0.0
         self.set_interval(1.0, self._tick_pending)
         self.active_gripper_changed()
@@ -395,13 +395,19 @@ class AssessScreen(WorkbenchScreen):
         return self._pool
 
     @thread_worker("pool", ask_before_quit=False)
-    def _start_workers(self, pool) -> None:
+    def _start_workers(self, pool, gripper_name: str) -> None:
+        """The method workers, each with the active gripper's method states worked out (a new worker's first
+        answers took 0.1 s longer); not before the first-use build, which a run starts and shows."""
+        from .. import assess, datasets
         from ..errors import WorkbenchError
 
         try:
-            pool.warm()
-        except (WorkbenchError, OSError):  # closed meanwhile (the screen left, the budget changed), or no process
-            pass  # could start: the first run starts its workers itself, and says why if it cannot
+            prepare = None
+            if not datasets.first_use_needed():
+                prepare = (assess.instantiate(), self._gripper_named(gripper_name))
+            pool.warm(prepare, training=partial(datasets.training_set, build=False))
+        except (WorkbenchError, OSError):  # closed meanwhile (the screen left, the budget changed), no process
+            pass  # could start, an unknown gripper: the first run starts its workers itself and says what is wrong
 
     def action_run(self) -> None:
         from ..errors import WorkbenchError
