@@ -122,25 +122,6 @@ def _restore_memory(old) -> None:
         resource.setrlimit(resource.RLIMIT_AS, old)
 
 
-def _die_with(caller_pid: int) -> None:
-    """In a worker started clean: end when the process that asked for it is gone. Its own parent is the clean
-    start's server, which lives on while any of its workers holds the server's lifeline (each does), so the
-    parent's pid alone would keep a killed TUI's workers running."""
-    from .executor import PARENT_POLL_S
-
-    def watch():
-        while True:
-            try:
-                os.kill(caller_pid, 0)
-            except ProcessLookupError:
-                os._exit(1)
-            except PermissionError:  # alive, someone else's now only if its pid was reused
-                pass
-            time.sleep(PARENT_POLL_S)
-
-    threading.Thread(target=watch, name="die-with-caller", daemon=True).start()
-
-
 def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -> None:
     """Answer tasks until the parent closes the pipe: (part key, geometry or None, grids it had not sent, method,
     gripper, dp, options, memory bytes, scope) -> ("ok", Prediction, grid params used) or ("memory",). During a
@@ -150,7 +131,7 @@ def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -
     import signal
 
     from . import assess
-    from .executor import _die_with_parent
+    from .executor import die_with
 
     if env is not None:
         os.environ.clear()
@@ -159,10 +140,7 @@ def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -
     devnull = os.open(os.devnull, os.O_WRONLY)  # a forked TUI's terminal is not the worker's to write on
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)
-    if caller_pid is None or caller_pid == os.getppid():
-        _die_with_parent(os.getppid())  # forked by the caller itself
-    else:
-        _die_with(caller_pid)
+    die_with(os.getppid() if caller_pid is None else caller_pid)
     parts: OrderedDict = OrderedDict()
     scope: dict = {}  # one assessment's (the caller's scope id): its gripper object, training set, raw answers
 
@@ -257,23 +235,17 @@ _clean_started = False
 
 
 def start_method(requested: str | None = None) -> str:
-    """How a worker started now starts: `requested` if given; else a fork when this process has no other thread
-    (nothing can hold a lock across the fork), else a clean start; a spawn where there is no fork."""
+    """How a worker started now starts: `requested` if given; else a fork when that is safe (no thread of this
+    process can hold a lock across it), else a clean start; a spawn where there is neither."""
     import multiprocessing as mp
+
+    from .executor import fork_is_safe
 
     if requested:
         return requested
-    available = mp.get_all_start_methods()
-    me = threading.current_thread()
-    others = [t for t in threading.enumerate() if t is not me and t.name not in _LOCK_FREE_THREADS]
-    if "fork" in available and not others:
+    if fork_is_safe():
         return "fork"
-    return CLEAN_START if CLEAN_START in available else "spawn"
-
-
-# threads of the workbench's own that only sleep and look at a pid (a batch worker's watch on its parent): a fork
-# beside them inherits no lock a worker could need
-_LOCK_FREE_THREADS = {"die-with-parent", "die-with-caller"}
+    return CLEAN_START if CLEAN_START in mp.get_all_start_methods() else "spawn"
 
 
 def _preload_modules() -> list[str]:

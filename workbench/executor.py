@@ -90,8 +90,8 @@ def _ignore_sigint() -> None:
 
 class LocalExecutor(Executor):
     """Worker processes on this machine: spawned (no state leaks from the parent) by default. `start="auto"`
-    forks when this process runs a single thread: quick to start, and a user's script calling a method's `fit`
-    needs no `if __name__ == "__main__"` guard; beside other threads (the TUI) forking is unsafe, so it spawns."""
+    forks when that is safe (`fork_is_safe`): quick to start, and a user's script calling a method's `fit` needs
+    no `if __name__ == "__main__"` guard; beside other threads (the TUI) it spawns."""
 
     name = "local"
 
@@ -103,11 +103,10 @@ class LocalExecutor(Executor):
     def _get_pool(self):
         if self._pool is None:
             import multiprocessing as mp
-            import threading
             from concurrent.futures import ProcessPoolExecutor
 
-            fork = (self.start == "fork" or (self.start == "auto" and threading.active_count() == 1)) \
-                and "fork" in mp.get_all_start_methods()
+            fork = fork_is_safe() if self.start == "auto" else \
+                self.start == "fork" and "fork" in mp.get_all_start_methods()
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork" if fork else "spawn"),
                                              initializer=_worker_init, initargs=(os.getpid(), fork))
         return self._pool
@@ -148,29 +147,64 @@ class LocalExecutor(Executor):
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+# threads of the workbench's own that only sleep and look at a pid (`die_with`): a fork beside them inherits no
+# lock the child could need
+LOCK_FREE_THREADS = {"die-with-parent"}
+
+
+def fork_is_safe() -> bool:
+    """Whether a worker may be forked now: there is a fork here and this process runs no thread but its own pid
+    watches. A fork copies the locks other threads hold at that instant (SQLite's mutexes, an import's lock)
+    without the threads that would release them, and the child would wait on them for good."""
+    import multiprocessing as mp
+    import threading
+
+    me = threading.current_thread()
+    return "fork" in mp.get_all_start_methods() and \
+        all(t is me or t.name in LOCK_FREE_THREADS for t in threading.enumerate())
+
+
 PARENT_POLL_S = 0.5
 
 
 def _worker_init(parent_pid: int, forked: bool) -> None:
     if forked:
         _ignore_sigint()
-    _die_with_parent(parent_pid)
+    die_with(parent_pid)
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """In each worker: end this process when the parent is gone (SIGTERM or SIGKILL of `predict DIR --jobs N`
-    leaves no worker running on; the resource tracker then ends with its last user). A daemon thread polls the
-    parent's pid, since a killed parent runs no clean-up of its own."""
+def die_with(pid: int) -> None:
+    """In a worker: end this process when process `pid` is gone (SIGTERM or SIGKILL of `predict DIR --jobs N` or
+    of the TUI leaves no worker running on; the resource tracker then ends with its last user). A daemon thread
+    polls, since a killed process runs no clean-up of its own. When `pid` is this process's parent, its going is
+    seen as the parent pid changing (its pid may be reused at once); else (a method worker started clean: its
+    parent is the clean start's server, which lives on while any of its workers holds its lifeline) as `pid`
+    no longer existing."""
     import threading
     import time
 
+    gone = _parent_gone if pid == os.getppid() else _process_gone
+
     def watch():
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(1)
+        while not gone(pid):
             time.sleep(PARENT_POLL_S)
+        os._exit(1)
 
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _parent_gone(parent_pid: int) -> bool:
+    return os.getppid() != parent_pid
+
+
+def _process_gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, someone else's now only if its pid was reused
+        pass
+    return False
 
 
 class _ChunkCall:
