@@ -113,16 +113,10 @@ class Engine:
         """Register the (key pair, (source, target)) jobs two at a time, store each result, yield them."""
         def run(job):
             k, (a, b) = job
-            r = register_pair(a, b, self.cpd_params)
-            self.cache.put(self.settings, k[0], k[1], r)
-            return k, r
+            return k, register_pair(a, b, self.cpd_params)
 
         with ThreadPoolExecutor(self.workers) as ex:
-            for done, (k, r) in enumerate(ex.map(run, jobs), 1):
-                self.computed += 1
-                if progress:
-                    progress(done, len(jobs), message)
-                yield k, r
+            yield from self._stored(ex.map(run, jobs), len(jobs), progress, message)
 
     def _register_in_processes(self, jobs, progress=None, message=""):
         """`_register` for a large batch (a matrix): in worker processes, rustcpd single-threaded in each.
@@ -134,21 +128,28 @@ class Engine:
         and a worker makes each cloud (and its k-d trees) once."""
         from workbench.executor import TaskError, get_executor
 
-        jobs = sorted(jobs, key=lambda job: -_pair_cost(*job[1], self.cpd_params))
-        chunks, done = _chunks(jobs, self.workers, self.cpd_params), 0
         items = [(self.settings, self.cpd_params, [k for k, _ in chunk],
-                  {c.key: _cloud_arrays(c) for _, ab in chunk for c in ab}) for chunk in chunks]
-        with get_executor("local", self.workers, start="auto") as ex:
+                  {c.key: _cloud_arrays(c) for _, ab in chunk for c in ab})
+                 for chunk in _chunks(jobs, self.workers, self.cpd_params)]
+
+        def results(ex):
             for _, res in ex.map_unordered(_register_chunk, items):
                 if isinstance(res, TaskError):
                     raise RuntimeError(f"cpd: registering pairs in a worker failed: {res.error}")
                 for ka, kb, r in res:
-                    self.cache.put(self.settings, ka, kb, r)
-                    self.computed += 1
-                    done += 1
-                    if progress:
-                        progress(done, len(jobs), message)
                     yield (ka, kb), r
+
+        with get_executor("local", self.workers, start="auto") as ex:
+            yield from self._stored(results(ex), len(jobs), progress, message)
+
+    def _stored(self, results, total: int, progress, message: str):
+        """Each (key pair, result) as it comes: stored in the cache, counted, reported, yielded."""
+        for done, (k, r) in enumerate(results, 1):
+            self.cache.put(self.settings, k[0], k[1], r)
+            self.computed += 1
+            if progress:
+                progress(done, total, message)
+            yield k, r
 
     def scores(self, query: Cloud, pool: list[Cloud], progress=None) -> list[PairScore]:
         """Residual of the query against every cloud of the pool: from the cache, else registered (in parallel)."""
@@ -233,9 +234,11 @@ def _pair_cost(a: Cloud, b: Cloud, p: CPDParams) -> float:
 
 
 def _chunks(jobs, workers: int, p: CPDParams) -> list[list]:
-    """Jobs (costliest first) cut into chunks of a decreasing share of what is left: few hand-overs at the start,
-    single pairs at the end."""
+    """The jobs, costliest first, cut into chunks of a decreasing share of what is left: few hand-overs at the
+    start, single pairs at the end."""
     costs = [_pair_cost(*ab, p) for _, ab in jobs]
+    order = sorted(range(len(jobs)), key=lambda i: -costs[i])  # stable: equal costs keep their order
+    jobs, costs = [jobs[i] for i in order], [costs[i] for i in order]
     left, chunks, i = float(sum(costs)), [], 0
     while i < len(jobs):
         target, size, acc = left / (4 * workers), 0, 0.0
