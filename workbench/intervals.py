@@ -107,11 +107,14 @@ class ScaleModel:
         self.k = int(max(1, min(k, len(self.abs_r))))
         self.novelty = float(novelty)
         self.floor = max(0.1 * float(np.median(self.abs_r)), 1e-4)
-        z = (self.x - self.mean) / self.std
-        d = np.sqrt(((z[:, None, :] - z[None, :, :]) ** 2).sum(-1))
-        np.fill_diagonal(d, np.inf)
-        kk = min(self.k, max(1, len(z) - 1))
-        near = np.sort(d, axis=1)[:, :kk]
+        # the training objects standardised, and their distances to each other (with and without each one's to
+        # itself): built once here, used by the typical distance and by every sigma of them
+        self._zt = self._z(self.x)
+        self._d = _distances(self._zt, self._zt)
+        self._d_others = self._d.copy()
+        np.fill_diagonal(self._d_others, np.inf)
+        kk = min(self.k, max(1, len(self._zt) - 1))
+        near = np.sort(self._d_others, axis=1)[:, :kk]
         self.typical_d = float(np.median(near[np.isfinite(near)])) if np.isfinite(near).any() else 1.0
         self.typical_d = self.typical_d if self.typical_d > 1e-9 else 1.0
 
@@ -119,9 +122,7 @@ class ScaleModel:
         return (np.atleast_2d(np.asarray(x, float)) - self.mean) / self.std
 
     def sigma(self, x, exclude: int | None = None) -> np.ndarray:
-        z = self._z(x)
-        zt = (self.x - self.mean) / self.std
-        d = np.sqrt(((z[:, None, :] - zt[None, :, :]) ** 2).sum(-1))
+        d = _distances(self._z(x), self._zt)
         if exclude is not None:
             d[:, exclude] = np.inf
         k = min(self.k, int(np.isfinite(d[0]).sum()) or 1)
@@ -134,19 +135,14 @@ class ScaleModel:
     def nearest_distance(self, x) -> float:
         """Mean standardised distance to the k nearest training objects over their typical distance: about 1 for
         a part like the training data, well above for one unlike any."""
-        z = self._z(x)
-        zt = (self.x - self.mean) / self.std
-        d = np.sort(np.sqrt(((z[:, None, :] - zt[None, :, :]) ** 2).sum(-1)), axis=1)[:, :self.k]
+        d = np.sort(_distances(self._z(x), self._zt), axis=1)[:, :self.k]
         return float(d.mean() / self.typical_d)
 
     def sigma_each(self, exclude_self: bool = False) -> np.ndarray:
         """`[sigma(x_i, exclude=i if exclude_self else None)[0] for every training x_i]` as one array operation
         (the same figures: each row is reduced and sorted as its own call does); one call per row where the rows
         would not all keep the same k."""
-        z = self._z(self.x)
-        d = np.sqrt(((z[:, None, :] - z[None, :, :]) ** 2).sum(-1))
-        if exclude_self:
-            np.fill_diagonal(d, np.inf)
+        d = self._d_others if exclude_self else self._d
         finite = np.isfinite(d).sum(axis=1)
         if not (finite == finite[0]).all():
             return np.array([self.sigma(xi, exclude=i if exclude_self else None)[0] for i, xi in enumerate(self.x)])
@@ -167,6 +163,11 @@ class ScaleModel:
     @classmethod
     def from_dict(cls, d: dict) -> "ScaleModel":
         return cls(d["x"], d["abs_r"], d["k"], d["novelty"])
+
+
+def _distances(z, zt) -> np.ndarray:
+    """Euclidean distances between the rows of z and those of zt."""
+    return np.sqrt(((z[:, None, :] - zt[None, :, :]) ** 2).sum(-1))
 
 
 def fit_normalised(x, residuals, level: float = 0.9) -> dict | None:
