@@ -625,8 +625,9 @@ class AssessScreen(WorkbenchScreen):
             done = f" {message.done}/{message.total}" if message.total else ""
             self._detail(Text(f"first use: building the paper-training dataset{done} {message.text}", style="yellow"))
         elif message.key == "place":
-            box = self.query_one("#placement", Static)
-            box.update(Text(f"mapping placement {message.done}/{message.total} …", style="dim"))
+            # a map's progress can arrive while the app shuts down, its widgets already gone: nothing to show then
+            for box in self.query("#placement").results(Static):
+                box.update(Text(f"mapping placement {message.done}/{message.total} …", style="dim"))
 
     @thread_worker("assess", ask_before_quit=False)
     def _predict(self, run: int, method, store: GridStore, g, dp_bar: float, pool) -> None:
