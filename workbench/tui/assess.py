@@ -620,14 +620,20 @@ class AssessScreen(WorkbenchScreen):
         except (ImportError, WorkbenchError, OSError) as exc:
             self.post_message(WorkProgress("first-use", 0, 0, f"cannot build the training dataset: {exc}"))
 
+    def _for_screen(self, run: int) -> bool:
+        """A worker's message is for the run on screen, and the app still runs: one arriving as it shuts down (its
+        widgets being removed) has nothing to update."""
+        return run == self._run_id and self.app.is_running
+
     def on_work_progress(self, message: WorkProgress) -> None:
+        if not self.app.is_running:
+            return
         if message.key == "first-use":
             done = f" {message.done}/{message.total}" if message.total else ""
             self._detail(Text(f"first use: building the paper-training dataset{done} {message.text}", style="yellow"))
         elif message.key == "place":
-            # a map's progress can arrive while the app shuts down, its widgets already gone: nothing to show then
-            for box in self.query("#placement").results(Static):
-                box.update(Text(f"mapping placement {message.done}/{message.total} …", style="dim"))
+            box = self.query_one("#placement", Static)
+            box.update(Text(f"mapping placement {message.done}/{message.total} …", style="dim"))
 
     @thread_worker("assess", ask_before_quit=False)
     def _predict(self, run: int, method, store: GridStore, g, dp_bar: float, pool) -> None:
@@ -697,7 +703,7 @@ class AssessScreen(WorkbenchScreen):
 
     # ------------------------------------------------------------------ results
     def on_part_failed(self, message: PartFailed) -> None:
-        if message.run == self._run_id:
+        if self._for_screen(message.run):
             self._clear()
             self._warnings = []
             self._show_warnings()
@@ -705,7 +711,7 @@ class AssessScreen(WorkbenchScreen):
             self._run_ended()
 
     def on_part_loaded(self, message: PartLoaded) -> None:
-        if message.run != self._run_id:
+        if not self._for_screen(message.run):
             return
         self.app.assessed_path = message.store.geom.source
         table = self.query_one("#methods", DataTable)
@@ -744,7 +750,7 @@ class AssessScreen(WorkbenchScreen):
             table.update_cell(name, "secs", f"{elapsed_s:.0f}s…", update_width=True)
 
     def on_method_done(self, message: MethodDone) -> None:
-        if message.run != self._run_id or message.name in self._predictions:
+        if not self._for_screen(message.run) or message.name in self._predictions:
             return  # a run since replaced
         p, g = message.prediction, self._gripper
         self._predictions[message.name] = p
@@ -947,7 +953,7 @@ class AssessScreen(WorkbenchScreen):
         self._place(self._run_id, method, store, g, dp, PLACE_STEP_MM)
 
     def on_place_done(self, message: PlaceDone) -> None:
-        if message.run != self._run_id:
+        if not self._for_screen(message.run):
             return
         box = self.query_one("#placement", Static)
         if message.pm is None:
