@@ -174,6 +174,9 @@ class RefitDialog(ModalScreen[None]):
             self.query_one("#refit-status", Static).update(message.text[:70])
 
     def _done(self, outcome, path, problem) -> None:
+        # the refit has ended here, though its worker finishes a moment later: a key pressed meanwhile (n to close)
+        # would otherwise find it running and cancel it again instead
+        self.worker = None
         shown = self.is_attached
         if outcome is None:
             text = Text(problem, style="red") if problem else Text("cancelled: nothing was written", style="yellow")
