@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -251,13 +253,10 @@ def test_fast_search_agrees_with_slow_reference(training, geoms):
     p = CPDParams(n_rotations=6)
     clouds = {o.name: make_cloud(o.grid(m.grid_params()), cp, key=o.geometry_hash) for o in training}
     c_of = {o.name: o.c_combined for o in training}
-    ref_rms = {}
+    known = ReferenceAnswers(p)
 
     def reference(a, b):  # the similarity is symmetric: each unordered pair once, in the canonical order
-        a, b = Engine.canonical(clouds[a], clouds[b])
-        if (a.key, b.key) not in ref_rms:
-            ref_rms[(a.key, b.key)] = register_reference(a, b, p).rms_mm
-        return ref_rms[(a.key, b.key)]
+        return known.rms_mm(*Engine.canonical(clouds[a], clouds[b]))
 
     queries = ["cyl_cave_40", "pyramid", "ramp_bump"]
     for q in queries:
@@ -270,6 +269,62 @@ def test_fast_search_agrees_with_slow_reference(training, geoms):
         shared = {n["object"] for n in fast} & {n for _, n in ref}
         assert len(shared) >= 4, (q, fast, ref)
         assert abs(c_fast - c_ref) < 0.02, (q, c_fast, c_ref)
+    known.save_if_asked()
+
+
+REFERENCE_FILE = Path(__file__).parent / "data" / "cpd_reference_rms.json"
+REFRESH_ENV = "WORKBENCH_TEST_WRITE_REFERENCE"
+
+
+class ReferenceAnswers:
+    """The slow reference's RMS for a pair of clouds: from tests/data/cpd_reference_rms.json when that file has
+    the answer for exactly these points, these parameters and this reference code and its libraries (a pair's key
+    hashes all of them), else registered here (0.35 CPU s a pair, 33 pairs: 13 s of the suite). Any change to the
+    clouds, the reference, numpy, scipy, pykdtree or rustcpd misses the file and computes live: the answers used are
+    always the reference's own. `WORKBENCH_TEST_WRITE_REFERENCE=1` writes the file from the answers computed."""
+
+    def __init__(self, params: CPDParams):
+        self.params = params
+        self.code = _reference_code()
+        self.stored = json.loads(REFERENCE_FILE.read_text()) if REFERENCE_FILE.exists() else {}
+        self.used: dict[str, float] = {}
+
+    def key(self, a, b) -> str:
+        import hashlib
+
+        h = hashlib.sha256(f"{self.code}|{self.params!r}".encode())
+        for cloud in (a, b):
+            for arr in (cloud.points_mm, cloud.coarse_mm, cloud.refine_mm, cloud.screen_mm):
+                h.update(np.ascontiguousarray(arr, np.float64).tobytes())
+            h.update(repr(cloud.symmetry).encode())
+        return h.hexdigest()[:32]
+
+    def rms_mm(self, a, b) -> float:
+        k = self.key(a, b)
+        if k not in self.used:
+            stored = self.stored.get(k)
+            self.used[k] = float.fromhex(stored) if stored else register_reference(a, b, self.params).rms_mm
+        return self.used[k]
+
+    def save_if_asked(self) -> None:
+        if os.environ.get(REFRESH_ENV):
+            REFERENCE_FILE.write_text(json.dumps({k: v.hex() for k, v in sorted(self.used.items())}, indent=0) + "\n")
+
+
+def _reference_code() -> str:
+    """The reference registration's code (its module and the clouds') and the libraries it computes with."""
+    import hashlib
+    import importlib.metadata
+    import inspect
+
+    from workbench_cpd import clouds, registration
+
+    h = hashlib.sha256()
+    for module in (registration, clouds):
+        h.update(inspect.getsource(module).encode())
+    for dist in ("numpy", "scipy", "pykdtree", "rustcpd"):
+        h.update(f"{dist}={importlib.metadata.version(dist)}".encode())
+    return h.hexdigest()
 
 
 def test_nn_rms_of_shifted_plane():
