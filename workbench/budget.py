@@ -64,6 +64,10 @@ class Budget:
         m = _value(MEMORY_KEY, s.get(MEMORY_KEY, DEFAULT_MEMORY_GIB) if memory_gib is None else memory_gib)
         return cls(t, m)
 
+    @property
+    def memory_bytes(self) -> int | None:
+        return int(self.memory_gib * GIB) if self.memory_gib else None
+
     def time_text(self) -> str:
         return f"cancelled: ran past {self.time_s:g} s (the time budget, {TIME_KEY})"
 
@@ -189,18 +193,17 @@ def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -
             gripper = scope["gripper"]
         method.fit = _guarded(method.fit)
         method.predict = _guarded(method.predict)
-        old = _limit_memory(memory_bytes)
-        try:
+
+        def answer(method=method, geom=geom, gripper=gripper, dp_bar=dp_bar, options=options, get_grid=get_grid,
+                   used=used, scope=scope):
             # every training set asked for in this scope (a stacked method's bases too) comes from the parent,
             # once per scope
             with assess.shared_in(scope, training_from_parent):
                 pred = assess.predict_one(method, geom, gripper, dp_bar, get_grid=_guarded(get_grid),
                                           options=options)
-            reply = ("ok", pred, used)
-        except OverMemory:
-            reply = ("memory",)
-        finally:
-            _restore_memory(old)
+            return ("ok", pred, used)
+
+        reply = _within_memory(memory_bytes, answer)
         try:
             conn.send(reply)
         except Exception as exc:  # noqa: BLE001 - an answer that does not pickle is that method's error
@@ -214,28 +217,35 @@ def _worker_main(conn, env: dict | None = None, caller_pid: int | None = None) -
 PREPARE = "prepare"  # a task's first item: work out states before any part (a part's key is a hash, never this)
 
 
+def _within_memory(memory_bytes: int | None, work) -> tuple:
+    """`work()`'s reply with the address space capped `memory_bytes` above what the worker holds, or ("memory",)
+    when an allocation failed under the cap."""
+    old = _limit_memory(memory_bytes)
+    try:
+        return work()
+    except OverMemory:
+        return ("memory",)
+    finally:
+        _restore_memory(old)
+
+
 def _prepare_states(methods, gripper, memory_bytes, training_source) -> tuple:
     """In a worker: each method's state for `gripper` (`assess.state_for`: a stored calibration, a fit from the
     fits cache, cpd's cached clouds), kept in this process as its first answers would keep them. A method that
-    cannot is left to its own call, which says why."""
+    cannot is left to its own call, which says why (OverMemory is a BaseException: it ends the preparation)."""
     from . import assess
 
-    old = _limit_memory(memory_bytes)
-    try:
+    def prepare():
         with assess.shared_in({}, training_source):
             for method in methods:
                 method.fit = _guarded(method.fit)
                 try:
                     assess.state_for(method, gripper)
-                except OverMemory:
-                    raise
                 except Exception:  # noqa: BLE001 - the method's own call reports it
                     pass
         return ("prepared",)
-    except OverMemory:
-        return ("memory",)
-    finally:
-        _restore_memory(old)
+
+    return _within_memory(memory_bytes, prepare)
 
 
 # modules a worker imports lazily: imported in the parent before a fork, so that no worker is forked while another
@@ -483,11 +493,11 @@ class MethodPool:
         if w is None:
             return None
         b = self.budget
-        memory = int(b.memory_gib * GIB) if b.memory_gib else None
         fresh = not w.knows(key)
         new_grids = w.unsent(key, grids)
         try:
-            w.conn.send((key, geom if fresh else None, new_grids, method, gripper, dp_bar, options, memory, scope))
+            w.conn.send((key, geom if fresh else None, new_grids, method, gripper, dp_bar, options, b.memory_bytes,
+                         scope))
         except (OSError, EOFError) as exc:  # the worker died between two calls
             self._release(w, False)
             return Prediction(method.name, None, dp, None, None, error=f"its worker ended: {exc}"), []
@@ -589,10 +599,9 @@ class MethodPool:
         from . import assess
 
         b = self.budget
-        memory = int(b.memory_gib * GIB) if b.memory_gib else None
         provider = training or assess.default_training
         try:
-            w.conn.send((PREPARE, methods, gripper, memory))
+            w.conn.send((PREPARE, methods, gripper, b.memory_bytes))
         except Exception:  # noqa: BLE001 - an unpicklable method, a closed pipe: the worker answers unprepared
             return w.process.is_alive()
         t0 = time.monotonic()

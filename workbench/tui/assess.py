@@ -399,12 +399,13 @@ class AssessScreen(WorkbenchScreen):
         """The method workers, each with the active gripper's method states worked out (a new worker's first
         answers took 0.1 s longer); not before the first-use build, which a run starts and shows."""
         from .. import assess, datasets
+        from .. import gripper as gripper_mod
         from ..errors import WorkbenchError
 
         try:
             prepare = None
-            if not datasets.first_use_needed():
-                prepare = (assess.instantiate(), self._gripper_named(gripper_name))
+            if not datasets.first_use_needed():  # states are kept by the gripper's content, not by this object
+                prepare = (assess.instantiate(), gripper_mod.get(gripper_name))
             pool.warm(prepare, training=partial(datasets.training_set, build=False))
         except (WorkbenchError, OSError):  # closed meanwhile (the screen left, the budget changed), no process
             pass  # could start, an unknown gripper: the first run starts its workers itself and says what is wrong
@@ -594,7 +595,7 @@ class AssessScreen(WorkbenchScreen):
     def _training_waits(self, methods, g) -> bool:
         """Whether a method is to be fitted (no stored state for `g`): then its run waits for the first-use check,
         cleared here, before any method starts."""
-        waits = any(m.needs_training and m.stored_state(g) is None for m in methods)
+        waits = any(_to_be_fitted(m, g) for m in methods)
         if waits:
             self._training_ready.clear()
         return waits
@@ -641,7 +642,7 @@ class AssessScreen(WorkbenchScreen):
 
         worker = get_current_worker()
         # a method to be fitted waits here for the first-use build, before it holds a method worker
-        if method.needs_training and method.stored_state(g) is None and not self._training_built(worker):
+        if _to_be_fitted(method, g) and not self._training_built(worker):
             return
         # in a worker process under the budget (predict_one there turns any failure into this method's error and
         # times everything, a first fit included); a new run cancels this one and so kills its worker
@@ -1088,6 +1089,11 @@ class AssessScreen(WorkbenchScreen):
         rgb, items = picture(shown, self._gripper, dict(self._layer_on), masks, cover)
         self.query_one("#picture", GridPicture).show(rgb)
         self.query_one("#legend", Legend).show(items)
+
+
+def _to_be_fitted(method, g) -> bool:
+    """The method is fitted on the training set for `g` (it has no stored state): it waits for a first-use build."""
+    return method.needs_training and method.stored_state(g) is None
 
 
 def _part_key(path: str, units, approach: str) -> tuple:
